@@ -1,21 +1,25 @@
 """``vbcs bench``: what a user waits for, measured on this machine, in one run.
 
-Five figures (the rows of issue 15's table), each best and median of ``--repeat`` runs:
+First the per-case table of every engine's stepping, then the ratio rows, each against its
+target (:data:`TARGETS`), each best and median of ``--repeat`` (stepping) or
+``--command-repeat`` (whole commands) runs, CPU time (user + system) beside the wall time:
 
-1. **stepping**, hand-coded Case 2: the time loop alone (a fresh engine each repeat, its
-   build timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by
-   step (``step()`` + ``sample()``, the hybrid loop's way); us/step and real-time factor;
-2. and 3. **whole command**: ``vbcs run scenarios/case2.toml`` and ``case1.toml`` in a fresh
-   process (start-up, imports, build, stepping, summary, files), wall time and the CPU time
-   of the process (user + system: on a shared machine the wall time also holds the waits
-   for a core);
-4. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
-   ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second;
-5. **the Exudyn reference**, Case 2, stepping: us/step and real-time factor.
+1. **whole command / import floor**: ``vbcs run scenarios/case2.toml`` and ``case1.toml`` in a
+   fresh process (start-up, imports, build, stepping, summary, files) against a fresh
+   interpreter that only imports the numerical stack a run needs (:data:`FLOOR`), taken in turn;
+   the ratio is what the toolkit adds to what any program using that stack pays;
+2. **first run**: ``vbcs run scenarios/case1.toml`` on an empty numba cache (every kernel
+   compiles, as after ``pip install``);
+3. **stepping**, hand-coded Case 2: the time loop alone (a fresh engine each repeat, its build
+   timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by step
+   (``step()`` + ``sample()``, the hybrid loop's way): us/step and real-time factor;
+4. **the Exudyn reference**, Case 2, stepping, the same way;
+5. **verification cost**: ``run.verify`` on against off (skipped while no such key exists);
+6. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
+   ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second.
 
-Before and after, the machine: cores, processor, load average. The per-case table of
-every engine's stepping (today's ``vbcs bench``) comes first. Benchmarks, not tests: they
-print numbers and never fail on them.
+Before and after, the machine: cores, processor, load average. Benchmarks, not tests: they
+print numbers and never fail on them (a target missed says "NOT met").
 """
 
 from __future__ import annotations
@@ -94,28 +98,63 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def time_command(argv, repeat: int = 5, cwd=None) -> dict:
-    """A fresh ``python -m vbcs_mb.cli ARGV`` process, ``repeat`` times: wall and CPU (s)."""
-    walls, cpus = [], []
-    for _ in range(repeat):
-        c0, t0 = _children_cpu(), time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", *argv], cwd=cwd, capture_output=True, text=True,
-                           timeout=3600)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(_children_cpu() - c0)
-        if p.returncode != 0:
-            raise VbcsError(f"vbcs bench: `vbcs {' '.join(argv)}` failed: {p.stderr.strip().splitlines()[-1:]}")
+# What `vbcs run` imports of the numerical stack (tests/test_bench.py checks that a run imports
+# nothing else outside the standard library and this package): the floor of a whole command.
+FLOOR = ("numpy", "scipy.linalg", "scipy.sparse", "numba")
+# one BLAS thread, as the CLI sets before numpy loads (vbcs_mb/cli/__init__.py)
+_ONE_THREAD = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def _once(cmd, cwd=None, env=None) -> tuple:
+    """Wall and CPU time (s) of one fresh process; a failure raises."""
+    c0, t0 = _children_cpu(), time.perf_counter()
+    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=3600,
+                       env={**os.environ, **_ONE_THREAD, **(env or {})})
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    if p.returncode != 0:
+        raise VbcsError(f"vbcs bench: `{' '.join(map(str, cmd))}` failed: {p.stderr.strip().splitlines()[-1:]}")
+    return wall, cpu
+
+
+def _summary(walls, cpus) -> dict:
     (best, median), (cbest, cmedian) = _stats(walls), _stats(cpus)
     return {"wall": best, "wall_median": median, "cpu": cbest, "cpu_median": cmedian}
 
 
-def whole_run(scenario: Path, repeat: int) -> dict:
-    """``vbcs run SCENARIO`` as a user types it, into a temporary folder (warmed once first, so a
-    fresh install's one-off numba compilation is not in the figure: it is cached after)."""
+def time_command(argv, repeat: int = 5, cwd=None, env=None) -> dict:
+    """A fresh ``python -m vbcs_mb.cli ARGV`` process, ``repeat`` times: wall and CPU (s)."""
+    runs = [_once([sys.executable, "-m", "vbcs_mb.cli", *argv], cwd, env) for _ in range(repeat)]
+    return _summary([w for w, _ in runs], [c for _, c in runs])
+
+
+def floor_and_run(scenario: Path, repeat: int) -> tuple:
+    """``vbcs run SCENARIO`` as a user types it (into a temporary folder) and a bare interpreter importing
+    :data:`FLOOR`, taken in turn (floor, run, floor, run, ...) so both see the same machine; the run is
+    warmed once first (a fresh install's one-off compilation is the first-run figure). Returns
+    (floor, run) as :func:`time_command` does."""
     with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
-        argv = ["run", str(scenario), "--out", str(Path(tmp) / "out")]
+        argv = [sys.executable, "-m", "vbcs_mb.cli", "run", str(scenario), "--out", str(Path(tmp) / "out")]
+        floor_cmd = [sys.executable, "-c", "import " + ", ".join(FLOOR)]
+        _once(argv)
+        pairs = [(_once(floor_cmd), _once(argv)) for _ in range(repeat)]
+    f, r = [p[0] for p in pairs], [p[1] for p in pairs]
+    return _summary([w for w, _ in f], [c for _, c in f]), _summary([w for w, _ in r], [c for _, c in r])
+
+
+def whole_run(scenario: Path, repeat: int, overrides=()) -> dict:
+    """``vbcs run SCENARIO [--set ...]`` into a temporary folder, warmed once first."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        argv = ["run", str(scenario), "--out", str(Path(tmp) / "out")] + [a for o in overrides for a in ("--set", o)]
         time_command(argv, 1)
         return time_command(argv, repeat)
+
+
+def first_run(scenario: Path) -> dict:
+    """``vbcs run SCENARIO`` on an empty numba cache (``NUMBA_CACHE_DIR`` a new folder: the kernels
+    compile, as on the first run after ``pip install``), once; the folder is removed after."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        return time_command(["run", str(scenario), "--out", str(Path(tmp) / "out")], 1,
+                            env={"NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")})
 
 
 def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, repeat: int = 1) -> dict:
@@ -164,34 +203,69 @@ def bench(args) -> int:
     return 0
 
 
+TARGETS = {"ratio": 1.3, "first": 5.0, "blocks": 200.0, "step": 100.0, "exudyn": 3.0}
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
 def table(folder: Path, args, step: dict) -> str:
-    """The five rows of issue 15, measured now."""
+    """The ratio rows (each against its target: :data:`TARGETS`), then the sweep's throughput."""
+    T = TARGETS
     rep = args.repeat
-    rows = ["| measure | best | median | CPU (best) |", "| --- | --- | --- | --- |"]
+    rows = ["| measure | best | median | CPU (best) | target |", "| --- | --- | --- | --- | --- |"]
+    for case in ("case2", "case1"):
+        f, w = floor_and_run(folder / f"{case}.toml", args.command_repeat)
+        ratio, cratio = w["wall"] / f["wall"], w["cpu"] / f["cpu"]
+        rows.append(f"| `vbcs run scenarios/{case}.toml` / import floor (`import {', '.join(FLOOR)}`) | "
+                    f"{w['wall']:.2f} s / {f['wall']:.2f} s = **{ratio:.2f}** | "
+                    f"{w['wall_median']:.2f} s / {f['wall_median']:.2f} s = {w['wall_median'] / f['wall_median']:.2f} | "
+                    f"{w['cpu']:.2f} s / {f['cpu']:.2f} s = {cratio:.2f} | <= {T['ratio']} ({_met(ratio <= T['ratio'])}) |")
+        print(f"measured: {case} whole command {w['wall']:.2f} s, floor {f['wall']:.2f} s", file=sys.stderr,
+              flush=True)  # progress
+    if args.first_run:
+        r = first_run(folder / "case1.toml")
+        rows.append(f"| first `vbcs run scenarios/case1.toml` (empty numba cache: every kernel compiles) | "
+                    f"{r['wall']:.1f} s | - | {r['cpu']:.1f} s | <= {T['first']:g} s ({_met(r['wall'] <= T['first'])}) |")
+        print(f"measured: first run {r['wall']:.1f} s", file=sys.stderr, flush=True)
     case2 = load(folder / "case2.toml").to_setup()
     b = time_engine("handcoded", case2, rep, blocks=True)
     s = step.get(("case2", "handcoded")) or time_engine("handcoded", case2, rep)
-    rows.append(f"| Case 2 stepping, hand-coded, `vbcs run`'s blocks | {b['us_per_step']:.1f} us/step "
-                f"({b['real_time_factor']:.0f}x real time) | {b['us_per_step_median']:.1f} us/step | "
-                f"{b['cpu_us_per_step']:.1f} us/step |")
-    rows.append(f"| Case 2 stepping, hand-coded, step by step (the hybrid loop's) | {s['us_per_step']:.1f} us/step "
-                f"({s['real_time_factor']:.0f}x) | {s['us_per_step_median']:.1f} us/step | "
-                f"{s['cpu_us_per_step']:.1f} us/step |")
-    for case in ("case2", "case1"):
-        w = whole_run(folder / f"{case}.toml", args.command_repeat)
-        rows.append(f"| `vbcs run scenarios/{case}.toml`, whole command | {w['wall']:.2f} s | "
-                    f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s |")
-        print(f"measured: {case} whole command {w['wall']:.2f} s", file=sys.stderr, flush=True)  # progress
+    for name, r, t in (("`vbcs run`'s blocks", b, T["blocks"]), ("step by step (the hybrid loop's)", s, T["step"])):
+        rows.append(f"| Case 2 stepping, hand-coded, {name} | {r['us_per_step']:.1f} us/step "
+                    f"(**{r['real_time_factor']:.0f}x** real time) | {r['us_per_step_median']:.1f} us/step | "
+                    f"{r['cpu_us_per_step']:.1f} us/step ({r['steps'] * r['dt'] / r['cpu']:.0f}x) | "
+                    f">= {t:g}x ({_met(r['real_time_factor'] >= t)}) |")
+    if "exudyn" in ENGINES and ("case2", "exudyn") in step:
+        x = step["case2", "exudyn"]
+        rows.append(f"| Exudyn reference, Case 2 | {x['us_per_step']:.0f} us/step (**{x['real_time_factor']:.1f}x** "
+                    f"real time) | {x['us_per_step_median']:.0f} us/step | {x['cpu_us_per_step']:.0f} us/step "
+                    f"({x['steps'] * x['dt'] / x['cpu']:.1f}x) | >= {T['exudyn']:g}x "
+                    f"({_met(x['real_time_factor'] >= T['exudyn'])}) |")
+    rows.append(verification_cost(folder, args.command_repeat))
     if args.workers > 0:
         sw = sweep_throughput(folder / "hslm_a1.toml", args.sweep_speeds, args.sweep_trains, args.workers)
         rows.append(f"| HSLM {args.sweep_trains.split(',')[0]}-{args.sweep_trains.split(',')[-1]}, "
                     f"{args.sweep_speeds} km/h ({sw['runs']} runs, `--no-timeseries`, {sw['workers']} workers) | "
-                    f"{sw['wall']:.1f} s ({sw['runs_per_s']:.1f} runs/s) | - | {sw['cpu']:.1f} s |")
-    if "exudyn" in ENGINES and ("case2", "exudyn") in step:
-        x = step["case2", "exudyn"]
-        rows.append(f"| Exudyn reference, Case 2 | {x['us_per_step']:.0f} us/step ({x['real_time_factor']:.1f}x "
-                    f"real time) | {x['us_per_step_median']:.0f} us/step | {x['cpu_us_per_step']:.0f} us/step |")
+                    f"{sw['wall']:.1f} s ({sw['runs_per_s']:.1f} runs/s) | - | {sw['cpu']:.1f} s | - |")
     return "\n".join(rows)
+
+
+def verification_cost(folder: Path, repeat: int) -> str:
+    """The row of ``vbcs run scenarios/case1.toml`` with ``run.verify`` on against off (the reruns at
+    dt/2, dt/4 that measure a run's own error), or why it is skipped."""
+    from .scenario.schema import SECTIONS
+
+    if "verify" not in SECTIONS["run"]:
+        return ("| verification cost (`run.verify` on / off) | skipped: this version has no `run.verify` key | - | - "
+                "| - |")
+    off = whole_run(folder / "case1.toml", repeat, ["run.verify=false"])
+    on = whole_run(folder / "case1.toml", repeat, ["run.verify=true"])
+    return (f"| verification cost, `vbcs run scenarios/case1.toml`, `run.verify` on / off | "
+            f"{on['wall']:.2f} s / {off['wall']:.2f} s = **{on['wall'] / off['wall']:.2f}** | "
+            f"{on['wall_median'] / off['wall_median']:.2f} | {on['cpu']:.2f} s / {off['cpu']:.2f} s = "
+            f"{on['cpu'] / off['cpu']:.2f} | - |")
 
 
 def hybrid_realtime(folder, cases) -> None:

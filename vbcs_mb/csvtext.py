@@ -23,14 +23,14 @@ from .engines.jit import kernel
 WIDTH = 24  # bytes per formatted value: "-1.234567891e-308" is 17
 
 
+POW10 = 10.0 ** np.arange(23)  # exact: every power of ten up to 1e22 is a double
+
+
 @kernel
-def _digits(x, out, length, fallback):
-    """Format each x[i] into out[i, :length[i]]; fallback[i] = True where Python must do it."""
-    pow10 = np.empty(23)
-    pow10[0] = 1.0
-    for i in range(1, 23):
-        pow10[i] = pow10[i - 1] * 10.0
-    d = np.empty(10, np.uint8)
+def _digits(x, out, length, fallback, pow10, d):
+    """Format each x[i] into out[i, :length[i]]; fallback[i] = True where Python must do it.
+    ``pow10``: :data:`POW10`; ``d``: scratch for 10 digits (the kernel allocates nothing, so its
+    cached code loads without numba's array module)."""
     for i in range(x.size):
         v = x[i]
         buf = out[i]
@@ -146,7 +146,7 @@ def rows(block: np.ndarray) -> str:
     out = np.empty((x.size, WIDTH), np.uint8)
     length = np.empty(x.size, np.int64)
     fallback = np.empty(x.size, np.bool_)
-    _digits(x, out, length, fallback)
+    _digits(x, out, length, fallback, POW10, np.empty(10, np.uint8))
     for i in np.flatnonzero(fallback):
         b = ("%.10g" % x[i]).encode("ascii")
         out[i, :len(b)] = np.frombuffer(b, np.uint8)

@@ -23,11 +23,21 @@ ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_T
        "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
+_early = []  # non-empty once pin() ran before numpy or scipy was loaded
+
+
 def pin() -> None:
-    """One BLAS / LAPACK / OpenMP thread, for the libraries loaded now and later. Idempotent."""
+    """One BLAS / LAPACK / OpenMP thread, for the libraries loaded now and later. Idempotent.
+
+    Pinned before numpy loads (the CLI's first act), the libraries read one thread from the
+    environment as they load, and a later call has nothing to do (threadpoolctl, ~10 ms of a
+    run's start, is then not imported)."""
+    loaded = "numpy" in sys.modules or "scipy" in sys.modules
     for var in ENV:
         os.environ[var] = "1"
-    if "numpy" in sys.modules or "scipy" in sys.modules:
+    if not loaded:
+        _early.append(True)
+    elif not _early:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(limits=1)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="how fast: stepping, whole commands, a sweep, the Exudyn reference")
+    p = sub.add_parser("bench", help="how fast: whole commands against the import floor, the first run, stepping, Exudyn, a sweep")
     add_arguments(p)
     p.set_defaults(func=cmd_bench)
 
@@ -18,6 +18,8 @@ def add_arguments(p) -> None:
     p.add_argument("--hybrid", action="store_true", help="also time the hybrid loop in --realtime (latency, overruns)")
     p.add_argument("--no-table", dest="table", action="store_false",
                    help="only the per-case stepping table (skip whole commands, the sweep and the summary table)")
+    p.add_argument("--no-first-run", dest="first_run", action="store_false",
+                   help="skip the first-run figure (a run on an empty numba cache: every kernel compiles, ~10-20 s)")
     p.add_argument("--workers", type=int, default=2, help="worker processes of the sweep figure (0: skip it)")
     p.add_argument("--sweep-speeds", default="100:300:20", metavar="LIST", help="km/h of the sweep figure")
     p.add_argument("--sweep-trains", default=",".join(f"A{i}" for i in range(1, 11)), metavar="LIST",

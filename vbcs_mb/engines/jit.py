@@ -14,12 +14,21 @@ Two things numba's cache does not do on its own, done here:
 The stamp is added by wrapping numba's cache locators (``CacheImpl._locator_classes``,
 ``_CacheImpl`` before numba 0.61); if a numba version lays them out differently, kernels fall
 back to plain ``cache=True``.
+
+And one thing numba's cache does slowly: before it loads a cached function it "refreshes"
+its compiler, importing and registering every typing and lowering rule it has (numba.np,
+numba.cpython, the typed containers...): 0.3 s of CPU on the first cached function of a
+process, more than a whole Case 1 run. Loading machine code needs none of them, only
+numba's runtime (NRT) for the arrays a kernel allocates. :func:`install` makes the cache of
+*our* kernels initialise just that (:func:`_lean_load`); a compile (a cache miss) refreshes
+the compiler itself, as before. ``VBCS_NUMBA_FULL_REFRESH=1`` turns this off.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import os
 from pathlib import Path
 
 from numba import njit
@@ -59,18 +68,40 @@ def _wrap(base):
                                                    "from_function": from_function})
 
 
+def _lean_load(full):
+    """numba's ``Cache.load_overload`` that, for this package's kernels, initialises only the runtime
+    instead of refreshing the whole compiler (module docstring); ``full`` is numba's own."""
+    from numba.core.runtime import nrt
+
+    def load_overload(self, sig, target_context):
+        if not type(getattr(self._impl, "locator", None)).__name__.startswith("Vbcs"):
+            return full(self, sig, target_context)
+        nrt.rtsys.initialize(target_context)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+
+    load_overload.full = full
+    return load_overload
+
+
 @functools.lru_cache(maxsize=None)
 def install() -> bool:
-    """Put the stamped locators first in numba's list (once); False if numba has no such list."""
+    """Put the stamped locators first in numba's list and make their loads lean (once); False if
+    numba has no such list."""
     try:
         from numba.core import caching
 
         impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # numba >= 0.61 / 0.60
         classes = impl._locator_classes
         wrapped = [_wrap(b) for b in classes if "IPython" not in b.__name__ and "Zip" not in b.__name__]
+        cache = caching.Cache
+        lean = (os.environ.get("VBCS_NUMBA_FULL_REFRESH", "") in ("", "0") and callable(cache.load_overload)
+                and hasattr(cache, "_load_overload") and hasattr(cache, "_guard_against_spurious_io_errors"))
     except (ImportError, AttributeError, TypeError):
         return False
     classes[:0] = wrapped
+    if lean:
+        cache.load_overload = _lean_load(cache.load_overload)
     return True
 
 

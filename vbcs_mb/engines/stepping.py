@@ -25,7 +25,6 @@ Python, one call per operation, it took 17-26 us (docs/performance.md).
 
 from __future__ import annotations
 
-import numpy as np
 from .jit import kernel
 
 from .banded import _matvec, _solve
@@ -118,13 +117,14 @@ def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, ever
     """Take ``m`` steps from step ``k0`` (t = k0 dt), unless the guard stops them; see the module docstring.
 
     With ``keep``, ``rows[i]`` (m, 1 + channels) receives [t, channels] after step i (the run's
-    rows: time, then :func:`fill_row`); otherwise nothing is sampled but the rows the guard checks.
+    rows: time, then :func:`fill_row`); otherwise nothing is sampled but the rows the guard checks,
+    into ``rows[0]`` (the kernel allocates nothing: an allocation would make its cached code load
+    numba's array module, ~60 ms a process).
     Every step k with ``every > 0`` and ``k % every == 0`` is checked. Returns (steps taken,
     failing channel or -1); after a failure the state is the failing step's."""
     u, v, a = st[0], st[1], st[2]
     w, R = fx[1], fx[3]
     mid, body_dofs, car_x0, car_dof, V = smp
-    scratch = np.empty(limits.size + 1)
     for i in range(m):
         k = k0 + i + 1
         t1 = k * dt
@@ -134,11 +134,11 @@ def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, ever
             step_chen_ricles(t1, dt, st, cpl, fx, bands)
         check = every > 0 and k % every == 0
         if keep or check:
-            row = rows[i] if keep else scratch
+            row = rows[i] if keep else rows[0]
             row[0] = t1
             fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, V * t1, w, R)
             if check:
                 for j in range(limits.size):
-                    if not (np.abs(row[j + 1]) <= limits[j]):
+                    if not (abs(row[j + 1]) <= limits[j]):
                         return i + 1, j
     return m, -1

@@ -13,9 +13,7 @@ from pathlib import Path
 
 from ..analysis import static_loads, static_midspan_deflection
 from .sideview import SideView, default_exaggeration, default_force_scale
-from .style import COMMAND, MEASURED, TARGET, car_color, shades, span_colors
-
-GEOMETRY_RATE = 50.0  # Hz: side-view frames per simulated second
+from .style import COMMAND, GEOMETRY_RATE, MEASURED, TARGET, car_color, shades, span_colors
 QUANTITY = {"disp": "m", "vel": "m/s", "acc": "m/s^2", "pitch": "rad", "force": "N", "x": "m"}
 
 

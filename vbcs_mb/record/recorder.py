@@ -1,4 +1,7 @@
-"""The front end a run talks to: buffers rows and side-view frames, hands them to a writer in blocks."""
+"""The front end a run talks to: buffers rows and side-view frames, hands them to a writer in blocks.
+
+The writer's modules (rerun's side, the drawing) are imported when a recorder is made, not with
+this module: a run without ``--rerun`` or a live view does not pay for them (~50 ms)."""
 
 from __future__ import annotations
 
@@ -6,9 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .background import ChildWriter
-from .layout import GEOMETRY_RATE, Layout
-from .writer import RecordingError, RrdWriter
+from .style import GEOMETRY_RATE
 
 FLUSH_ROWS = 4096  # buffered steps per send_columns call
 
@@ -39,6 +40,10 @@ class Recorder:
             from ..engines.base import channel_names as default_names
 
             channel_names = default_names(setup)
+        from .background import ChildWriter
+        from .layout import Layout
+        from .writer import RrdWriter
+
         self.path = Path(path)
         self.layout = Layout(setup, channel_names, geometry_rate, exaggeration, specimen_car, actuators, name,
                              force_scale)
@@ -125,6 +130,8 @@ class Recorder:
 
     def flush(self) -> None:
         """Send the buffered rows and frames (after a writer error: drop them)."""
+        from .writer import RecordingError
+
         try:
             if self._n and self.error is None:
                 self.writer.log_block(self._t[: self._n], self._rows[: self._n])
@@ -153,6 +160,8 @@ class Recorder:
             return
         self.closed = True
         self.flush()
+        from .writer import RecordingError
+
         try:
             self.writer.close()
         except RecordingError as e:
@@ -191,6 +200,8 @@ class recording:
                 self.live = LiveView(live, layout, limits(driver))
             except BaseException:
                 if self.rec is not None:  # do not leave the file's writer process behind
+                    from .writer import RecordingError
+
                     try:
                         self.rec.close()
                     except RecordingError:
@@ -236,6 +247,8 @@ class recording:
                 state = f"stopped: {exc_type.__name__}: {exc}"
             self.live.close(state)
         if self.rec is not None:
+            from .writer import RecordingError
+
             try:
                 self.rec.close()
             except RecordingError as e:
@@ -249,6 +262,8 @@ class recording:
 
 def _layout(setup, channel_names=None, geometry_rate=GEOMETRY_RATE, exaggeration=None, specimen_car=None,
             actuators=None, name=None, force_scale=None, **_):
+    from .layout import Layout
+
     if channel_names is None:
         from ..engines.base import channel_names as default_names
 

@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+GEOMETRY_RATE = 50.0  # Hz: side-view frames per simulated second
+
 # one hue per car (tab10 without its red, which marks the lab's actuators); repeats after nine cars
 CAR_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194),
               (188, 189, 34), (23, 190, 207), (127, 127, 127)]
