@@ -32,8 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: os.cpu_count(); 0 = run in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on a Dask distributed cluster instead, e.g. tcp://HOST:8786 (needs a shared file "
-                        "system: the scenario and OUT at the same paths on every worker)")
+                   help="run on a Dask distributed cluster instead, e.g. tcp://HOST:8786 (the workers need this "
+                        "package installed, no shared files: the scenario and its files travel with the tasks, "
+                        "the results come back here)")
     p.add_argument("--out", default=None, help="output directory (default: results/<scenario name>-sweep)")
     p.add_argument("--no-timeseries", action="store_true",
                    help="delete each run's timeseries.csv once its summary is written (saves disk)")

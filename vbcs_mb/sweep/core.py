@@ -45,6 +45,7 @@ class Plan:
     drop_timeseries: bool = False
     kind: str = "run"  # "run": vbcs run per point; "hybrid": vbcs hybrid per point (worker.KINDS)
     scenarios: dict = field(default_factory=dict, repr=False)  # point index -> Scenario (plan(keep=True))
+    deps: dict = field(default_factory=dict, repr=False)  # point index -> the files it reads (portable.dependencies)
 
     @property
     def metrics(self) -> tuple:
@@ -105,14 +106,18 @@ def plan(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="resu
         raise SweepError("--seeds sets roughness.seed: do not also --param or --set it")
     if not axes and seeds is None:
         raise SweepError("nothing to sweep: give --param KEY --values LIST and/or --seeds N")
-    points, kept = [], {}
+    from .portable import dependencies
+
+    points, kept, deps = [], {}, {}
     for p in expand(list(axes), seeds, overrides):
         s = load(scenario, list(p.overrides))
         digest = s.digest()
         points.append(replace(p, digest=digest, scenario_seed=s["roughness.seed"], id=run_id(p, digest, engine)))
+        deps[p.index] = dependencies(s)
         if keep:
             kept[p.index] = s
-    return Plan(scenario, engine, Path(out), keys, points, list(overrides), seeds, drop_timeseries, scenarios=kept)
+    return Plan(scenario, engine, Path(out), keys, points, list(overrides), seeds, drop_timeseries, scenarios=kept,
+                deps=deps)
 
 
 def finished(plan: Plan, point) -> dict | None:

@@ -12,7 +12,8 @@ its runs:
   A process also stops by itself when the sweep dies (:mod:`.worker`), so a SIGKILL to
   the sweep leaves no process behind;
 * **Dask**: the cluster's futures are cancelled (tasks already running in a worker
-  thread run to their end there).
+  thread run to their end there). Dask workers share no files with the sweep
+  (:mod:`.portable`): the tasks carry the scenario and its files, the results come back.
 
 A pool process that dies during a run (killed, out of memory) fails that run (unless
 its files show it finished) and is replaced.
@@ -140,12 +141,14 @@ def run_pool(plan, todo, workers: int, accept, grace: float = GRACE) -> None:
 
 
 def run_dask(plan, todo, scheduler, accept) -> None:
-    """The runs as Dask futures, on the cluster at ``scheduler`` (an address or a Client)."""
+    """The runs as Dask futures, on the cluster at ``scheduler`` (an address or a Client). The workers
+    share no file system with the sweep: the scenario and its files travel with the tasks, each run's
+    files come back with its row and are written here (:mod:`.portable`)."""
     try:
         from dask.distributed import Client, as_completed
     except ImportError as e:
         raise SweepError(f"--scheduler needs dask.distributed ({e}); pip install distributed") from None
-    from .worker import run_point
+    from . import portable
 
     own = not hasattr(scheduler, "submit")
     if own:
@@ -157,12 +160,19 @@ def run_dask(plan, todo, scheduler, accept) -> None:
         client = scheduler
     futures = {}
     try:
-        futures = {client.submit(run_point, plan.task(p), pure=False): p for p in todo}
+        [shipped] = client.scatter([portable.bundle(plan)], hash=False)
+        futures = {client.submit(portable.run_shipped, portable.task(plan, p), shipped, pure=False): p for p in todo}
         for f in as_completed(list(futures)):
+            p = futures.pop(f)
             try:
-                accept(f.result())
+                done = f.result()
             except Exception as e:  # noqa: BLE001 - a lost worker fails its run
-                accept(failed_row(futures[f].id, f"{type(e).__name__}: {e}"))
+                accept(failed_row(p.id, f"{type(e).__name__}: {e}"))
+                continue
+            finally:
+                f.release()
+            portable.store(plan, p, done["files"])
+            accept(done["row"])
     except BaseException:
         client.cancel(list(futures))
         raise
