@@ -1,4 +1,5 @@
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -7,6 +8,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+# the suite compiles its kernels (as before): on a cold cache a small run would otherwise step in plain
+# Python while a background process compiles (vbcs_mb.engines.handcoded.first_run_in_python), and the
+# paced tests measure the compiled loop; tests/test_startup.py checks the plain-Python mode itself
+os.environ.setdefault("VBCS_KERNELS", "compiled")
 
 
 def defaults(name):

@@ -41,8 +41,8 @@ from vbcs_mb import api
 from vbcs_mb.engines import stepping
 r = api.run("scenarios/case1.toml")
 data = b"".join(r[n].tobytes() for n in sorted(r.channels))
-print(json.dumps({"hits": sum(stepping.advance.stats.cache_hits.values()),
-                  "misses": sum(stepping.advance.stats.cache_misses.values()),
+print(json.dumps({"hits": sum(stepping.advance_central_difference.stats.cache_hits.values()),
+                  "misses": sum(stepping.advance_central_difference.stats.cache_misses.values()),
                   "arrayobj": "numba.np.arrayobj" in sys.modules,
                   "sha": hashlib.sha256(data).hexdigest()}))
 """
@@ -57,9 +57,44 @@ def _loads(env=None) -> dict:
 
 
 def test_cached_kernels_load_lean_and_give_the_same_numbers():
-    _loads()  # warm the cache (a no-op when it is)
+    _loads()  # warm the cache (a no-op when it is; the suite compiles: conftest's VBCS_KERNELS)
     lean, full = _loads(), _loads({"VBCS_NUMBA_FULL_REFRESH": "1"})
     assert lean["hits"] >= 1 and lean["misses"] == 0
     # a lean load does not refresh the compiler: numba's array module (a compile's) stays unimported
     assert not lean["arrayobj"]
     assert lean["sha"] == full["sha"]  # the same machine code: the same numbers to the bit
+
+
+# ---------------------------------------------------------------- the first run on a machine
+def test_plain_python_kernels_give_the_compiled_numbers_to_the_bit():
+    # the first small run on a machine steps through the kernels' own code as plain Python
+    compiled, python = _loads({"VBCS_KERNELS": "compiled"}), _loads({"VBCS_KERNELS": "python"})
+    assert compiled["hits"] >= 1 and python["hits"] == 0 and python["misses"] == 0  # nothing compiled or loaded
+    assert python["sha"] == compiled["sha"]
+
+
+def test_a_cold_cache_runs_a_small_run_in_python_and_compiles_in_the_background(monkeypatch):
+    from vbcs_mb.engines import handcoded, jit, warm
+    from vbcs_mb.scenario.loader import load
+
+    started = []
+    monkeypatch.setattr(jit, "cold", lambda k: True)
+    monkeypatch.setattr(warm, "in_background", lambda *a: started.append(a) or True)
+    monkeypatch.delenv("VBCS_KERNELS", raising=False)
+    case1, case2 = (load(ROOT / "scenarios" / f"{c}.toml").to_setup() for c in ("case1", "case2"))
+    try:
+        assert handcoded.first_run_in_python(case1, "central_difference") and jit.python_mode()
+        assert started == [("central_difference",)]
+        # Case 2 in Python would take ~50 s: it compiles here instead (announcing each kernel)
+        assert handcoded.python_seconds(case2) > handcoded.PYTHON_BUDGET > handcoded.python_seconds(case1)
+        assert not handcoded.first_run_in_python(case2, "central_difference") and not jit.python_mode()
+    finally:
+        jit.set_python_mode(False)
+
+
+def test_warm_compiles_what_a_run_loads(tmp_path):
+    # the background compile's crossing: every kernel of a central-difference run, with its types
+    from vbcs_mb.engines import stepping, warm
+
+    warm.warm(("central_difference",))
+    assert stepping.advance_central_difference.signatures

@@ -136,7 +136,7 @@ def test_kernel_cache_stamp_includes_the_digest_of_every_kernel_source():
     from vbcs_mb.engines import jit, stepping
 
     assert jit.install()
-    stamp = stepping.advance._cache._impl.locator.get_source_stamp()
+    stamp = stepping.advance_central_difference._cache._impl.locator.get_source_stamp()
     assert jit.digest() in stamp
 
 

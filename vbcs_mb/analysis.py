@@ -33,6 +33,7 @@ def quasi_static_midspan(vehicle, bridge, speed, t) -> np.ndarray:
     beam = assemble(bridge)
     P = vehicle_system(vehicle).static_loads
     from .engines.banded import band
+    from .engines import jit
     from .engines.coupling import influence_sum
 
     G = sl.cho_solve_banded((sl.cholesky_banded(band(beam.K).ab, lower=True), True),
@@ -40,7 +41,7 @@ def quasi_static_midspan(vehicle, bridge, speed, t) -> np.ndarray:
     G = np.ascontiguousarray(np.vstack([G, np.zeros((1, G.shape[1]))]))  # row n: a removed (support) DOF
     out = np.zeros((len(t), G.shape[1]))
     geo = np.array([bridge.pitch, bridge.span_length, bridge.elements_per_span, bridge.spans, beam.h])
-    influence_sum(np.array([c.x for c in vehicle.contacts], dtype=float), float(speed),
+    jit.impl(influence_sum)(np.array([c.x for c in vehicle.contacts], dtype=float), float(speed),
                   np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(P, dtype=float), G,
                   np.ascontiguousarray(beam.elem_dofs, dtype=np.int64), geo, out)
     return out

@@ -92,6 +92,7 @@ def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: boo
 def _run(scenario, engine, out, rerun, realtime, allow_large, log, live, name=None):
     """:func:`run`, returning (result, its recording) so the caller decides when to raise its failure."""
     from .engines import make_engine
+    from .engines.jit import compiled_only
     from .estimate import check_resources
     from .record import recording
     from .run import simulate
@@ -102,7 +103,8 @@ def _run(scenario, engine, out, rerun, realtime, allow_large, log, live, name=No
     named = {"name": name} if name else {}
     with _folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
         _announce(rec, log)
-        eng = make_engine(engine, setup)
+        with compiled_only(realtime):  # a cold cache: a paced run compiles first rather than step in Python
+            eng = make_engine(engine, setup)
         try:
             result = simulate(eng, tmp, sc, on_step=rec.bind(eng), realtime=realtime)
         finally:
@@ -121,14 +123,16 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     :class:`~vbcs_mb.hybrid.experiment.HybridStopped` with the result attached. ``allow_large``,
     ``log``, ``rerun``, ``live``: as for :func:`run` (the test and its reference are estimated
     together; the live view shows the state of the test and the safe ramp)."""
+    from .engines.jit import compiled_only
     from .hybrid.experiment import HybridStopped, assemble, run_test
     from .record import recording
 
     sc = _scenario(scenario)
     try:
         with _folder(out) as tmp:
-            exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
-                           out=out, allow_large=allow_large, log=log)
+            with compiled_only(realtime):  # a cold cache: a paced test compiles first rather than step in Python
+                exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
+                               out=out, allow_large=allow_large, log=log)
             started, stopped = False, None
             try:
                 names = list(exp.engine.channel_names) + list(exp.driver.names)

@@ -149,12 +149,22 @@ def whole_run(scenario: Path, repeat: int, overrides=()) -> dict:
         return time_command(argv, repeat)
 
 
-def first_run(scenario: Path) -> dict:
-    """``vbcs run SCENARIO`` on an empty numba cache (``NUMBA_CACHE_DIR`` a new folder: the kernels
-    compile, as on the first run after ``pip install``), once; the folder is removed after."""
+def first_run(scenario: Path, timeout: float = 600.0) -> dict:
+    """``vbcs run SCENARIO`` on an empty numba cache (``NUMBA_CACHE_DIR`` a new folder, as on the first
+    run after ``pip install``), once, as a user gets it (a small run steps in plain Python while the
+    kernels compile in the background); ``compiled``: seconds from its start until that background
+    compile ended (the next run loads them), None if the run compiled them itself."""
     with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
-        return time_command(["run", str(scenario), "--out", str(Path(tmp) / "out")], 1,
-                            env={"NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")})
+        cache = Path(tmp) / "numba-cache"
+        t0 = time.perf_counter()
+        r = time_command(["run", str(scenario), "--out", str(Path(tmp) / "out")], 1,
+                         env={"NUMBA_CACHE_DIR": str(cache), "VBCS_KERNELS": ""})
+        r["compiled"] = None
+        for pid_file in cache.rglob("vbcs-warm.pid"):
+            while pid_file.exists() and time.perf_counter() - t0 < timeout:
+                time.sleep(0.1)
+            r["compiled"] = time.perf_counter() - t0
+        return r
 
 
 def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, repeat: int = 1) -> dict:
@@ -177,6 +187,7 @@ def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, rep
 
 
 def bench(args) -> int:
+    os.environ.setdefault("VBCS_KERNELS", "compiled")  # every figure but the first run's: the compiled kernels
     folder = Path(args.scenarios) if args.scenarios else Path("scenarios")
     engines = args.engine or list(ENGINES)
     print(f"machine: {machine()}\n")
@@ -226,8 +237,9 @@ def table(folder: Path, args, step: dict) -> str:
               flush=True)  # progress
     if args.first_run:
         r = first_run(folder / "case1.toml")
-        rows.append(f"| first `vbcs run scenarios/case1.toml` (empty numba cache: every kernel compiles) | "
-                    f"{r['wall']:.1f} s | - | {r['cpu']:.1f} s | <= {T['first']:g} s ({_met(r['wall'] <= T['first'])}) |")
+        bg = "" if r["compiled"] is None else f"; kernels compiled in the background {r['compiled']:.0f} s after its start"
+        rows.append(f"| first `vbcs run scenarios/case1.toml` (empty numba cache) | {r['wall']:.1f} s{bg} | - | "
+                    f"{r['cpu']:.1f} s | <= {T['first']:g} s ({_met(r['wall'] <= T['first'])}) |")
         print(f"measured: first run {r['wall']:.1f} s", file=sys.stderr, flush=True)
     case2 = load(folder / "case2.toml").to_setup()
     b = time_engine("handcoded", case2, rep, blocks=True)

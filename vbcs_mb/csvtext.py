@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from .engines import jit
 from .engines.jit import kernel
 
 WIDTH = 24  # bytes per formatted value: "-1.234567891e-308" is 17
@@ -142,6 +143,8 @@ def rows(block: np.ndarray) -> str:
     block = np.ascontiguousarray(block, dtype=float)
     if block.size == 0:
         return ""
+    if jit.python_mode():  # the kernels not compiled yet (a first run): Python's own formatting, the definition
+        return "".join(",".join(["%.10g" % v for v in row]) + "\n" for row in block.tolist())
     x = block.ravel()
     out = np.empty((x.size, WIDTH), np.uint8)
     length = np.empty(x.size, np.int64)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .engines import jit
 from .engines.jit import kernel
 
 
@@ -78,7 +79,7 @@ def sosfiltfilt(sos, x) -> np.ndarray:
     sos = np.ascontiguousarray(sos, dtype=float)
     zi = steady_state(sos)
     y = np.empty_like(ext)
-    sosfilt(sos, ext, zi * ext[0], y)
+    jit.impl(sosfilt)(sos, ext, zi * ext[0], y)
     back = np.ascontiguousarray(y[::-1])
-    sosfilt(sos, back, zi * back[0], y)
+    jit.impl(sosfilt)(sos, back, zi * back[0], y)
     return y[::-1][edge:-edge].copy()

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sl
+from . import jit
 from .jit import kernel
 
 
@@ -79,12 +80,12 @@ def factor(A: Band) -> Band:
 
 def matvec(A: Band, x, out) -> None:
     """out = A x."""
-    _matvec(A.ab, A.hi, x, out)
+    jit.impl(_matvec)(A.ab, A.hi, x, out)
 
 
 def solve(L: Band, b, out) -> None:
     """out = A^-1 b from the factor L of A (out may alias b)."""
-    _solve(L.ab, L.lo, L.hi, b, out)
+    jit.impl(_solve)(L.ab, L.lo, L.hi, b, out)
 
 
 @kernel

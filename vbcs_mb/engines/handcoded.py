@@ -23,11 +23,12 @@ from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
+from . import jit
 from .base import channel_names
 from .coupling import RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
 from .stability import critical_omega, modal_damping
-from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance, fill_row
+from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
 
@@ -110,6 +111,8 @@ class HandcodedEngine:
 
     def __init__(self, setup: Setup, integrator: str = "central_difference", modal_cutoff_hz="auto"):
         self.setup = setup
+        self.python = first_run_in_python(setup, integrator)
+        self._contact_forces, self._fill_row = jit.impl(contact_forces), jit.impl(fill_row)
         self.integrator_name = integrator
         self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup.dt), modal_cutoff_hz == "auto"
         self.beam = assemble(setup.bridge)
@@ -238,7 +241,7 @@ class HandcodedEngine:
         return self.vs.contact_x + self.setup.speed * t + np.where(has, q[np.maximum(self._cxdof, 0)], 0.0)
 
     def _force(self, t, x, v, out, w=None, wd=None, R=None):
-        contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
+        self._contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
                        self.R if R is None else R, out)
         if self._car_forces_on:
             out[self._car_xdof_ok] += self.car_f[self._car_has_x]
@@ -250,8 +253,8 @@ class HandcodedEngine:
         if self._method is None:
             self.integrator.step(self.state, self.t)
         else:
-            advance(self._method, self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
-                    self._smp, self._no_rows, False, self._guard.limits, 0)
+            self._advance(self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
+                          self._smp, self._no_rows, False, self._guard.limits, 0)
         if self.k % GUARD_EVERY == 0:
             self._check()
 
@@ -269,8 +272,8 @@ class HandcodedEngine:
                     raise
                 out[i, 0], out[i, 1:] = self.t, self.sample()
             return
-        done, bad = advance(self._method, self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
-                            self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
+        done, bad = self._advance(self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
+                                  self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
         self.k += done
         self.t = self.k * self.setup.dt
         if bad >= 0:
@@ -301,8 +304,9 @@ class HandcodedEngine:
         self._no_rows = np.empty((1, 1 + len(self.channel_names)))
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
-        advance(self._method, 0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
-                self._no_rows, False, self._guard.limits, 0)
+        self._advance = jit.impl(ADVANCE[self._method])
+        self._advance(0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
+                      self._no_rows, False, self._guard.limits, 0)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -392,9 +396,42 @@ class HandcodedEngine:
 
     def sample(self) -> np.ndarray:
         st = self.state
-        fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
+        self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
+
+
+def first_run_in_python(setup: Setup, integrator: str) -> bool:
+    """Whether this run steps through the kernels as plain Python (:func:`vbcs_mb.engines.jit.python`), and
+    set that mode: where the kernels are not compiled yet (the first run after an install or an
+    update) and the run is small enough that plain Python takes less time than compiling them
+    (~12 s of CPU); the compile then runs in a background process (:mod:`.warm`) for the next runs.
+    ``VBCS_KERNELS=compiled`` or ``python`` forces either; a paced run compiles (:class:`jit.compiled_only`)."""
+    import os
+
+    force = os.environ.get("VBCS_KERNELS", "") or ("compiled" if jit._compiled_only else "")
+    k = ADVANCE.get(COMPILED.get(integrator), contact_forces)
+    cold = force != "python" and jit.cold(k)
+    on = force == "python" or (force != "compiled" and cold and python_seconds(setup) < PYTHON_BUDGET)
+    jit.set_python_mode(on)
+    if on and cold:
+        from .warm import in_background
+
+        in_background(integrator)
+        jit.notice(f"vbcs: first run on this machine: stepping in plain Python (~{python_seconds(setup):.1f} s) "
+                   f"while the compiled kernels build in the background (about {jit.COMPILE_ESTIMATE} of CPU, once)")
+    elif cold:
+        jit.announce_compiles()
+    return on
+
+
+PYTHON_BUDGET = 3.0  # s: a plain-Python run estimated below this beats the first compile
+PYTHON_STEP = (250e-6, 100e-6)  # s per step, and per contact per step, of a plain-Python run (Case 1: 0.4 s, 2: 48 s)
+
+
+def python_seconds(setup: Setup) -> float:
+    """Estimated time of a plain-Python run of ``setup`` (:data:`PYTHON_STEP`)."""
+    return setup.n_steps * (PYTHON_STEP[0] + PYTHON_STEP[1] * len(setup.vehicle.contacts))
 
 
 def window_sum(x, w, width) -> float:

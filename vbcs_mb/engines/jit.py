@@ -29,9 +29,11 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import types
 from pathlib import Path
 
 from numba import njit
+from numba.core.dispatcher import Dispatcher
 
 PACKAGE = Path(__file__).resolve().parents[1]
 # the files whose code ends up in a compiled kernel (tests/test_stepping.py checks the list is complete)
@@ -115,3 +117,128 @@ def kernel(fn=None, **options):
         return njit(cache=True, **options)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
         return njit(**options)(fn)
+
+
+# ------------------------------------------------------------------ the same kernels, in plain Python
+_PY: dict = {}
+_GLOBALS: dict = {}
+_python_mode: list = []  # non-empty: the callers run kernels as plain Python (:func:`impl`)
+
+
+def python(k):
+    """The kernel ``k`` as plain Python: its function over a copy of its module's globals in which every
+    kernel is replaced by its plain-Python version, so calling it compiles nothing. The same
+    operations in the same order as the compiled code (numba contracts no multiply-adds without
+    ``fastmath``), so the same numbers; anything not a kernel is returned as it is.
+
+    >>> f = kernel(lambda x: 2 * x)
+    >>> python(f)(21), f.signatures                   # nothing was compiled
+    (42, [])
+    """
+    if not isinstance(k, Dispatcher):
+        return k
+    f = _PY.get(k)
+    if f is None:
+        py = k.py_func
+        f = _PY[k] = types.FunctionType(py.__code__, _python_globals(py.__globals__), py.__name__, py.__defaults__,
+                                        py.__closure__)
+    return f
+
+
+def _python_globals(g: dict) -> dict:
+    d = _GLOBALS.get(id(g))
+    if d is None:
+        d = _GLOBALS[id(g)] = dict(g)
+        for name, v in g.items():
+            if isinstance(v, Dispatcher):
+                d[name] = python(v)
+    return d
+
+
+_compiled_only: list = []  # non-empty: no plain-Python runs (a paced loop needs the compiled speed)
+
+
+class compiled_only:
+    """``with compiled_only(on):`` engines built inside compile their kernels rather than run them as plain
+    Python on a cold cache (:func:`vbcs_mb.engines.handcoded.first_run_in_python`): a loop paced to the
+    wall clock (``--realtime``) needs the compiled speed from its first step."""
+
+    def __init__(self, on: bool = True):
+        self.on = bool(on)
+
+    def __enter__(self):
+        if self.on:
+            _compiled_only.append(True)
+        return self
+
+    def __exit__(self, *exc):
+        if self.on:
+            _compiled_only.pop()
+        return False
+
+
+def set_python_mode(on: bool) -> None:
+    """Make :func:`impl` hand out the plain-Python kernels (``on``) or the compiled ones."""
+    _python_mode[:] = [True] if on else []
+
+
+def python_mode() -> bool:
+    return bool(_python_mode)
+
+
+def impl(k):
+    """What a Python caller calls for kernel ``k``: ``k`` itself, or in plain-Python mode :func:`python`\\ (k)."""
+    return python(k) if _python_mode else k
+
+
+def cold(k) -> bool:
+    """True if calling kernel ``k`` would compile it: nothing compiled in this process and no entry in its
+    cache for the current sources (the stamp of :func:`digest`)."""
+    if k.overloads:
+        return False
+    cache = getattr(k, "_cache", None)
+    try:
+        return not cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - no cache (an in-memory kernel) or another numba layout: assume it compiles
+        return True
+
+
+def notice(line: str) -> None:
+    """A progress line on stderr, where someone watches (a terminal, or ``VBCS_PROGRESS=1``)."""
+    import sys
+
+    if os.environ.get("VBCS_PROGRESS", "") not in ("", "0") or sys.stderr.isatty():
+        print(line, file=sys.stderr, flush=True)
+
+
+COMPILE_ESTIMATE = "10-15 s"  # the first run's compile on a 2-core machine (docs/performance.md)
+
+
+@functools.lru_cache(maxsize=None)
+def announce_compiles() -> None:
+    """From now on, say (:func:`notice`) when a kernel of this package compiles and how long it took."""
+    import time
+
+    from numba.core import event
+
+    class Listener(event.Listener):
+        depth, first = 0, True
+
+        def on_start(self, ev):
+            self.depth += 1
+            if self.depth == 1 and _ours(getattr(ev.data.get("dispatcher"), "py_func", None).__code__.co_filename):
+                if Listener.first:
+                    notice(f"vbcs: compiling the engine's kernels for this machine, once (about {COMPILE_ESTIMATE} "
+                           f"in all; later runs load them from numba's cache)")
+                    Listener.first = False
+                self.t0 = time.perf_counter()
+                notice(f"vbcs:   compiling {ev.data['dispatcher'].py_func.__name__} ...")
+
+        def on_end(self, ev):
+            self.depth -= 1
+            if self.depth == 0 and hasattr(self, "t0"):
+                notice(f"vbcs:   ... {ev.data['dispatcher'].py_func.__name__} done in "
+                       f"{time.perf_counter() - self.t0:.1f} s")
+                del self.t0
+
+    event.register("numba:compile", Listener())

@@ -1,6 +1,6 @@
 """The hand-coded engine's time loop in compiled code: a block of steps in one call.
 
-:func:`advance` takes ``m`` steps of central differences or Chen-Ricles (the same
+:data:`ADVANCE` (one kernel per integrator) takes ``m`` steps of central differences or Chen-Ricles (the same
 arithmetic, in the same order, as :class:`~vbcs_mb.engines.integrators.CentralDifference`
 and :class:`~vbcs_mb.engines.integrators.ChenRicles` with the engine's force function:
 bit-identical results, tests/test_stepping.py), samples the output channels after each
@@ -112,9 +112,11 @@ def step_chen_ricles(t1, dt, st, cpl, fx, bands):
     _solve(Df[0], Df[1], Df[2], tmp, z)
 
 
-@kernel
-def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
-    """Take ``m`` steps from step ``k0`` (t = k0 dt), unless the guard stops them; see the module docstring.
+@kernel(inline="always")
+def _advance(step, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+    """Take ``m`` steps of ``step`` from step ``k0`` (t = k0 dt), unless the guard stops them; see the
+    module docstring. Inlined into one kernel per integrator (:data:`ADVANCE`), so a run compiles
+    only its own integrator's step.
 
     With ``keep``, ``rows[i]`` (m, 1 + channels) receives [t, channels] after step i (the run's
     rows: time, then :func:`fill_row`); otherwise nothing is sampled but the rows the guard checks,
@@ -128,10 +130,7 @@ def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, ever
     for i in range(m):
         k = k0 + i + 1
         t1 = k * dt
-        if method == CENTRAL_DIFFERENCE:
-            step_central_difference(t1, dt, st, cpl, fx, bands)
-        else:
-            step_chen_ricles(t1, dt, st, cpl, fx, bands)
+        step(t1, dt, st, cpl, fx, bands)
         check = every > 0 and k % every == 0
         if keep or check:
             row = rows[i] if keep else rows[0]
@@ -142,3 +141,18 @@ def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, ever
                     if not (abs(row[j + 1]) <= limits[j]):
                         return i + 1, j
     return m, -1
+
+
+@kernel
+def advance_central_difference(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+    """:func:`_advance` by :func:`step_central_difference`."""
+    return _advance(step_central_difference, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every)
+
+
+@kernel
+def advance_chen_ricles(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+    """:func:`_advance` by :func:`step_chen_ricles`."""
+    return _advance(step_chen_ricles, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every)
+
+
+ADVANCE = {CENTRAL_DIFFERENCE: advance_central_difference, CHEN_RICLES: advance_chen_ricles}
