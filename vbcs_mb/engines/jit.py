@@ -114,9 +114,36 @@ def kernel(fn=None, **options):
         return lambda f: kernel(f, **options)
     install()
     try:
-        return njit(cache=True, **options)(fn)
+        d = njit(cache=True, **options)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
-        return njit(**options)(fn)
+        d = njit(**options)(fn)
+    _remember_named_tuples(d)
+    return d
+
+
+def _remember_named_tuples(d, keep: int = 4) -> None:
+    """Type a named tuple argument once per object, not per call: numba's dispatcher has no fast path for
+    named tuples and types each of their fields in Python on every call (17 of the 35 us of a call
+    of the stepping loop from Python, Case 2: the Coupling's 23 fields). The same object has the same
+    type (a tuple is immutable; its arrays keep their dtype, dimensions and layout), so the type of the
+    last few named tuples seen is kept, with the objects (so their ids stay theirs)."""
+    typeof = getattr(d, "typeof_pyval", None)
+    if typeof is None:
+        return
+    seen = []
+
+    def typeof_pyval(val):
+        if not isinstance(val, tuple) or type(val) is tuple:
+            return typeof(val)
+        for v, t in seen:
+            if v is val:
+                return t
+        t = typeof(val)
+        seen.insert(0, (val, t))
+        del seen[keep:]
+        return t
+
+    d.typeof_pyval = typeof_pyval
 
 
 # ------------------------------------------------------------------ the same kernels, in plain Python
