@@ -25,135 +25,136 @@ WIDTH = 24  # bytes per formatted value: "-1.234567891e-308" is 17
 
 
 POW10 = 10.0 ** np.arange(23)  # exact: every power of ten up to 1e22 is a double
+PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8)  # "00" "01" ... "99"
 
 
-@kernel
-def _digits(x, out, length, fallback, pow10, d):
-    """Format each x[i] into out[i, :length[i]]; fallback[i] = True where Python must do it.
-    ``pow10``: :data:`POW10`; ``d``: scratch for 10 digits (the kernel allocates nothing, so its
-    cached code loads without numba's array module)."""
-    for i in range(x.size):
-        v = x[i]
-        buf = out[i]
-        fallback[i] = False
-        n = 0
-        if v != v:
-            buf[0], buf[1], buf[2] = 110, 97, 110  # nan
-            length[i] = 3
-            continue
-        neg = v < 0 or (v == 0 and np.copysign(1.0, v) < 0)
-        a = -v if neg else v
-        if neg:
-            buf[0] = 45
-            n = 1
-        if a == np.inf:
-            buf[n], buf[n + 1], buf[n + 2] = 105, 110, 102  # inf
-            length[i] = n + 3
-            continue
-        if a == 0:
-            buf[n] = 48
-            length[i] = n + 1
-            continue
-        if a < 1e-12 or a > 1e30:
-            fallback[i] = True
-            length[i] = 0
-            continue
-        X = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))  # floor(log10 a), or one less
-        s = 0.0
-        for _ in range(3):  # settle X so that s = a 10^(9 - X) lies in [1e9, 1e10)
-            e = 9 - X
-            s = a * pow10[e] if e >= 0 else a / pow10[-e]
-            if s >= 1e10:
-                X += 1
-            elif s < 1e9:
-                X -= 1
-            else:
-                break
-        f = s - np.floor(s)
-        if abs(f - 0.5) < 4e-6:  # too close to a tie to decide in floating point
-            fallback[i] = True
-            length[i] = 0
-            continue
-        D = np.int64(np.floor(s + 0.5))
-        if D >= 10000000000:
-            D //= 10
+@kernel(inline="always")
+def _put(v, text, p, pow10, pairs, d):
+    """Write ``"%.10g" % v`` at text[p:]; return the new position, or -1 where Python must format it
+    (a near-tie at the 10th digit, or |v| outside [1e-12, 1e30] where the scaling is inexact)."""
+    if v != v:
+        text[p], text[p + 1], text[p + 2] = 110, 97, 110  # nan
+        return p + 3
+    neg = v < 0 or (v == 0 and np.copysign(1.0, v) < 0)
+    a = -v if neg else v
+    if neg:
+        text[p] = 45
+        p += 1
+    if a == np.inf:
+        text[p], text[p + 1], text[p + 2] = 105, 110, 102  # inf
+        return p + 3
+    if a == 0:
+        text[p] = 48
+        return p + 1
+    if a < 1e-12 or a > 1e30:
+        return -1
+    X = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))  # floor(log10 a), or one less
+    s = 0.0
+    for _ in range(3):  # settle X so that s = a 10^(9 - X) lies in [1e9, 1e10)
+        e = 9 - X
+        s = a * pow10[e] if e >= 0 else a / pow10[-e]
+        if s >= 1e10:
             X += 1
-        for j in range(9, -1, -1):
-            d[j] = 48 + D % 10
-            D //= 10
-        last = 9
-        while last > 0 and d[last] == 48:
-            last -= 1
-        if -4 <= X < 10:
-            if X >= 0:
-                for j in range(X + 1):
-                    buf[n] = d[j]
-                    n += 1
-                if last > X:
-                    buf[n] = 46
-                    n += 1
-                    for j in range(X + 1, last + 1):
-                        buf[n] = d[j]
-                        n += 1
-            else:
-                buf[n], buf[n + 1] = 48, 46
-                n += 2
-                for _ in range(-X - 1):
-                    buf[n] = 48
-                    n += 1
-                for j in range(last + 1):
-                    buf[n] = d[j]
-                    n += 1
+        elif s < 1e9:
+            X -= 1
         else:
-            buf[n] = d[0]
-            n += 1
-            if last > 0:
-                buf[n] = 46
-                n += 1
-                for j in range(1, last + 1):
-                    buf[n] = d[j]
-                    n += 1
-            buf[n] = 101
-            buf[n + 1] = 45 if X < 0 else 43
-            n += 2
-            ax = -X if X < 0 else X
-            if ax >= 100:
-                buf[n] = 48 + ax // 100
-                n += 1
-            buf[n], buf[n + 1] = 48 + (ax // 10) % 10, 48 + ax % 10
-            n += 2
-        length[i] = n
+            break
+    f = s - np.floor(s)
+    if abs(f - 0.5) < 4e-6:  # too close to a tie to decide in floating point
+        return -1
+    D = np.int64(np.floor(s + 0.5))
+    if D >= 10000000000:
+        D //= 10
+        X += 1
+    for j in range(8, -1, -2):  # the ten digits, two at a time
+        q = D // 100
+        r = 2 * (D - 100 * q)
+        d[j], d[j + 1] = pairs[r], pairs[r + 1]
+        D = q
+    last = 9
+    while last > 0 and d[last] == 48:
+        last -= 1
+    if -4 <= X < 10:
+        if X >= 0:
+            for j in range(X + 1):
+                text[p + j] = d[j]
+            p += X + 1
+            if last > X:
+                text[p] = 46
+                p += 1
+                for j in range(X + 1, last + 1):
+                    text[p] = d[j]
+                    p += 1
+        else:
+            text[p], text[p + 1] = 48, 46
+            p += 2
+            for _ in range(-X - 1):
+                text[p] = 48
+                p += 1
+            for j in range(last + 1):
+                text[p + j] = d[j]
+            p += last + 1
+    else:
+        text[p] = d[0]
+        p += 1
+        if last > 0:
+            text[p] = 46
+            p += 1
+            for j in range(1, last + 1):
+                text[p] = d[j]
+                p += 1
+        text[p] = 101
+        text[p + 1] = 45 if X < 0 else 43
+        p += 2
+        ax = -X if X < 0 else X
+        if ax >= 100:
+            text[p] = 48 + ax // 100
+            p += 1
+        text[p], text[p + 1] = 48 + (ax // 10) % 10, 48 + ax % 10
+        p += 2
+    return p
 
 
 @kernel
-def _join(out, length, ncol, text):
-    """Values into lines: commas between, a newline after every ncol; returns the bytes used."""
-    p = 0
-    for i in range(length.size):
-        for j in range(length[i]):
-            text[p] = out[i, j]
-            p += 1
+def _format(x, ncol, text, pow10, pairs, d, holes):
+    """The CSV text of the values x (row-major, ``ncol`` a line) into ``text`` (at least WIDTH + 1 bytes a
+    value), in one pass; a value Python must format leaves a hole: ``holes[h] = (its index, its place
+    in the text)``. Returns (bytes used, holes). ``d``: scratch for 10 digits (the kernel allocates
+    nothing, so its cached code loads without numba's array module)."""
+    p, h = 0, 0
+    for i in range(x.size):
+        q = _put(x[i], text, p, pow10, pairs, d)
+        if q < 0:
+            holes[h, 0], holes[h, 1] = i, p
+            h += 1
+        else:
+            p = q
         text[p] = 10 if (i + 1) % ncol == 0 else 44
         p += 1
-    return p
+    return p, h
 
 
 def rows(block: np.ndarray) -> str:
     """The CSV text of a 2-D block: one line per row, ``"%.10g"`` values, ``","`` between."""
+    return rows_bytes(block).decode("ascii")
+
+
+def rows_bytes(block: np.ndarray) -> bytes:
+    """:func:`rows` as ASCII bytes (what a file takes, without a round trip through str)."""
     block = np.ascontiguousarray(block, dtype=float)
     if block.size == 0:
-        return ""
+        return b""
     if jit.python_mode():  # the kernels not compiled yet (a first run): Python's own formatting, the definition
-        return "".join(",".join(["%.10g" % v for v in row]) + "\n" for row in block.tolist())
+        return "".join(",".join(["%.10g" % v for v in row]) + "\n" for row in block.tolist()).encode("ascii")
     x = block.ravel()
-    out = np.empty((x.size, WIDTH), np.uint8)
-    length = np.empty(x.size, np.int64)
-    fallback = np.empty(x.size, np.bool_)
-    _digits(x, out, length, fallback, POW10, np.empty(10, np.uint8))
-    for i in np.flatnonzero(fallback):
-        b = ("%.10g" % x[i]).encode("ascii")
-        out[i, :len(b)] = np.frombuffer(b, np.uint8)
-        length[i] = len(b)
-    text = np.empty(int(length.sum()) + x.size, np.uint8)
-    used = _join(out, length, block.shape[1], text)
-    return text[:used].tobytes().decode("ascii")
+    text = np.empty(x.size * (WIDTH + 1), np.uint8)
+    holes = np.empty((x.size, 2), np.int64)
+    used, h = _format(x, block.shape[1], text, POW10, PAIRS, np.empty(10, np.uint8), holes)
+    out = text[:used].tobytes()
+    if not h:
+        return out
+    parts, at = [], 0
+    for i, place in holes[:h]:
+        parts += [out[at:place], ("%.10g" % x[i]).encode("ascii")]
+        at = place
+    return b"".join(parts + [out[at:]])

@@ -27,15 +27,15 @@ class TimeseriesWriter:
     def __init__(self, path, names):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", encoding="ascii", newline="\n")
-        self._f.write(",".join(names) + "\n")
+        self._f = open(self.path, "wb")
+        self._f.write((",".join(names) + "\n").encode("ascii"))
         self.rows = 0
 
     def write(self, block: np.ndarray) -> None:
         if len(block):
-            from .csvtext import rows  # "%.10g" per value, as Python's % formats it, compiled
+            from .csvtext import rows_bytes  # "%.10g" per value, as Python's % formats it, compiled
 
-            self._f.write(rows(block))
+            self._f.write(rows_bytes(block))
             self._f.flush()
             self.rows += len(block)
 

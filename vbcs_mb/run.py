@@ -70,16 +70,35 @@ class Signals:
 
 
 def versions() -> dict:
-    """Versions of the packages a result depends on (read from metadata: nothing is imported)."""
-    from importlib.metadata import PackageNotFoundError, version
+    """Versions of the packages a result depends on: a loaded package's own ``__version__``, else its
+    installed metadata (nothing is imported; importlib.metadata, ~20 ms of a run, only for those)."""
+    import sys
 
     out = {"vbcs_mb": __version__, "python": platform.python_version()}
     for pkg in ("numpy", "scipy", "numba", "exudyn"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = None
+        v = getattr(sys.modules.get(pkg), "__version__", None)
+        out[pkg] = v if isinstance(v, str) else _installed_version(pkg)
     return out
+
+
+def _installed_version(pkg: str):
+    """The version of an installed, not imported package: from its ``NAME-VERSION.dist-info`` folder beside it
+    (one directory listing), else importlib.metadata; None if it is not installed."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(pkg)
+    if spec is None:
+        return None
+    where = Path(spec.origin or next(iter(spec.submodule_search_locations or []), "")).parent
+    found = sorted(where.parent.glob(f"{pkg}-*.dist-info")) if where.name == pkg else []
+    if len(found) == 1:
+        return found[0].name[len(pkg) + 1:-len(".dist-info")]
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(pkg)
+    except PackageNotFoundError:
+        return None
 
 
 class Pacer:
