@@ -172,15 +172,15 @@ def test_digest_follows_the_contents(tmp_path):
 
 
 def test_kernel_falls_back_to_an_uncached_compile_where_nothing_is_writable(monkeypatch):
-    from numba import njit
+    from numba.core.caching import NullCache
+    from numba.core.dispatcher import Dispatcher
 
     from vbcs_mb.engines import jit
 
-    def no_cache(*a, cache=False, **kw):
-        if cache:
-            raise RuntimeError("cannot cache function 'f': no locator available for file 'f.py'")
-        return njit(*a, **kw)
+    def no_locator(self):
+        raise RuntimeError("cannot cache function 'f': no locator available for file 'f.py'")
 
-    monkeypatch.setattr(jit, "njit", no_cache)
+    monkeypatch.setattr(Dispatcher, "enable_caching", no_locator)
     f = jit.kernel(lambda x: 2 * x)
-    assert f(21) == 42
+    assert f(21) == 42  # compiled in memory: the cache, set up at the first compile, is numba's null cache
+    assert isinstance(f._cache, NullCache)

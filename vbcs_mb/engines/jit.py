@@ -108,17 +108,38 @@ def install() -> bool:
 
 
 def kernel(fn=None, **options):
-    """``@kernel`` / ``@kernel(inline="always")``: ``njit(cache=True, **options)``, stamped and
-    falling back to an uncached compile where no cache folder is writable."""
+    """``@kernel`` / ``@kernel(inline="always")``: ``njit(cache=True, **options)``, stamped, its cache set up
+    when first used (:class:`_LazyCache`) and falling back to an uncached compile where no cache folder
+    is writable."""
     if fn is None:
         return lambda f: kernel(f, **options)
     install()
-    try:
-        d = njit(cache=True, **options)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        d = njit(**options)(fn)
+    d = njit(**options)(fn)
+    d._cache = _LazyCache(d)
     _remember_named_tuples(d)
     return d
+
+
+class _LazyCache:
+    """A kernel's numba cache, made when first used (a compile or a load), not when the module is imported:
+    setting one up (finding and testing its folder, the source stamp) costs ~2 ms a kernel, and a run
+    uses half of the 24. Where no cache folder is writable, the kernel compiles in memory instead."""
+
+    def __init__(self, d):
+        self._d = d
+
+    def _real(self):
+        d = self._d
+        try:
+            d.enable_caching()  # replaces d._cache with numba's FunctionCache
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            from numba.core.caching import NullCache
+
+            d._cache = NullCache()
+        return d._cache
+
+    def __getattr__(self, name):
+        return getattr(self._real(), name)
 
 
 def _remember_named_tuples(d, keep: int = 4) -> None:
