@@ -66,11 +66,12 @@ def _put(v, text, p, pow10, pairs, d):
     if D >= 10000000000:
         D //= 10
         X += 1
-    for j in range(8, -1, -2):  # the ten digits, two at a time
-        q = D // 100
-        r = 2 * (D - 100 * q)
+    U = np.uint64(D)
+    for j in range(8, -1, -2):  # the ten digits, two at a time (unsigned: a division by a constant is a multiply)
+        q = U // np.uint64(100)
+        r = np.intp(U - np.uint64(100) * q) * 2
         d[j], d[j + 1] = pairs[r], pairs[r + 1]
-        D = q
+        U = q
     last = 9
     while last > 0 and d[last] == 48:
         last -= 1
