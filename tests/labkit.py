@@ -11,8 +11,9 @@ import socket
 
 import numpy as np
 
-from vbcs_mb.hybrid.keys import Key
-from vbcs_mb.hybrid.site import ActuatorSpec, LocalSite
+from vbcs_mb.hybrid.lab.local import LocalSite
+from vbcs_mb.hybrid.link.auth import Key
+from vbcs_mb.hybrid.site import ActuatorSpec
 
 DT = 1e-3
 STRICT = 2.0  # s: real-time step timeout where no step may be held

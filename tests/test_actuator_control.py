@@ -7,9 +7,9 @@ import pytest
 from scipy import signal
 
 from vbcs_mb.errors import VbcsError
-from vbcs_mb.hybrid import actuator as actuator_module
 from vbcs_mb.hybrid import control as control_module
-from vbcs_mb.hybrid.actuator import ActuatorModel, square_wave, step_response
+from vbcs_mb.hybrid.lab import actuator as actuator_module
+from vbcs_mb.hybrid.lab.actuator import ActuatorModel, square_wave, step_response
 from vbcs_mb.hybrid.control import (
     PID,
     Adaptive,

@@ -19,9 +19,10 @@ from scipy import signal
 
 from vbcs_mb.engines import make_engine
 from vbcs_mb.errors import VbcsError
-from vbcs_mb.hybrid import bandlimit, envelope
-from vbcs_mb.hybrid.actuator import ActuatorModel
+from vbcs_mb.hybrid import bandlimit
 from vbcs_mb.hybrid.bandlimit import BandLimited
+from vbcs_mb.hybrid.lab.actuator import ActuatorModel
+from vbcs_mb.hybrid.link import limits
 
 from vbcs_mb.hybrid.control import Adaptive, Inverse, Polynomial, make_compensator
 from vbcs_mb.hybrid.demand import peaks, track_demand
@@ -39,7 +40,7 @@ CASE1, CASE2 = ROOT / "scenarios/case1.toml", ROOT / "scenarios/case2.toml"
 
 
 def test_doctests_pass():
-    for module in (bandlimit, envelope):
+    for module in (bandlimit, limits):
         result = doctest.testmod(module)
         assert result.failed == 0 and result.attempted > 0
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from vbcs_mb import cli
+from vbcs_mb.cli.sweep import main as sweep_main
 from vbcs_mb.sweep import envelope
-from vbcs_mb.sweep.cli import main as sweep_main
 from vbcs_mb.sweep.core import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]

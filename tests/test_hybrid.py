@@ -8,8 +8,8 @@ import pytest
 from conftest import ROOT, hybrid
 
 from vbcs_mb.errors import VbcsError
-from vbcs_mb.hybrid.actuator import ActuatorModel
 from vbcs_mb.hybrid.experiment import lab_site
+from vbcs_mb.hybrid.lab.actuator import ActuatorModel
 from vbcs_mb.metrics import tracking
 from vbcs_mb.output import read_timeseries
 from vbcs_mb.scenario.loader import load
@@ -102,7 +102,7 @@ def test_layout_error_vanishes_with_one_actuator_per_wheel(tmp_path):
 
 
 def test_udp_lab_gives_the_local_result(tmp_path):
-    from vbcs_mb.hybrid.labserver import LabServer
+    from vbcs_mb.hybrid.link.labserver import LabServer
 
     sets = ["run.t_end=0.3", "hybrid.step_timeout=0.5"]
     local = hybrid(CASE1, sets, "handcoded", tmp_path / "local", reference=False)
@@ -150,7 +150,7 @@ def test_interlocks_stop_safely_with_data_kept(tmp_path, sets, reason):
 
 
 def test_non_finite_measurement_stops_the_test(tmp_path, monkeypatch):
-    from vbcs_mb.hybrid import specimen
+    from vbcs_mb.hybrid.lab import specimen
 
     real = specimen.VehicleSpecimen.measure
     calls = {"n": 0}
@@ -167,7 +167,7 @@ def test_non_finite_measurement_stops_the_test(tmp_path, monkeypatch):
 
 
 def test_lost_link_stops_safely(tmp_path):
-    from vbcs_mb.hybrid.labserver import LabServer
+    from vbcs_mb.hybrid.link.labserver import LabServer
 
     sets = ["hybrid.step_timeout=0.05", "hybrid.max_hold=3"]
     scenario = load(CASE1, sets)

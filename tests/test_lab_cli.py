@@ -16,14 +16,14 @@ import sys
 import numpy as np
 import pytest
 from conftest import ROOT, hybrid
+from faultrelay import FaultRelay, Faults
 from labkit import KEY
 
 from vbcs_mb.cli import main
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid.experiment import lab_site
-from vbcs_mb.hybrid.faultrelay import FaultRelay, Faults
-from vbcs_mb.hybrid.keys import make_key_file
-from vbcs_mb.hybrid.labserver import LabServer
+from vbcs_mb.hybrid.link.auth import make_key_file
+from vbcs_mb.hybrid.link.labserver import LabServer
 from vbcs_mb.output import read_timeseries
 from vbcs_mb.scenario.loader import load
 
@@ -112,7 +112,7 @@ def test_loopback_without_a_key_warns():
 
 def test_sigterm_ramps_the_open_session_to_rest_then_exits(tmp_path):
     from labkit import DT
-    from vbcs_mb.hybrid.remote import UdpSite
+    from vbcs_mb.hybrid.link.remote import UdpSite
 
     key = tmp_path / "k.key"
     k = make_key_file(key)
@@ -159,7 +159,7 @@ def test_the_key_file_named_by_the_scenario(tmp_path, local):
     (tmp_path / "keys").mkdir()
     make_key_file(tmp_path / "keys/lab.key")
     s = load(scenario, SHORT)
-    from vbcs_mb.hybrid.remote import link_key
+    from vbcs_mb.hybrid.link.remote import link_key
 
     with LabServer(lambda: lab_site(s), key=link_key(None, s)) as lab:
         hybrid(scenario, SHORT, "handcoded", tmp_path / "udp", site_url=lab.url, reference=False)

@@ -11,11 +11,11 @@ from conftest import ROOT
 from hypothesis import given, settings, strategies as st
 from labkit import ACTS, DT, KEY, LINK, Lag, Recording, Spring
 
-from vbcs_mb.hybrid.envelope import Envelope
-from vbcs_mb.hybrid.labcli import envelope_from
-from vbcs_mb.hybrid.labserver import LabServer
-from vbcs_mb.hybrid.protocol import LabLinkError
-from vbcs_mb.hybrid.remote import UdpSite
+from vbcs_mb.hybrid.link.labcli import envelope_from
+from vbcs_mb.hybrid.link.labserver import LabServer
+from vbcs_mb.hybrid.link.limits import Envelope
+from vbcs_mb.hybrid.link.protocol import LabLinkError
+from vbcs_mb.hybrid.link.remote import UdpSite
 from vbcs_mb.hybrid.site import ActuatorSpec
 from vbcs_mb.scenario.loader import load
 

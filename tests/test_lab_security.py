@@ -15,13 +15,13 @@ import time
 
 import numpy as np
 import pytest
+from faultrelay import FaultRelay
 from labkit import ACTS, DT, KEY, LINK, Lag, Recording, Spring, commands, lab_address, reference, run, silent, wait_for
 
-from vbcs_mb.hybrid.faultrelay import FaultRelay
-from vbcs_mb.hybrid.keys import Key
-from vbcs_mb.hybrid.labserver import LabServer
-from vbcs_mb.hybrid.protocol import (Code, MsgType, pack_bye, pack_error, pack_hello, pack_trial, read_header)
-from vbcs_mb.hybrid.remote import UdpSite
+from vbcs_mb.hybrid.link.auth import Key
+from vbcs_mb.hybrid.link.labserver import LabServer
+from vbcs_mb.hybrid.link.protocol import (Code, MsgType, pack_bye, pack_error, pack_hello, pack_trial, read_header)
+from vbcs_mb.hybrid.link.remote import UdpSite
 
 N = 200
 ATTACK_AT = 50  # the step before which the attack is made

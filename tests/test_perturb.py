@@ -1,4 +1,4 @@
-"""Robustness runs: draws of the [perturb] ranges (hybrid/perturb.py) on the sweep machinery (sweep/draws.py)."""
+"""Robustness runs: draws of the [perturb] ranges (studies/perturb.py) on the sweep machinery (sweep/draws.py)."""
 
 import doctest
 import json
@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vbcs_mb.errors import ScenarioError, VbcsError
-from vbcs_mb.hybrid import perturb
-from vbcs_mb.hybrid.perturb import draws, overrides, perturbed, spread
 from vbcs_mb.scenario.loader import load
+from vbcs_mb.studies import perturb
+from vbcs_mb.studies.perturb import draws, overrides, perturbed, spread
 from vbcs_mb.sweep.draws import plan_draws
 from vbcs_mb.sweep.grid import SweepError
 
@@ -145,7 +145,7 @@ def test_cli_perturb_refuses_in_one_line(tmp_path):
 
 
 def test_csi_tables_regenerate_in_one_call(tmp_path):
-    from vbcs_mb.hybrid.csi_tables import run_csi_tables
+    from vbcs_mb.studies.csi_tables import run_csi_tables
 
     text = run_csi_tables(ROOT / "scenarios", tmp_path, cases=("case1",), draws=2, workers=0,
                           overrides=["run.t_end=0.3"])

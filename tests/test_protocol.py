@@ -12,10 +12,11 @@ from hypothesis import given, settings, strategies as st
 from labkit import ACTS, KEY
 
 from vbcs_mb.errors import VbcsError
-from vbcs_mb.hybrid import envelope, keys, protocol
-from vbcs_mb.hybrid.keys import Key, KeyFileError, hello_key, make_key_file, read_key_file, session_key
-from vbcs_mb.hybrid.protocol import (Code, Flag, MsgType, ProtocolError, clean_reason, pack_bye, pack_daq, pack_error,
-                                     pack_hello, pack_hello_ack, pack_trial, pack_v1_error, read_header, unpack)
+from vbcs_mb.hybrid.link import auth, limits, protocol
+from vbcs_mb.hybrid.link.auth import Key, KeyFileError, hello_key, make_key_file, read_key_file, session_key
+from vbcs_mb.hybrid.link.protocol import (Code, Flag, MsgType, ProtocolError, clean_reason, pack_bye, pack_daq,
+                                          pack_error, pack_hello, pack_hello_ack, pack_trial, pack_v1_error, read_header,
+                                          unpack)
 
 EXAMPLES = int(os.environ.get("VBCS_HYPOTHESIS_EXAMPLES", "200"))
 NC, NL = bytes(range(16)), bytes(range(16, 32))
@@ -24,7 +25,7 @@ HK = hello_key(KEY, NC)
 
 
 def test_doctests_pass():
-    for module in (protocol, keys, envelope):
+    for module in (protocol, auth, limits):
         result = doctest.testmod(module)
         assert result.failed == 0 and result.attempted > 0, module.__name__
 
@@ -114,7 +115,7 @@ def test_malformed_datagrams_raise_protocol_error(datagram, reason, message):
 def test_a_datagram_authenticates_only_under_its_own_key():
     other_session = session_key(KEY, NC, NL, 8)
     other_hello = session_key(KEY, bytes(16), NL, 7)
-    for key in (KEY, HK, other_session, other_hello, Key.from_secret(bytes(32)), keys.NO_KEY):
+    for key in (KEY, HK, other_session, other_hello, Key.from_secret(bytes(32)), auth.NO_KEY):
         with pytest.raises(ProtocolError, match=r"^TRIAL datagram does not authenticate") as e:
             unpack(GOOD, key)
         assert e.value.reason == "auth"

@@ -13,16 +13,17 @@ import zlib
 
 import numpy as np
 import pytest
+from faultrelay import FaultRelay, Faults
 from labkit import (ACTS, DT, KEY, LINK, STRICT, T, commands, free_port, lab_address, make_local, reference, run, silent,
                     wait_for)
 
 from vbcs_mb.errors import VbcsError
-from vbcs_mb.hybrid.faultrelay import FaultRelay, Faults
-from vbcs_mb.hybrid.keys import Key
-from vbcs_mb.hybrid.labserver import LabServer, run_lab
-from vbcs_mb.hybrid.protocol import Code, LabLinkError, MsgType, pack_trial
-from vbcs_mb.hybrid.remote import MAX_RESENDS, SiteUrl, UdpSite, open_site, parse_site_url
-from vbcs_mb.hybrid.site import ActuatorSpec, LocalSite
+from vbcs_mb.hybrid.lab.local import LocalSite
+from vbcs_mb.hybrid.link.auth import Key
+from vbcs_mb.hybrid.link.labserver import LabServer, run_lab
+from vbcs_mb.hybrid.link.protocol import Code, LabLinkError, MsgType, pack_trial
+from vbcs_mb.hybrid.link.remote import MAX_RESENDS, SiteUrl, UdpSite, open_site, parse_site_url
+from vbcs_mb.hybrid.site import ActuatorSpec
 
 
 @pytest.fixture
@@ -199,7 +200,7 @@ def test_a_crashed_clients_session_holds_until_the_watchdog_then_the_next_is_ser
             ghost.bind(("127.0.0.1", port))
             ghost.settimeout(2.0)
             ghost.sendto(pack_trial(sid, 99, 11, 11 * DT, [0.0, 0.0, 0.0], key=skey), lab_address(lab.url))
-            from vbcs_mb.hybrid.protocol import unpack
+            from vbcs_mb.hybrid.link.protocol import unpack
 
             m = unpack(ghost.recv(4096), skey)
         assert (m.type, m.code, m.session) == (MsgType.ERROR, Code.NO_SESSION, sid)

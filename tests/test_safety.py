@@ -234,7 +234,7 @@ def test_safe_stop_ramps_from_the_last_accepted_command_through_the_gate(tmp_pat
 
 
 def test_a_ramp_that_fails_is_never_called_safe(tmp_path, monkeypatch):
-    from vbcs_mb.hybrid.site import LocalSite
+    from vbcs_mb.hybrid.lab.local import LocalSite
 
     real = LocalSite.set_trial
 
@@ -254,7 +254,7 @@ def test_a_ramp_that_fails_is_never_called_safe(tmp_path, monkeypatch):
 
 
 def test_a_complete_test_ramps_back_and_warns_if_it_cannot(tmp_path, monkeypatch, capsys):
-    from vbcs_mb.hybrid.site import LocalSite
+    from vbcs_mb.hybrid.lab.local import LocalSite
 
     real = LocalSite.set_trial
 
@@ -296,7 +296,7 @@ def test_an_unexpected_error_still_ramps_through_the_gate(tmp_path, monkeypatch)
 def lying_lab(monkeypatch, offset, after=0, delay=0):
     """The virtual specimen reports its actuator displacement ``offset`` m off from the ``after``-th
     measurement on (0: from the start), or ``delay`` measurements late."""
-    from vbcs_mb.hybrid import specimen
+    from vbcs_mb.hybrid.lab import specimen
 
     real, seen = specimen.VehicleSpecimen.measure, []
 

@@ -23,7 +23,7 @@ def signal_at(monkeypatch, test_steps=(), ramp_steps=()):
     """SIGINT to this process while sending test step k (in ``test_steps``) or ramp step i (from 1),
     once per time it is listed."""
     from vbcs_mb.hybrid import experiment
-    from vbcs_mb.hybrid.site import LocalSite
+    from vbcs_mb.hybrid.lab.local import LocalSite
 
     real_set, real_ramp, ramp = LocalSite.set_trial, experiment.ramp_to_safe, []
 

@@ -1,4 +1,4 @@
-"""The servo-hydraulic actuator with control-structure interaction (hybrid/servo.py, hybrid/csi.py)."""
+"""The servo-hydraulic actuator with control-structure interaction (hybrid/lab/servo.py, hybrid/lab/csi.py)."""
 
 import doctest
 
@@ -8,13 +8,13 @@ from conftest import ROOT, hybrid
 from scipy.integrate import solve_ivp
 
 from vbcs_mb.errors import VbcsError
-from vbcs_mb.hybrid import csi as csi_module
-from vbcs_mb.hybrid import servo as servo_module
-from vbcs_mb.hybrid.actuator import ActuatorModel
 from vbcs_mb.hybrid.experiment import lab_site
-from vbcs_mb.hybrid.csi import ServoLab, coupled_matrices
-from vbcs_mb.hybrid.servo import ServoParams, frequency_response
-from vbcs_mb.hybrid.specimen import VehicleSpecimen, layout
+from vbcs_mb.hybrid.lab import csi as csi_module
+from vbcs_mb.hybrid.lab import servo as servo_module
+from vbcs_mb.hybrid.lab.actuator import ActuatorModel
+from vbcs_mb.hybrid.lab.csi import ServoLab, coupled_matrices
+from vbcs_mb.hybrid.lab.servo import ServoParams, frequency_response
+from vbcs_mb.hybrid.lab.specimen import VehicleSpecimen, layout
 from vbcs_mb.output import read_timeseries
 from vbcs_mb.scenario.loader import load
 from vbcs_mb.vehicle.presets import PRESETS
@@ -217,7 +217,7 @@ def test_servo_lab_runs_locally_and_over_udp_alike(tmp_path):
     sets = ['hybrid.actuator="servo_hydraulic"', "run.t_end=0.3", "hybrid.step_timeout=0.5"]
     local = hybrid(CASE1, sets, "handcoded", tmp_path / "local", reference=False)
     assert local["hybrid"]["actuator"]["model"] == "servo_hydraulic"
-    from vbcs_mb.hybrid.labserver import LabServer
+    from vbcs_mb.hybrid.link.labserver import LabServer
 
     scenario = load(CASE1, sets)
     with LabServer(lambda: lab_site(scenario)) as srv:

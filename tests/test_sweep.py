@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vbcs_mb.cli.sweep import main as sweep_main
 from vbcs_mb.errors import ScenarioError
 from vbcs_mb.scenario.loader import load
 from vbcs_mb.sweep import SweepError, expand, parse_values
-from vbcs_mb.sweep.cli import main as sweep_main
 from vbcs_mb.sweep.core import plan, read_csv, run_sweep
 from vbcs_mb.vehicle.hslm import TRAINS, axles
 from reproduce import run_files
@@ -217,7 +217,7 @@ def test_resume_through_the_cli_and_a_failed_run(tmp_path, capsys):
 def test_registered_as_vbcs_subcommand(tmp_path, capsys):
     from vbcs_mb import cli
 
-    assert "vbcs_mb.sweep.cli" in cli.PLUGINS
+    assert "vbcs_mb.cli.sweep" in cli.PLUGINS
     rc = cli.main(["sweep", str(CASE1), "--param", "run.speed_kmh", "--values", "120", "--set", COARSE[0],
                    "--out", str(tmp_path), "--workers", "0", "--quiet", "--no-plots", "--no-timeseries"])
     assert rc == 0

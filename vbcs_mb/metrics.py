@@ -29,7 +29,7 @@ J4-J9 for its three-storey frame; the floors map onto our channels as below):
 :func:`nrms_error` and :func:`peak_error` are the two forms (J2, J4, J6, J7 and J3, J5,
 J8, J9); :func:`criteria` gathers J1-J5 for one actuator and the numerical ones per
 channel. Over perturbed plants the benchmark reports each criterion's spread
-(:mod:`vbcs_mb.hybrid.perturb`).
+(:mod:`vbcs_mb.studies.perturb`).
 
 Signals are 1-D arrays of equal length in any consistent unit; every metric
 is dimensionless except J1. Bad input (different lengths, NaN/inf, an

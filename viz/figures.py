@@ -47,10 +47,10 @@ def actuator_figure(xi=1.5, w=210.0, tau=0.5e-3, dt=1e-3, period=0.2, amplitude=
     """Square-wave command through the actuator model (paper Eq. 15, Fig. 7): two panels,
     the whole response and a zoom on the first rising edge with the continuous step response.
 
-    xi (-), w (rad/s), tau (s) and dt (s) as in ``vbcs_mb.hybrid.actuator.ActuatorModel``;
+    xi (-), w (rad/s), tau (s) and dt (s) as in ``vbcs_mb.hybrid.lab.actuator.ActuatorModel``;
     period (s), amplitude (m) and duration (s) of the square wave.
     """
-    from vbcs_mb.hybrid.actuator import ActuatorModel, square_wave, step_response
+    from vbcs_mb.hybrid.lab.actuator import ActuatorModel, square_wave, step_response
 
     n = int(round(duration / dt))
     t = np.arange(n + 1) * dt

@@ -25,6 +25,6 @@ def add_arguments(p) -> None:
 
 
 def cmd_bench(args) -> int:
-    from ..bench import bench
+    from ..speed import bench
 
     return bench(args)

@@ -17,8 +17,8 @@ def register(sub) -> None:
     p.add_argument("--no-reference", action="store_true", help="skip the fully numerical reference run")
     p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
     from ..estimate import add_arguments as resource_arguments
-    from ..hybrid.perturb import add_arguments
     from ..record.live import add_arguments as live_arguments
+    from ..studies.perturb import add_arguments
 
     add_arguments(p)
     resource_arguments(p)
@@ -26,7 +26,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_hybrid)
 
     p = sub.add_parser("lab", help="the lab-side emulator: actuator model + specimen behind a network site")
-    from ..hybrid.labcli import add_arguments as lab_arguments
+    from ..hybrid.link.labcli import add_arguments as lab_arguments
 
     lab_arguments(p)
     p.set_defaults(func=cmd_lab)
@@ -54,7 +54,7 @@ def cmd_hybrid(args) -> int:
     scenario = api.load(args.scenario, args.overrides)
     out = hybrid_out(args, scenario)
     if args.perturb is not None:
-        from ..hybrid.perturb import run_cli
+        from ..studies.perturb import run_cli
 
         return run_cli(args, out.with_name(out.name + "-perturb"))
     from ..hybrid.experiment import HybridStopped
@@ -85,16 +85,16 @@ def cmd_hybrid(args) -> int:
 
 def cmd_lab(args) -> int:
     from ..hybrid.experiment import lab_site
-    from ..hybrid.labcli import run
+    from ..hybrid.link.labcli import run
 
     return run(args, lab_site)
 
 
 def cmd_tables(args) -> int:
-    from ..hybrid.tables import run_tables
+    from ..studies.tables import run_tables
 
     if args.csi:
-        from ..hybrid.csi_tables import run_csi_tables
+        from ..studies.csi_tables import run_csi_tables
 
         print(run_csi_tables(Path(args.scenarios), Path(args.out), draws=args.draws, engine=args.engine,
                              workers=args.workers, progress=True))

@@ -15,7 +15,7 @@ contains its inner servo loop. A compensator that tracks a filtered signal (rath
 than the true displacement) instead adds g to the delay it compensates.
 
 Compensators all have ``step(target, measured=None) -> command``; only
-:class:`Adaptive` uses ``measured``. For :class:`~vbcs_mb.hybrid.actuator.ActuatorModel`
+:class:`Adaptive` uses ``measured``. For :class:`~vbcs_mb.hybrid.lab.actuator.ActuatorModel`
 the delay to compensate is its ``lag`` = 2 xi / w + tau - dt/2 (14.29 ms at the paper's
 values and dt = 1 ms; see that module for the dt/2). Exact, these compensators ask what
 1/T asks at every frequency (up to 9.3 m/s on a rough track); ``make_compensator(...,

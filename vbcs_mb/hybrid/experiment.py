@@ -1,8 +1,8 @@
 """Assembling and running a hybrid test (OpenFresco's roles: site, setup, control).
 
 :func:`assemble` takes a scenario and builds the test: the numerical substructure (the
-engine without the specimen carriage), the experimental setup (:mod:`.setup`), the site
-(:func:`~.remote.open_site`: the virtual lab or a remote one), the controller and the
+engine without the specimen carriage), the experimental setup (:mod:`.rig`), the site
+(:func:`~.link.remote.open_site`: the virtual lab or a remote one), the controller and the
 command gate. :func:`run_test` runs it through :func:`vbcs_mb.run.simulate`, brings the
 actuators back to their start through the gate whatever ended the test, runs the fully
 numerical reference and writes the report. ``vbcs lab`` serves :func:`lab_site`.
@@ -23,14 +23,14 @@ from ..output import write_summary
 from ..run import Signals, simulate
 from .control import LoopController
 from .gate import AuditLog, CommandGate, Limits, ramp_to_safe
+from .lab.local import LocalSite
+from .lab.specimen import VehicleSpecimen
+from .link.auth import link_key
+from .link.remote import open_site, parse_site_url
+from .link.remote import site_options as remote_options
 from .loop import HybridDriver
-from .keys import link_key
-from .remote import open_site, parse_site_url
-from .remote import site_options as remote_options
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
-from .setup import ExperimentalSetup
-from .site import LocalSite
-from .specimen import VehicleSpecimen
+from .rig import ExperimentalSetup
 
 
 class HybridStopped(VbcsError):
@@ -76,7 +76,7 @@ def experimental_setup(setup, h, path) -> ExperimentalSetup:
 
 def actuator_bank(h, dt, n):
     """The virtual lab's actuators: paper Eq. 15, discretised exactly at dt."""
-    from .actuator import ActuatorModel
+    from .lab.actuator import ActuatorModel
 
     return ActuatorModel(h["actuator_xi"], h["actuator_w"], h["actuator_tau"], dt, n)
 
@@ -84,14 +84,14 @@ def actuator_bank(h, dt, n):
 def virtual_lab(setup, h, exp_setup: ExperimentalSetup) -> LocalSite:
     """The removed carriage's own model (at rest on the roughness under it at t = 0), loaded by
     the actuator model ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with
-    control-structure interaction ("servo_hydraulic", :mod:`.csi`)."""
+    control-structure interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
     _, own = setup.vehicle.without_car(exp_setup.car)
     acts = exp_setup.actuators
     w0 = np.asarray(setup.profile(np.array([c.x for c in own.contacts])), dtype=float)
     specimen = VehicleSpecimen(own, acts, w0=w0)
     if h["actuator"] == "servo_hydraulic":
-        from .csi import ServoLab
-        from .servo import ServoParams
+        from .lab.csi import ServoLab
+        from .lab.servo import ServoParams
 
         eq15 = (h["actuator_xi"], h["actuator_w"], h["actuator_tau"])
         return LocalSite(acts, ServoLab(ServoParams.from_hybrid(h), specimen, setup.dt, eq15, setup.t_end))
@@ -109,7 +109,7 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
              realtime=False, key_file=None, reference=True, out=None, allow_large=False, log=None) -> Experiment:
     """Build the test of ``scenario`` (not started: the site is connected, nothing is sent). A remote
     site gets the link's key (``key_file``, else ``hybrid.key_file``) and its timing for ``realtime``
-    (:func:`~.remote.site_options`); ``site_options`` override those keywords. Before the engine is
+    (:func:`~.link.remote.site_options`); ``site_options`` override those keywords. Before the engine is
     built the test (and its ``reference`` run) is estimated (:func:`~vbcs_mb.estimate.check_resources`:
     ``out``, ``allow_large`` or ``run.allow_large``, ``log``)."""
     setup = scenario.to_setup()

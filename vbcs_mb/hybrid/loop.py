@@ -5,7 +5,7 @@ measured, as a real lab requires):
 
 1. the engine predicts its contact displacements at t_{k+1} (exact for the
    explicit integrators, whose displacement update does not need the new forces);
-2. the experimental setup (:mod:`.setup`) turns them into the actuators' targets: the
+2. the experimental setup (:mod:`.rig`) turns them into the actuators' targets: the
    mean displacement (bridge + roughness) of the contacts a vertical actuator drives, the
    coupler force from the numerical neighbour for a horizontal one;
 3. the controller turns targets into commands (delay compensation + PID);
@@ -29,7 +29,7 @@ from .gate import CommandGate
 class HybridDriver:
     """Plugs into :func:`vbcs_mb.run.simulate` as its ``driver``.
 
-    ``setup``: the :class:`~.setup.ExperimentalSetup`; ``gate``: the
+    ``setup``: the :class:`~.rig.ExperimentalSetup`; ``gate``: the
     :class:`~.gate.CommandGate`; ``specimen_channels``: extra (name, getter) channels of the
     virtual specimen (what a lab would measure on its own)."""
 

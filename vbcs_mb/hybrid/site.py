@@ -1,5 +1,9 @@
 """Sites: where the actuators and the specimen are (OpenFresco's experimental sites).
 
+The interface between the loop and a lab: :class:`Site`, with the :class:`ActuatorSpec` it
+drives and the :class:`Daq` it measures. The virtual lab's site is
+:class:`vbcs_mb.hybrid.lab.local.LocalSite`, a remote lab's :class:`vbcs_mb.hybrid.link.remote.UdpSite`.
+
 One narrow interface for the virtual lab (``local``) and a remote lab over the
 network (``udp://HOST:PORT``). Every step the hybrid loop sends the actuators'
 commands (``set_trial``) and reads back what was measured (``get_daq``): trial and
@@ -62,85 +66,3 @@ class Site(Protocol):
 
     def close(self) -> None:
         """Bring the actuators to rest and release the site."""
-
-
-class ActuatorBank(Protocol):
-    """The servo-hydraulic actuators' dynamics (command -> achieved), discrete at ``dt``."""
-
-    dt: float
-
-    def reset(self, achieved0: np.ndarray) -> None: ...
-
-    def step(self, command: np.ndarray) -> np.ndarray:
-        """Advance one dt under ``command``; return what the actuators achieved at the end of the step."""
-
-
-class Specimen(Protocol):
-    """The experimental substructure, loaded through the actuators."""
-
-    actuators: tuple  # of ActuatorSpec
-
-    def reset(self) -> None: ...
-
-    def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """The current measured (disp m, force N) per actuator."""
-
-    def step(self, applied: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Advance dt with the actuators' achieved values (disp for "disp" control, force for "force");
-        return the measured (disp m, force N) per actuator at the end of the step."""
-
-
-class Plant(Protocol):
-    """What a virtual lab runs: actuators and specimen together, command -> measurements, at ``dt``."""
-
-    dt: float
-
-    def reset(self) -> tuple[np.ndarray, np.ndarray]:
-        """Start at rest; return the measured (disp m, force N) per actuator."""
-
-    def step(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Advance one dt under ``command``; return the measured (disp m, force N) at the end of the step."""
-
-
-class Chain:
-    """A :class:`Plant` of an actuator bank driving a specimen that does not load it back (paper Eq. 15)."""
-
-    def __init__(self, actuators: tuple, bank: ActuatorBank, specimen: Specimen):
-        self.actuators, self.bank, self.specimen, self.dt = tuple(actuators), bank, specimen, bank.dt
-
-    def reset(self):
-        self.specimen.reset()
-        disp, force = self.specimen.measure()
-        self.bank.reset(np.where([a.control == "force" for a in self.actuators], force, disp))
-        return disp, force
-
-    def step(self, command):
-        return self.specimen.step(self.bank.step(np.asarray(command, dtype=float)), self.dt)
-
-
-class LocalSite:
-    """The virtual lab, in process: a :class:`Plant`, or an actuator bank and a specimen (a :class:`Chain`)."""
-
-    def __init__(self, actuators: tuple, plant, specimen: Specimen | None = None):
-        self.actuators = tuple(actuators)
-        self.plant = plant if specimen is None else Chain(actuators, plant, specimen)
-        self.specimen, self.dt = getattr(self.plant, "specimen", None), self.plant.dt
-        self._daq = None
-
-    def connect(self) -> None:
-        disp, force = self.plant.reset()
-        self._daq = Daq(0, 0.0, disp, force)
-
-    def set_trial(self, k: int, t: float, command: np.ndarray) -> None:
-        disp, force = self.plant.step(np.asarray(command, dtype=float))
-        self._daq = Daq(k, t, disp, force)
-
-    def get_daq(self) -> Daq:
-        return self._daq
-
-    def channels(self) -> list:
-        """The specimen's own measured channels, (name, getter) pairs (none if it has none)."""
-        return list(self.specimen.channels()) if hasattr(self.specimen, "channels") else []
-
-    def close(self) -> None:
-        pass

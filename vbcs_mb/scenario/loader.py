@@ -160,8 +160,8 @@ def parse_override(path, item: str):
 
 
 def validate(raw: dict, path) -> Scenario:
-    from ..hybrid.perturb import SECTION as PERTURB
-    from ..hybrid.perturb import check_ranges
+    from ..studies.perturb import SECTION as PERTURB
+    from ..studies.perturb import check_ranges
 
     for section in raw:
         if section not in SECTIONS and section != PERTURB:
@@ -182,7 +182,7 @@ def validate(raw: dict, path) -> Scenario:
                 raise ScenarioError(path, f"{section}.{k}", f"this key is now {MOVED[section, k]} (an engine's own "
                                                             "setting)")
             raise ScenarioError(path, f"{section}.{k}", "unknown key" + _hint(k, table))
-    if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.hybrid.perturb)
+    if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.studies.perturb)
         values[PERTURB] = {k: list(v) for k, v in check_ranges(raw[PERTURB], tables, path).items()}
     _cross_checks(values, path)
     return Scenario(path, values, model)

@@ -9,14 +9,14 @@ Modules: :mod:`.grid` (LIST parsing, grid, run ids), :mod:`.core` (plan, sweep.c
 resume), :mod:`.executors` (this process, the local pool, Dask; stopping), :mod:`.worker`
 (one run; a pool process), :mod:`.modal` and :mod:`.fast` (moving-force crossings as exact
 modal oscillators, ``--fast``), :mod:`.envelope` (``vbcs envelope``, the EN 1991-2 HSLM
-check), :mod:`.plots`, :mod:`.bench`, :mod:`.cli`.
+check), :mod:`.plots`, :mod:`.speedup` (the pool's speed-up benchmark). The command line,
+``vbcs sweep`` and ``python -m vbcs_mb.sweep``, is :mod:`vbcs_mb.cli.sweep`.
 This package's import is light (no numpy): pool processes import it first.
 """
 
-from .cli import register
 from .grid import SweepError, expand, parse_values
 
-__all__ = ["SweepError", "bench", "expand", "parse_values", "plan", "plot", "register", "run_sweep"]
+__all__ = ["SweepError", "bench", "expand", "parse_values", "plan", "plot", "run_sweep"]
 
 
 def __getattr__(name):
@@ -29,7 +29,7 @@ def __getattr__(name):
 
         return plot
     if name == "bench":
-        from .bench import bench
+        from .speedup import bench
 
         return bench
     raise AttributeError(name)

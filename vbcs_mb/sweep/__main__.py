@@ -2,7 +2,7 @@
 
 import sys
 
-from .cli import main
+from vbcs_mb.cli.sweep import main  # an entry point: above the CLI, imported by nothing
 
 if __name__ == "__main__":
     sys.exit(main())

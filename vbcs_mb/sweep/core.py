@@ -64,7 +64,7 @@ class Plan:
 
 
 @dataclass
-class Result:
+class SweepResult:
     """What :func:`run_sweep` did: rows (grid order) and counts."""
 
     plan: Plan
@@ -132,12 +132,12 @@ def finished(plan: Plan, point) -> dict | None:
     return {"id": point.id, "status": "ok", "error": "", **metrics(summary, wall, plan.kind)}
 
 
-def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=None) -> Result:
-    """Run every unfinished point of ``plan``; write sweep.csv; return a :class:`Result`."""
+def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=None) -> SweepResult:
+    """Run every unfinished point of ``plan``; write sweep.csv; return a :class:`SweepResult`."""
     t0 = time.perf_counter()
     plan.out.mkdir(parents=True, exist_ok=True)
     write_manifest(plan, "dask" if scheduler is not None else ("local" if workers == 0 else "process-pool"))
-    res = Result(plan, {})
+    res = SweepResult(plan, {})
     todo = []
     for p in plan.points:
         row = finished(plan, p)
@@ -188,7 +188,7 @@ def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=No
     return res
 
 
-def _reconcile(plan: Plan, res: Result) -> None:
+def _reconcile(plan: Plan, res: SweepResult) -> None:
     """After a stop, the files are the truth: a run whose row was lost in the stop but whose
     summary is complete is finished; one with an interrupted summary is marked so."""
     for p in plan.points:

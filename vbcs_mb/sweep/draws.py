@@ -1,6 +1,6 @@
 """A sweep whose points are random draws of scenario keys: the plan behind ``vbcs hybrid --perturb N``.
 
-The points are :func:`vbcs_mb.hybrid.perturb.draws` of the scenario's ``[perturb]``
+The points are :func:`vbcs_mb.studies.perturb.draws` of the scenario's ``[perturb]``
 ranges, each a ``vbcs hybrid`` run (sweep kind "hybrid"): the same executors, resumable
 ``runs/<id>/`` directories and ``sweep.csv`` (drawn keys as columns, then the benchmark's
 criteria, see :data:`vbcs_mb.sweep.worker.HYBRID_METRICS`) as any sweep.
@@ -23,9 +23,9 @@ def draw_id(index: int, digest: str, engine: str) -> str:
 def plan_draws(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded", out="results/perturb",
                drop_timeseries=False) -> Plan:
     """Validate every draw (each is loaded as a scenario) and give each run its id."""
-    from ..hybrid.perturb import draws
-    from ..hybrid.perturb import overrides as as_overrides
     from ..scenario.loader import load, parse_override
+    from ..studies.perturb import draws
+    from ..studies.perturb import overrides as as_overrides
 
     scenario = Path(scenario).resolve()
     base = load(scenario, list(overrides))

@@ -91,7 +91,7 @@ def handler(args) -> int:
 
 
 def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True):
-    """The check from Python: a core.Result with ``envelope`` (rows of envelope.csv) and ``plots``."""
+    """The check from Python: a core.SweepResult with ``envelope`` (rows of envelope.csv) and ``plots``."""
     from ..scenario.loader import load
     from .core import plan
     from .fast import ENGINE, run_fast

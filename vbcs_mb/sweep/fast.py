@@ -114,7 +114,7 @@ def timed_crossing(setup, bridges=None) -> tuple[dict, float]:
 
 def run_fast(plan, progress=True):
     """Every point of ``plan`` (made with ``engine=ENGINE, keep=True``) by the fast path, in this
-    process; writes sweep.json and sweep.csv (the columns of a sweep); returns a core.Result.
+    process; writes sweep.json and sweep.csv (the columns of a sweep); returns a core.SweepResult.
 
     Every point's set-up is built, and checked to be moving forces, before the first
     crossing. A point whose set-up fails (e.g. ``run.t_end`` shorter than a step) is a
@@ -122,12 +122,12 @@ def run_fast(plan, progress=True):
     """
     from ..errors import VbcsError
     from ..scenario.loader import load
-    from .core import Result, _progress, write_csv, write_manifest
+    from .core import SweepResult, _progress, write_csv, write_manifest
     from .executors import failed_row, sigterm_as_interrupt
     from .worker import metrics
 
     t0 = time.perf_counter()
-    res = Result(plan, {})
+    res = SweepResult(plan, {})
     setups = {}
     for p in plan.points:
         scenario = plan.scenarios.get(p.index) or load(plan.scenario, list(p.overrides))

@@ -1,6 +1,6 @@
 """One session at the lab: its site, keys and DAQ cache; how a TRIAL is stepped within the lab's envelope,
 and the ramp to rest when the session ends. The network side (authentication, who may send what)
-is :mod:`vbcs_mb.hybrid.labserver`'s."""
+is :mod:`vbcs_mb.hybrid.link.labserver`'s."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from .grid import SweepError, check_key, parse_values
+from ..sweep.grid import SweepError, check_key, parse_values
 
 DESCRIPTION = """\
 Run a scenario over a grid of values and tabulate the results in OUT/sweep.csv.
@@ -46,7 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def register(subparsers) -> None:
     """Add ``vbcs sweep`` and ``vbcs envelope``."""
-    from . import envelope
+    from ..sweep import envelope
 
     p = subparsers.add_parser("sweep", help="run a scenario over a grid of values (resumable, parallel)",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -62,8 +62,8 @@ def axes_from_args(params, values) -> list:
 
 
 def handler(args) -> int:
-    from .core import plan, run_sweep
-    from .plots import plot
+    from ..sweep.core import plan, run_sweep
+    from ..sweep.plots import plot
 
     if args.workers is not None and args.workers < 0:
         raise SweepError(f"--workers: expected a whole number >= 0, got {args.workers}")
@@ -104,10 +104,10 @@ def _report(res, pl, out, tracebacks=True) -> int:
 
 
 def fast_handler(args, axes, out) -> int:
+    from ..sweep.core import plan
+    from ..sweep.fast import ENGINE, run_fast
+    from ..sweep.plots import plot
     from ..threads import pin
-    from .core import plan
-    from .fast import ENGINE, run_fast
-    from .plots import plot
 
     if args.engine != "handcoded":
         raise SweepError(f"--fast solves the runs itself (exact modal superposition); drop --engine {args.engine}")
@@ -125,18 +125,18 @@ def fast_handler(args, axes, out) -> int:
 
 def main(argv=None) -> int:
     """``python -m vbcs_mb.sweep``: the same as ``vbcs sweep``, plus ``--bench`` and ``--plot DIR``."""
-    from ..cli.common import guarded
+    from .common import guarded
 
     return guarded(_main, list(sys.argv[1:] if argv is None else argv))
 
 
 def _main(argv) -> int:
     if argv and argv[0] == "--bench":
-        from .bench import main as bench_main
+        from ..sweep.speedup import main as bench_main
 
         return bench_main(argv[1:])
     if argv and argv[0] == "--plot":
-        from .plots import plot
+        from ..sweep.plots import plot
 
         if len(argv) != 2:
             print("usage: python -m vbcs_mb.sweep --plot DIR", file=sys.stderr)

@@ -13,8 +13,8 @@ import signal
 import sys
 import threading
 
-from ..errors import VbcsError
-from .envelope import Envelope
+from ...errors import VbcsError
+from .limits import Envelope
 
 LIMITS = {"stroke_limit": "M", "velocity_limit": "M/S", "acceleration_limit": "M/S2", "force_limit": "N",
           "hold_timeout": "S"}
@@ -50,8 +50,8 @@ def envelope_from(scenario) -> Envelope:
 
 
 def options_from_args(args, scenario) -> dict:
-    """:class:`~vbcs_mb.hybrid.labserver.LabServer` keywords: key, envelope, hold and ramp times."""
-    from .keys import link_key
+    """:class:`~vbcs_mb.hybrid.link.labserver.LabServer` keywords: key, envelope, hold and ramp times."""
+    from .auth import link_key
 
     lab = scenario.section("lab")
     return dict(key=link_key(args.key, scenario), envelope=envelope_from(scenario), hold_timeout=lab["hold_timeout"],
@@ -59,8 +59,8 @@ def options_from_args(args, scenario) -> dict:
 
 
 def run(args, site_for) -> int:
-    from ..scenario.loader import load
-    from .keys import make_key_file
+    from ...scenario.loader import load
+    from .auth import make_key_file
     from .labserver import check_listen, run_lab
 
     if args.make_key:

@@ -31,7 +31,7 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import VbcsError
+from ...errors import VbcsError
 
 KEY_BYTES = 32  # a new key: 256 bits
 MIN_KEY_BYTES = 32  # a key file must hold at least this many

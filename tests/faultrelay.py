@@ -36,8 +36,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-from .protocol import LabLinkError
-from .remote import SiteUrl, parse_site_url, resolve
+from vbcs_mb.hybrid.link.protocol import LabLinkError
+from vbcs_mb.hybrid.link.remote import SiteUrl, parse_site_url, resolve
 
 __all__ = ["Faults", "FaultRelay"]
 

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..engines.integrators import State
-from ..vehicle.matrices import vehicle_system
-from ..vehicle.statics import static_start
-from .setup import drive_matrix, layout  # noqa: F401 - layout: the doctest's and callers' way to make one
+from ...engines.integrators import State
+from ...vehicle.matrices import vehicle_system
+from ...vehicle.statics import static_start
+from ..rig import drive_matrix, layout  # noqa: F401 - layout: the doctest's and callers' way to make one
 
 
 class VehicleSpecimen:
@@ -99,8 +99,8 @@ class VehicleSpecimen:
         if not len(self.vert):
             return
         if dt not in self._integrators:
-            from ..engines import banded as bd
-            from ..engines.integrators import BandedSystem, Newmark
+            from ...engines import banded as bd
+            from ...engines.integrators import BandedSystem, Newmark
 
             sys = BandedSystem(bd.band(self.M), bd.band(self.C), bd.band(self.K), self._force)
             self._integrators[dt] = Newmark(sys, dt, state_dependent=False)

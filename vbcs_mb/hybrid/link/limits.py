@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .site import ActuatorSpec
+from ..site import ActuatorSpec
 
 INF = math.inf
 BRAKE_STEPS = 100_000  # at most, then the actuators are stopped where they are

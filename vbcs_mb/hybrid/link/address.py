@@ -6,7 +6,7 @@ import ipaddress
 import socket
 from typing import NamedTuple
 
-from ..errors import VbcsError
+from ...errors import VbcsError
 from .protocol import LabLinkError
 
 __all__ = ["SiteUrl", "parse_site_url", "resolve", "is_loopback"]

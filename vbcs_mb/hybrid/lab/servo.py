@@ -72,7 +72,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..errors import VbcsError
+from ...errors import VbcsError
 
 __all__ = ["ServoParams", "frequency_response", "KEYS"]
 

@@ -2,7 +2,7 @@
 so moving from the virtual lab to a real one changes the site address (and names the key), nothing else.
 
 Lock-step, one TRIAL and one DAQ per step, every datagram authenticated (protocol:
-:mod:`vbcs_mb.hybrid.protocol`, ``docs/protocol.md``). The policy when the network misbehaves:
+:mod:`vbcs_mb.hybrid.link.protocol`, ``docs/protocol.md``). The policy when the network misbehaves:
 
 * unreachable lab, refused HELLO, busy lab -> :class:`LabLinkError` from ``connect()``, before the test starts;
 * off real time (``realtime=False``, a run without ``--realtime``): the loop is not bound to the wall clock,
@@ -30,12 +30,12 @@ import time
 
 import numpy as np
 
-from ..errors import VbcsError
+from ...errors import VbcsError
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
-from .keys import NO_KEY, as_key, hello_key, link_key, nonce, session_key
+from .auth import NO_KEY, as_key, hello_key, link_key, nonce, session_key
 from .protocol import (Code, Flag, LabLinkError, MsgType, ProtocolError, VERSION, pack_bye, pack_hello,
                        pack_trial, read_header, unpack)
-from .site import Daq
+from ..site import Daq
 
 __all__ = ["SiteUrl", "UdpSite", "open_site", "parse_site_url", "LabLinkError", "link_key", "site_options"]
 
@@ -65,7 +65,7 @@ class UdpSite:
     """The lab at ``url``, seen through UDP. ``actuators`` and ``dt`` are what this side expects;
     the lab refuses a HELLO whose layout or dt differ from its own.
 
-    key: the link's key (:class:`~vbcs_mb.hybrid.keys.Key`, raw bytes or None; a lab off loopback needs one);
+    key: the link's key (:class:`~vbcs_mb.hybrid.link.auth.Key`, raw bytes or None; a lab off loopback needs one);
     realtime: strict timing (hold, ``max_hold``) if True, else wait and re-send (``link_timeout``);
     step_timeout: s to wait for each step's DAQ in real time (default ``timeout_fraction * dt``), and the
     first re-send interval off real time; max_hold: consecutive steps without a DAQ that hold the last

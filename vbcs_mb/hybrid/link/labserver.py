@@ -14,7 +14,7 @@
   ERROR BUSY; nothing a stranger sends ends or takes over a session;
 * a repeated TRIAL (same seq) gets the same DAQ again (flag REPLAY), never a second step; an older
   one is dropped; a step that never arrived is stepped with the last command held;
-* every command is checked against the lab's own :class:`~vbcs_mb.hybrid.envelope.Envelope`: one
+* every command is checked against the lab's own :class:`~vbcs_mb.hybrid.link.limits.Envelope`: one
   outside it is not applied, the client gets ERROR ENVELOPE, the session ends;
 * whatever ends a session (BYE, refusal, the watchdog after ``hold_timeout`` s without a datagram,
   the lab stopping), the lab ramps its actuators from the last command to rest within its envelope
@@ -34,9 +34,9 @@ import time
 
 
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
-from .envelope import Envelope
-from .keys import as_key, hello_key, nonce, session_key
+from .auth import as_key, hello_key, nonce, session_key
 from .labsession import LabSession, Refusal
+from .limits import Envelope
 from .protocol import (VERSION, Code, Flag, LabLinkError, MsgType, ProtocolError, pack_bye, pack_error,
                        pack_hello_ack, pack_v1_error, read_header, unpack)
 

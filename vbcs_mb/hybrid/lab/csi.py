@@ -1,7 +1,7 @@
 """The virtual lab with control-structure interaction: servo-hydraulic actuators pushing the specimen.
 
-One linear system for the vertical actuators (:mod:`vbcs_mb.hybrid.servo`) and the
-specimen they drive (the removed carriage, :class:`~vbcs_mb.hybrid.specimen.VehicleSpecimen`):
+One linear system for the vertical actuators (:mod:`vbcs_mb.hybrid.lab.servo`) and the
+specimen they drive (the removed carriage, :class:`~vbcs_mb.hybrid.lab.specimen.VehicleSpecimen`):
 each piston is rigidly attached to the contacts it drives, so the contact springs join the
 pistons to the carriage. Mechanical DOFs (x: pistons, q: the carriage's vertical DOFs),
 deviations from the static equilibrium at the start:
@@ -13,13 +13,13 @@ with P the contact-spring <- actuator incidence (spring s feels the piston drivi
 contact), Kc = B^T diag(k) P, Kxx = P^T diag(k) P (likewise C with the springs' c):
 the carriage's own equations (``M q'' + C q' + K q = B^T (k w + c w')``, w = P x) and
 the pistons loaded by the contact springs' reaction. Then per actuator the chamber, the
-valve and the inner loop of :mod:`~vbcs_mb.hybrid.servo`. State
+valve and the inner loop of :mod:`~vbcs_mb.hybrid.lab.servo`. State
 z = (x, q, x', q', F, s, integral) and input u (the commands): z' = A z + B u(t - tau).
 
 Discretisation: exact. The system is linear and the command is held over each step
 (zero-order hold, as the controller's D/A does), so z_{k+1} follows from one matrix
 exponential with the fractional command delay split exactly as for Eq. 15
-(:func:`vbcs_mb.hybrid.actuator.discretise`): no sub-steps, no stability limit, whatever
+(:func:`vbcs_mb.hybrid.lab.actuator.discretise`): no sub-steps, no stability limit, whatever
 the oil column's stiffness (its mode at 205 Hz has omega dt = 1.3 at 1 ms, beyond an
 explicit scheme) - the samples are the continuous solution to round-off (tests compare
 with an adaptive Radau integration and check that halving dt reproduces them).
@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import VbcsError
+from ...errors import VbcsError
 from .actuator import ActuatorModel, split_delay, zoh
 from .servo import ServoParams
 
@@ -95,7 +95,7 @@ def fastest_mode(A) -> tuple[float, float]:
 
 
 class ServoLab:
-    """A plant for :class:`~vbcs_mb.hybrid.site.LocalSite`: ``reset() -> (disp, force)``,
+    """A plant for :class:`~vbcs_mb.hybrid.lab.local.LocalSite`: ``reset() -> (disp, force)``,
     ``step(command) -> (disp, force)``, at ``dt``; vertical actuators servo-hydraulic
     (``params``), horizontal ones Eq. 15 with ``horizontal_eq15`` = (xi, w, tau).
 

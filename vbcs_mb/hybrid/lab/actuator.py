@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ..errors import VbcsError
+from ...errors import VbcsError
 
 __all__ = [
     "ActuatorState",

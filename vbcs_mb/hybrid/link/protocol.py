@@ -2,7 +2,7 @@
 
 Every datagram is a fixed 48-byte little-endian header, a payload whose length follows from
 the message type and ``n``, and a 32-byte HMAC-SHA256 tag over everything before it, under a
-key derived from the link's key file (:mod:`vbcs_mb.hybrid.keys`). The client says HELLO
+key derived from the link's key file (:mod:`vbcs_mb.hybrid.link.auth`). The client says HELLO
 (with a fresh nonce), the lab answers HELLO_ACK with a session id of its choosing (or ERROR);
 then, once per step, TRIAL (n commands) -> DAQ (n displacements then n forces), the DAQ
 echoing the TRIAL's ``seq``, ``k`` and ``t``; BYE ends the session.
@@ -10,7 +10,7 @@ echoing the TRIAL's ``seq``, ``k`` and ``t``; BYE ends the session.
 Reading is two steps, so a receiver can drop most junk before computing a tag:
 :func:`read_header` (length, magic, version, type: cheap) then :func:`unpack` (the tag, the payload).
 
->>> from vbcs_mb.hybrid.keys import Key
+>>> from vbcs_mb.hybrid.link.auth import Key
 >>> key = Key.from_secret(bytes(32))
 >>> b = pack_trial(7, 3, 1, 1e-3, [0.002, -0.001], key=key, send_ns=0)
 >>> len(b), b[:4], b[4]
@@ -21,7 +21,7 @@ Reading is two steps, so a receiver can drop most junk before computing a tag:
 >>> unpack(b, Key.from_secret(bytes(range(32))))
 Traceback (most recent call last):
 ...
-vbcs_mb.hybrid.protocol.ProtocolError: TRIAL datagram does not authenticate (key id 0x3c4a88ce in the header, this end's 0xe5ef67dc)
+vbcs_mb.hybrid.link.protocol.ProtocolError: TRIAL datagram does not authenticate (key id 0x3c4a88ce in the header, this end's 0xe5ef67dc)
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import VbcsError
-from .keys import NONCE_BYTES, Key
-from .site import ActuatorSpec
+from ...errors import VbcsError
+from ..site import ActuatorSpec
+from .auth import NONCE_BYTES, Key
 
 MAGIC = b"VBHT"  # bytes 0-3 of every datagram, in every version
 VERSION = 2  # byte 4
