@@ -7,20 +7,14 @@ import pytest
 from scipy import signal
 
 from vbcs_mb.errors import VbcsError
+from vbcs_mb.hybrid import blocks
+from vbcs_mb.hybrid import compensators as compensators_module
 from vbcs_mb.hybrid import control as control_module
+from vbcs_mb.hybrid.blocks import LowPass
+from vbcs_mb.hybrid.compensators import Adaptive, Inverse, NoCompensation, Polynomial, lagrange_weights
+from vbcs_mb.hybrid.control import PID, Controller, make_compensator
 from vbcs_mb.hybrid.lab import actuator as actuator_module
 from vbcs_mb.hybrid.lab.actuator import ActuatorModel, square_wave, step_response
-from vbcs_mb.hybrid.control import (
-    PID,
-    Adaptive,
-    Controller,
-    Inverse,
-    LowPass,
-    NoCompensation,
-    Polynomial,
-    lagrange_weights,
-    make_compensator,
-)
 from vbcs_mb.metrics import tracking
 
 XI, W, TAU, DT = 1.5, 210.0, 0.5e-3, 1e-3  # the paper's actuator, 1 kHz loop
@@ -74,7 +68,7 @@ def phase_delay(f, tau=TAU):
 # ------------------------------------------------------------ the actuator
 
 def test_doctests_pass():
-    for module in (actuator_module, control_module):
+    for module in (actuator_module, blocks, compensators_module, control_module):
         result = doctest.testmod(module)
         assert result.failed == 0 and result.attempted > 0
 

@@ -21,11 +21,11 @@ from vbcs_mb.engines import make_engine
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid import bandlimit
 from vbcs_mb.hybrid.bandlimit import BandLimited
+from vbcs_mb.hybrid.compensators import Adaptive, Inverse, Polynomial
+from vbcs_mb.hybrid.control import make_compensator
+from vbcs_mb.hybrid.demand import peaks, track_demand
 from vbcs_mb.hybrid.lab.actuator import ActuatorModel
 from vbcs_mb.hybrid.link import limits
-
-from vbcs_mb.hybrid.control import Adaptive, Inverse, Polynomial, make_compensator
-from vbcs_mb.hybrid.demand import peaks, track_demand
 from vbcs_mb.output import read_timeseries
 from vbcs_mb.roughness import make_profile
 from vbcs_mb.scenario.loader import load

@@ -1,4 +1,4 @@
-"""Robustness runs: draws of the [perturb] ranges (studies/perturb.py) on the sweep machinery (sweep/draws.py)."""
+"""Robustness runs: draws of the [perturb] ranges (studies/draws.py), run on the sweep machinery (studies/perturb.py)."""
 
 import doctest
 import json
@@ -14,9 +14,10 @@ from hypothesis import strategies as st
 
 from vbcs_mb.errors import ScenarioError, VbcsError
 from vbcs_mb.scenario.loader import load
+from vbcs_mb.studies import draws as draws_module
 from vbcs_mb.studies import perturb
-from vbcs_mb.studies.perturb import draws, overrides, perturbed, spread
-from vbcs_mb.sweep.draws import plan_draws
+from vbcs_mb.studies.draws import as_overrides, draws, plan_draws
+from vbcs_mb.studies.perturb import perturbed, spread
 from vbcs_mb.sweep.grid import SweepError
 
 CASE1 = ROOT / "scenarios/case1.toml"
@@ -24,7 +25,8 @@ EXAMPLES = int(os.environ.get("VBCS_HYPOTHESIS_EXAMPLES", "40"))
 
 
 def test_doctests_pass():
-    assert doctest.testmod(perturb).failed == 0
+    for module in (perturb, draws_module):
+        assert doctest.testmod(module).failed == 0, module.__name__
 
 
 bounds = st.tuples(st.floats(-1e6, 1e6), st.floats(0, 1e6)).map(lambda t: (t[0], t[0] + t[1]))
@@ -104,7 +106,8 @@ def test_plan_of_draws(tmp_path):
     assert plan.columns[:4] == plan.keys + ["seed"] and "J4" in plan.columns
     d = draws({k: tuple(v) for k, v in load(CASE1).section("perturb").items()}, 3, 2)
     for p, x in zip(plan.points, d):
-        assert p.overrides == ('hybrid.actuator="servo_hydraulic"', *overrides(x)) and p.id.startswith(f"draw={p.index}-")
+        assert p.overrides == ('hybrid.actuator="servo_hydraulic"', *as_overrides(x))
+        assert p.id.startswith(f"draw={p.index}-")
     assert [p.id for p in plan_draws(CASE1, 3, seed=2, overrides=['hybrid.actuator="servo_hydraulic"'],
                                      out=tmp_path).points] == [p.id for p in plan.points]
     with pytest.raises(SweepError, match="--set vehicle.k is also drawn by"):

@@ -22,10 +22,8 @@ raises :class:`~vbcs_mb.record.writer.RecordingError` after the results are writ
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from pathlib import Path
 
-from .output import ResultFolder
 from .result import Result
 
 
@@ -45,37 +43,6 @@ def _scenario(scenario):
     return scenario if hasattr(scenario, "to_setup") else load(scenario)
 
 
-@contextmanager
-def _folder(out):
-    """The partial folder to write into (moved to ``out`` when the summary is there), or None."""
-    if out is None:
-        yield None
-        return
-    with ResultFolder(out) as tmp:
-        yield tmp
-
-
-def _announce(rec, log) -> None:
-    """The live view's address, before the run starts (``log``, else stdout)."""
-    if rec.live is not None:
-        (log or (lambda line: print(line, flush=True)))(f"live view: open {rec.live.url}")
-
-
-def _end_state(result) -> str:
-    """The run's final state for the live view."""
-    return "complete" if result.status == "complete" else f"stopped: {result.summary.get('reason')}"
-
-
-def _done(result, out, tmp):
-    """Point the result at its final folder (and its parts at theirs)."""
-    if out is not None:
-        result.path = Path(out)
-        for part in result.parts.values():
-            if getattr(part, "path", None) is not None:
-                part.path = Path(out) / Path(part.path).relative_to(tmp)
-    return result
-
-
 def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: bool = False, allow_large: bool = False,
         log=None, live=None) -> Result:
     """Simulate the crossing of ``scenario`` with ``engine``; a :class:`~vbcs_mb.result.Result`.
@@ -84,31 +51,11 @@ def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: boo
     ``allow_large`` (or the scenario's ``run.allow_large``), is refused before anything big
     is allocated (:func:`~vbcs_mb.estimate.check_resources`); ``log(line)`` gets the estimate
     of a long run (and the live view's address). ``rerun``, ``live``: see the module doc."""
-    result, rec = _run(scenario, engine, out, rerun, realtime, allow_large, log, live)
+    from .compose import run_scenario
+
+    result, rec = run_scenario(_scenario(scenario), engine, out, rerun, realtime, allow_large, log, live)
     rec.check()  # a failed recording: after the results are written
     return result
-
-
-def _run(scenario, engine, out, rerun, realtime, allow_large, log, live, name=None):
-    """:func:`run`, returning (result, its recording) so the caller decides when to raise its failure."""
-    from .engines import make_engine
-    from .estimate import check_resources
-    from .record import recording
-    from .run import simulate
-
-    sc = _scenario(scenario)
-    setup = sc.to_setup()
-    check_resources(setup, engine, out=out, allow_large=allow_large or sc["run.allow_large"], log=log)
-    named = {"name": name} if name else {}
-    with _folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
-        _announce(rec, log)
-        eng = make_engine(engine, setup)
-        try:
-            result = simulate(eng, tmp, sc, on_step=rec.bind(eng), realtime=realtime)
-        finally:
-            eng.close()
-        rec.status(_end_state(result))
-    return _done(result, out, tmp), rec
 
 
 def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, realtime: bool = False,
@@ -121,36 +68,10 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     :class:`~vbcs_mb.hybrid.experiment.HybridStopped` with the result attached. ``allow_large``,
     ``log``, ``rerun``, ``live``: as for :func:`run` (the test and its reference are estimated
     together; the live view shows the state of the test and the safe ramp)."""
-    from .hybrid.experiment import HybridStopped, assemble, run_test
-    from .record import recording
+    from .compose import hybrid_scenario
 
-    sc = _scenario(scenario)
-    try:
-        with _folder(out) as tmp:
-            exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
-                           out=out, allow_large=allow_large, log=log)
-            started, stopped = False, None
-            try:
-                names = list(exp.engine.channel_names) + list(exp.driver.names)
-                with recording(rerun, exp.setup, live=live, driver=exp.driver, channel_names=names,
-                               specimen_car=exp.exp_setup.car, actuators=exp.driver.acts) as rec:
-                    _announce(rec, log)
-                    started = True
-                    try:
-                        result = run_test(exp, tmp, realtime, reference, on_step=rec.bind(exp.engine, exp.driver),
-                                          status=rec.status)
-                    except HybridStopped as e:  # shown as stopped after the safe ramp, raised once it is closed
-                        stopped = e
-                if stopped is not None:
-                    raise stopped
-            finally:
-                if not started:  # the recording or the live view could not start: run_test never closed the site
-                    exp.site.close()
-                exp.engine.close()
-    except HybridStopped as e:  # everything up to the stop is in `out` now (the message names it)
-        _done(e.result, out, tmp)
-        raise
-    result = _done(result, out, tmp)
+    result, rec = hybrid_scenario(_scenario(scenario), engine, site, compensation, realtime, reference, out, rerun,
+                                  key_file, site_options, allow_large, log, live)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
 
@@ -160,6 +81,7 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
     """Run ``engines`` on ``scenario`` and compare each with the last (the reference);
     a :class:`~vbcs_mb.crosscheck.Crosscheck`. Every engine's run is estimated before the
     first starts (``allow_large``, ``log``: as for :func:`run`)."""
+    from .compose import folder, run_scenario
     from .crosscheck import compare_engines, write_report
     from .estimate import check_resources
 
@@ -170,12 +92,12 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
         check_resources(setup, name, out=out, allow_large=allow_large, runs=2, log=log)
     results, recordings = {}, []
     stem = Path(sc.path).stem if getattr(sc, "path", None) else "scenario"
-    with _folder(out) as tmp:
+    with folder(out) as tmp:
         for name in engines:
             rrd = None if not rerun else (Path(rerun) if name == engines[0] else
                                           Path(rerun).with_name(f"{Path(rerun).stem}-{name}.rrd"))
-            results[name], rec = _run(sc, name, tmp / name if tmp else None, rrd, False, allow_large, None, None,
-                                      name=f"{stem} ({name})")
+            results[name], rec = run_scenario(sc, name, tmp / name if tmp else None, rrd, False, allow_large, None,
+                                              None, name=f"{stem} ({name})")
             recordings.append(rec)
         check = compare_engines(setup, results)
         if tmp is not None:

@@ -28,6 +28,20 @@ import numpy as np
 PITCH_LIMIT = 1.0  # rad
 
 
+def roughness_bound(setup) -> float:
+    """A bound on |r| (m) over the run: the profile's own, or sampled every 5 cm (at most 10^5
+    points) if it has none; non-finite values are left to the guard's finiteness check."""
+    prof = setup.profile
+    if hasattr(prof, "bound"):
+        b = float(prof.bound())
+    else:
+        lo, hi = -setup.vehicle.length - 1.0, setup.speed * setup.t_end + 1.0
+        x = np.linspace(lo, hi, int(min(1e5, max(2.0, (hi - lo) / 0.05))))
+        with np.errstate(invalid="ignore"):
+            b = float(np.nanmax(np.abs(np.asarray(prof(x), dtype=float)), initial=0.0))
+    return b if np.isfinite(b) else 0.0
+
+
 def displacement_bound(bridge, roughness_bound: float) -> float:
     """B (m): the largest vertical displacement taken as physical."""
     return 0.1 * bridge.span_length + 2.0 * roughness_bound + 1.0

@@ -1,7 +1,15 @@
 """One canonical way to declare a parameter: default, unit, meaning, type and rule.
 
 Scenario sections and model scripts both declare their keys with :class:`Param`;
-the loader validates values against these tables (see ``vbcs_mb.scenario``).
+the loader validates values against these tables (see ``vbcs_mb.scenario``) with
+:func:`check_value`, the one place a value is checked.
+
+>>> check_value("demo.toml", "run.speed_kmh", 100, Param(100.0, "km/h", "speed", "float", "positive"))
+100.0
+>>> check_value("demo.toml", "run.speed_kmh", -1, Param(100.0, "km/h", "speed", "float", "positive"))
+Traceback (most recent call last):
+...
+vbcs_mb.errors.ScenarioError: demo.toml: run.speed_kmh: expected a positive number in km/h, got -1.0
 """
 
 from __future__ import annotations
@@ -9,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any
+
+from .errors import ScenarioError
 
 KINDS = ("float", "int", "bool", "str", "floats", "float|auto", "choice")
 RULES = ("", "positive", "nonneg", "fraction")  # a choice's rule lists its options instead: "a|b|c"
@@ -37,3 +47,78 @@ def unusable(x: float, zero=True) -> str | None:
     if x != 0 and abs(x) < 1 / MAGNITUDE:
         return ("0 or " if zero else "") + f"a number of magnitude at least {1 / MAGNITUDE:g}"
     return None
+
+
+def check_value(path, key: str, value, p: Param):
+    """Coerce and check one value against its Param; raise a ScenarioError that says what was expected."""
+    kind, rule = p.kind, p.rule
+    rule, _, cap = rule.partition("<=") if kind != "choice" else (rule, "", "")  # "positive<=2": at most 2
+
+    def bad(expected):
+        raise ScenarioError(path, key, f"expected {expected}, got {_shown(value)}")
+
+    if kind == "float|auto":
+        if value == "auto":
+            return value
+        kind = "float"
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            bad(f"a number in {p.unit}" + (' or "auto"' if p.kind == "float|auto" else ""))
+        value = _float(value)
+        if unusable(value, zero=rule != "positive"):
+            bad(unusable(value, zero=rule != "positive"))
+    elif kind == "int":
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
+            bad("a whole number")
+        value = int(value)
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            bad("true or false")
+    elif kind == "str":
+        if not isinstance(value, str):
+            bad("a string")
+    elif kind == "choice":
+        options = rule.split("|")
+        fixed = value.upper() if isinstance(value, str) and value.upper() in options else value
+        if fixed not in options:
+            bad("one of " + ", ".join(options))
+        return fixed
+    elif kind == "floats":
+        if not isinstance(value, list) or not value or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in value
+        ):
+            bad(f"a non-empty list of numbers in {p.unit}")
+        value = [_float(x) for x in value]
+        wrong = next((unusable(x, zero=rule != "positive") for x in value if unusable(x)), None)
+        if wrong:
+            bad(f"a list of finite numbers in {p.unit}" if wrong == "a finite number" else
+                f"a list of numbers in {p.unit}, each {wrong}")
+        if rule == "positive" and min(value) <= 0:
+            bad("positive numbers")
+        return value
+    if rule == "positive" and not value > 0:
+        bad(f"a positive {'number' if kind == 'float' else 'whole number'}" + (f" in {p.unit}" if p.unit != "-" else ""))
+    if rule == "nonneg" and not value >= 0:
+        bad("a number >= 0")
+    if rule == "fraction" and not 0 <= value < 1:
+        bad("a number in [0, 1)")
+    if cap and not value <= float(cap):
+        bad(f"at most {cap} {p.unit}".rstrip(" -"))
+    return value
+
+
+def _float(x) -> float:
+    """float(x); an integer too large for a float becomes inf (and fails the finiteness check)."""
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf if x > 0 else -math.inf
+
+
+def _shown(value, limit=60) -> str:
+    """repr(value), shortened to one readable piece of a line."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer beyond Python's str conversion limit
+        text = "an integer of more than 4300 digits"
+    return text if len(text) <= limit else text[:limit] + "..."

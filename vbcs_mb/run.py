@@ -16,11 +16,7 @@ summary is written; ``diverged`` and ``failed`` then raise (:class:`DivergedErro
 
 from __future__ import annotations
 
-import gc
-import os
 import platform
-import signal
-import threading
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -29,44 +25,10 @@ import numpy as np
 
 from . import __version__
 from .errors import DivergedError, RunFailed, VbcsError
-from .guard import Guard
+from .guard import Guard, roughness_bound
 from .output import TimeseriesWriter, write_summary
+from .pacing import Pacer, Signals, StopRun
 from .result import Result
-
-
-class StopRun(Exception):
-    """Raised by a driver to stop the run safely (an interlock); its message is recorded."""
-
-
-class Signals:
-    """Counts SIGINT / SIGTERM while installed, so loops can stop cleanly (and a safe ramp can
-    tell a second Ctrl-C from a third). Only the main thread can take signals; elsewhere (a
-    Dask worker thread) the count stays 0 and such runs are stopped by cancelling them."""
-
-    def __init__(self):
-        self.names, self._old = [], {}
-
-    @property
-    def count(self) -> int:
-        return len(self.names)
-
-    @property
-    def first(self):
-        return self.names[0] if self.names else None
-
-    def _handler(self, signum, frame):
-        self.names.append(signal.Signals(signum).name)
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
-        return self
-
-    def __exit__(self, *exc):
-        for s, h in self._old.items():
-            signal.signal(s, h)
-        self._old = {}
-        return False
 
 
 def versions() -> dict:
@@ -80,75 +42,6 @@ def versions() -> dict:
         except PackageNotFoundError:
             out[pkg] = None
     return out
-
-
-class Pacer:
-    """Paces a loop to the wall clock at dt; records each step's latency and the overruns.
-
-    Step k (from 1) is due at t0 + (k - 1) dt and overruns if it ends after t0 + k dt.
-    It sleeps until 0.4 ms before a step is due and spins the rest (sleep wakes late by
-    tens of microseconds, more on a loaded machine); the loop runs with the garbage
-    collector paused and, where the OS allows it, under SCHED_FIFO.
-    """
-
-    spin = 4e-4
-
-    def __init__(self, dt: float, n: int):
-        self.dt, self.latency, self.overruns = dt, np.zeros(n), 0
-        self.t0 = None
-        self.scheduler = "default"
-
-    def __enter__(self):
-        gc.disable()
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-            self.scheduler = "SCHED_FIFO"
-        except (AttributeError, OSError):
-            pass
-        return self
-
-    def __exit__(self, *exc):
-        if self.scheduler == "SCHED_FIFO":
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        gc.enable()
-
-    def wait(self, k: int) -> float:
-        """Wait until step k is due; return the start time of its work."""
-        now = time.perf_counter()
-        if self.t0 is None:
-            self.t0 = now - (k - 1) * self.dt
-        due = self.t0 + (k - 1) * self.dt
-        if due - now > self.spin:
-            time.sleep(due - now - self.spin)
-        while now < due:
-            now = time.perf_counter()
-        return now
-
-    def done(self, k: int, started: float) -> None:
-        end = time.perf_counter()
-        self.latency[k - 1] = end - started
-        if end > self.t0 + k * self.dt:
-            self.overruns += 1
-
-    def report(self, steps: int) -> dict:
-        lat = self.latency[:steps] * 1e6 if steps else np.zeros(1)
-        return {"dt": self.dt, "steps": steps, "overruns": self.overruns, "scheduler": self.scheduler,
-                "latency_p50_us": float(np.percentile(lat, 50)), "latency_p99_us": float(np.percentile(lat, 99)),
-                "latency_max_us": float(lat.max())}
-
-
-def roughness_bound(setup) -> float:
-    """A bound on |r| (m) over the run: the profile's own, or sampled every 5 cm (at most 10^5
-    points) if it has none; non-finite values are left to the guard's finiteness check."""
-    prof = setup.profile
-    if hasattr(prof, "bound"):
-        b = float(prof.bound())
-    else:
-        lo, hi = -setup.vehicle.length - 1.0, setup.speed * setup.t_end + 1.0
-        x = np.linspace(lo, hi, int(min(1e5, max(2.0, (hi - lo) / 0.05))))
-        with np.errstate(invalid="ignore"):
-            b = float(np.nanmax(np.abs(np.asarray(prof(x), dtype=float)), initial=0.0))
-    return b if np.isfinite(b) else 0.0
 
 
 def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=None, realtime=False,

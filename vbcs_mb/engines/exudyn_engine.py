@@ -42,7 +42,7 @@ import numpy as np
 
 from ..bridge.geometry import hermite, locate
 from ..errors import DivergedError, ModelError, StabilityError, VbcsError
-from ..guard import displacement_bound
+from ..guard import displacement_bound, roughness_bound
 from . import exudyn_exchange as xc
 from .base import channel_names
 from .exudyn_bridge import add_bridge
@@ -158,8 +158,6 @@ class ExudynEngine:
         # midspans: element, shape functions
         self._mid_dofs, self._mid_S = self._deck_operator(setup.bridge.midspans())
         self._decks = {}
-        from ..run import roughness_bound
-
         self._bound = displacement_bound(setup.bridge, roughness_bound(setup))
         # output channel plan
         self._body_y = vm.body_y

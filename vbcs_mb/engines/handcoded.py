@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from ..accuracy import check_step
 from ..bridge.fe import assemble
 from ..errors import DivergedError, StabilityError, VbcsError
-from ..guard import Guard
+from ..guard import Guard, roughness_bound
 from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
@@ -137,8 +137,6 @@ class HandcodedEngine:
         r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        from ..run import roughness_bound
-
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup))
         self._decks = {}
         self._prepare_compiled()

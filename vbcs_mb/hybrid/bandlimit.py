@@ -12,7 +12,7 @@ the target plus a correction that is the compensation inside the band and fades 
 beyond it:
 
 - F: a Butterworth low-pass of order 3 at ``ROLL_OFF`` x the band (bilinear, prewarped,
-  the :class:`~vbcs_mb.hybrid.control.LowPass` block), DC gain 1;
+  the :class:`~vbcs_mb.hybrid.blocks.LowPass` block), DC gain 1;
 - Q(z) = sum_{k<taps} q_k z^-k: a short FIR fitted (:func:`fit_taps`) so that 1 + Q F
   matches the ideal compensator C (the exact inverse, or the polynomial extrapolator) in
   least squares over 0..band Hz, exactly at DC. Q's lead makes up for F's lag in the band.
@@ -30,7 +30,7 @@ band needs a gain bump above it (3.7 at 20 Hz below, where the exact inverse has
 then grows to 9.8 at 79 Hz); the narrower the band, the smaller the bump and the larger
 the in-band error (docs/actuators.md).
 
->>> from vbcs_mb.hybrid.control import Inverse
+>>> from vbcs_mb.hybrid.compensators import Inverse
 >>> bl = BandLimited(Inverse(1.5, 210.0, 0.5e-3, 1e-3).response, 1e-3, 6.0)
 >>> bl.weights.round(3).tolist()     # extrapolate F x by F's 17.7 ms lag and differentiate: 1/T - 1
 [278.631, -545.47, 266.839]
@@ -50,6 +50,7 @@ import numpy as np
 from scipy import signal
 
 from ..errors import VbcsError
+from .blocks import LowPass, positive, vector
 
 __all__ = ["ROLL_OFF", "TAPS", "FADE", "band_lowpass", "fit_taps", "peak_gain", "frequency_response", "fade_in",
            "BandState", "BandLimited"]
@@ -63,9 +64,7 @@ FADE = 0.02  # s, compensation faded in after a reset (see fade_in)
 
 def band_lowpass(band, dt, n=None):
     """The low-pass F of a band-limited compensator: Butterworth order 3 at ROLL_OFF x band."""
-    from .control import LowPass, _positive
-
-    band, dt = _positive("compensation band", band), _positive("compensator dt", dt)
+    band, dt = positive("compensation band", band), positive("compensator dt", dt)
     if not ROLL_OFF * band < 0.5 / dt:
         raise VbcsError(f"compensation band {band:g} Hz must be below {0.5 / dt / ROLL_OFF:g} Hz "
                         f"(its low-pass at {ROLL_OFF:g} x the band must be below the Nyquist frequency)")
@@ -197,9 +196,7 @@ class BandLimited:
         self.state = BandState(self.lowpass.state, past)
 
     def step(self, target, measured=None) -> np.ndarray:
-        from .control import _vec
-
-        x = _vec(target, self.n, "target")
+        x = vector(target, self.n, "target")
         if self.state is None:
             self.reset(x)
         s = self.state

@@ -21,29 +21,9 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from ..errors import VbcsError
+from .blocks import History, clone, history, positive, push, vector
 
-__all__ = ["lagrange_weights", "History", "NoCompensation", "Polynomial", "Inverse", "Adaptive", "AdaptiveState"]
-
-# ------------------------------------------------------------------ helpers
-
-def _positive(name, v):
-    if not (np.isfinite(v) and v > 0):
-        raise VbcsError(f"{name} must be a positive number, got {v!r}")
-    return float(v)
-
-
-def _vec(x, n, what):
-    """x as a 1-D float array; of shape (n,) when the block was told its n."""
-    x = np.atleast_1d(np.asarray(x, dtype=float))
-    if n is not None and x.shape != (n,):
-        raise VbcsError(f"{what} must have shape ({n},) for {n} actuators, got {x.shape}")
-    return x
-
-
-def _clone(state):
-    """Copy of a dataclass of arrays (deep enough: every field is an array)."""
-    return replace(state, **{f.name: np.array(getattr(state, f.name)) for f in fields(state)})
-
+__all__ = ["lagrange_weights", "NoCompensation", "Polynomial", "Inverse", "Adaptive", "AdaptiveState"]
 
 def lagrange_weights(s, order, deriv=0) -> np.ndarray:
     """Weights c_j, j = 0..order, with sum_j c_j x_{k-j} = p^(deriv)(s) dt^deriv, where p is the
@@ -69,26 +49,6 @@ def lagrange_weights(s, order, deriv=0) -> np.ndarray:
     return c
 
 
-@dataclass
-class History:
-    """past (m, n): the last m inputs, newest first."""
-
-    past: np.ndarray
-
-    def clone(self) -> "History":
-        return _clone(self)
-
-
-def _history(x0, m, rate=0.0, dt=0.0) -> History:
-    """m inputs of the straight past x0 - j dt rate, j = 0..m-1 (all x0 when rate = 0)."""
-    x0 = np.atleast_1d(np.asarray(x0, dtype=float))
-    return History(x0[None, :] - np.arange(m)[:, None] * dt * np.asarray(rate, dtype=float))
-
-
-def _push(h: History, x) -> History:
-    return History(np.concatenate([np.atleast_1d(np.asarray(x, dtype=float))[None, :], h.past[:-1]]))
-
-
 # ------------------------------------------------------------- compensators
 
 class _Stencil:
@@ -98,7 +58,7 @@ class _Stencil:
     dt: float
 
     def reset(self, x0=0.0, rate=0.0) -> None:
-        self.state = _history(x0, self.weights.size, rate, self.dt)
+        self.state = history(x0, self.weights.size, rate, self.dt)
 
     def response(self, f) -> np.ndarray:
         """sum_j c_j e^{-i 2 pi f j dt}: the gain of the stencil at f (Hz)."""
@@ -106,10 +66,10 @@ class _Stencil:
         return np.exp(-2j * np.pi * f[:, None] * self.dt * np.arange(self.weights.size)[None, :]) @ self.weights
 
     def step(self, target, measured=None) -> np.ndarray:
-        target = _vec(target, self.n, "target")
+        target = vector(target, self.n, "target")
         if self.state is None:
             self.reset(target)
-        self.state = _push(self.state, target)
+        self.state = push(self.state, target)
         return self.weights @ self.state.past
 
 
@@ -121,7 +81,7 @@ class NoCompensation(_Stencil):
     """
 
     def __init__(self, dt=1e-3, n=None):
-        self.dt, self.weights, self.n, self.state = _positive("compensator dt", dt), np.ones(1), n, None
+        self.dt, self.weights, self.n, self.state = positive("compensator dt", dt), np.ones(1), n, None
 
 
 class Polynomial(_Stencil):
@@ -140,7 +100,7 @@ class Polynomial(_Stencil):
     """
 
     def __init__(self, order=3, delay=0.0, dt=1e-3, n=None):
-        self.dt, self.order, self.delay, self.n = _positive("compensator dt", dt), order, float(delay), n
+        self.dt, self.order, self.delay, self.n = positive("compensator dt", dt), order, float(delay), n
         if not np.isfinite(self.delay):
             raise VbcsError(f"compensated delay must be a number of seconds, got {delay!r}")
         self.weights, self.state = lagrange_weights(self.delay / self.dt, order), None
@@ -171,8 +131,8 @@ class Inverse(_Stencil):
     """
 
     def __init__(self, xi=1.5, w=210.0, tau=0.5e-3, dt=1e-3, order=3, n=None):
-        self.dt, self.n = _positive("compensator dt", dt), n
-        w, xi = _positive("inverse w", w), _positive("inverse xi", xi)
+        self.dt, self.n = positive("compensator dt", dt), n
+        w, xi = positive("inverse w", w), positive("inverse xi", xi)
         self.a1, self.a2, self.lead = 2.0 * xi / w, 1.0 / (w * w), float(tau) - 0.5 * self.dt
         if order < 2:
             raise VbcsError(f"inverse compensation needs order >= 2 (a second derivative), got {order!r}")
@@ -250,7 +210,7 @@ class Adaptive:
     def __init__(self, dt=1e-3, memory=1.0, ridge=1e-6, a_init=(1.0, 0.0, 0.0),
                  bounds=((0.8, 1.25), (0.0, 0.1), (-1e-3, 1e-3)), settle=0.1, n=None, band=0.0, fade=0.02,
                  smooth=0.1):
-        self.dt, self.memory = _positive("compensator dt", dt), _positive("adaptive memory", memory)
+        self.dt, self.memory = positive("compensator dt", dt), positive("adaptive memory", memory)
         self.n = n
         self.n_settle = int(round(float(settle) / self.dt))
         self.lam, self.ridge = 1.0 - min(self.dt / self.memory, 1.0), float(ridge)
@@ -278,10 +238,10 @@ class Adaptive:
     def reset(self, x0=0.0, rate=0.0) -> None:
         x0 = np.atleast_1d(np.asarray(x0, dtype=float))
         n, m = x0.size, self.Dx.shape[1]
-        target, filt = _history(x0, m, rate, self.dt), None
+        target, filt = history(x0, m, rate, self.dt), None
         if self.lowpass is not None:
             target, filt = History(self.lowpass.reset(x0, rate, keep=m)), self.lowpass.state
-        self.state = AdaptiveState(target, _history(x0, 4, rate, self.dt), x0.copy(), np.zeros((n, 3, 3)),
+        self.state = AdaptiveState(target, history(x0, 4, rate, self.dt), x0.copy(), np.zeros((n, 3, 3)),
                                    np.zeros((n, 3)), np.tile(self.a_init, (n, 1)), 0, x0.copy(), filt)
 
     def _fit(self, R, r):
@@ -297,11 +257,11 @@ class Adaptive:
     def step(self, target, measured) -> np.ndarray:
         if measured is None:
             raise VbcsError("the adaptive compensator needs the measured displacement: step(target, measured)")
-        target, measured = _vec(target, self.n, "target"), _vec(measured, self.n, "measured")
+        target, measured = vector(target, self.n, "target"), vector(measured, self.n, "measured")
         if self.state is None:
             self.reset(measured)
         s = self.state
-        m_hist = _push(s.measured, measured)
+        m_hist = push(s.measured, measured)
         x0 = s.origin
         phi = (self.D @ (m_hist.past - x0)).T * self.scale  # (n, 3) scaled regressors
         R = self.lam * s.R + phi[:, :, None] * phi[:, None, :]
@@ -310,9 +270,9 @@ class Adaptive:
         filt = None
         if self.lowpass is not None:
             self.lowpass.state = s.filt
-            x_hist, filt = _push(s.target, self.lowpass(target)), self.lowpass.state
+            x_hist, filt = push(s.target, self.lowpass(target)), self.lowpass.state
         else:
-            x_hist = _push(s.target, target)
+            x_hist = push(s.target, target)
         terms = (self.Dx @ (x_hist.past - x0)).T  # (n, 3): x - x0, x', x''
         if self.lowpass is not None:
             from .bandlimit import fade_in

@@ -20,7 +20,8 @@ from ..engines import make_engine
 from ..errors import DivergedError, RunFailed, ScenarioError, VbcsError
 from ..estimate import check_resources
 from ..output import write_summary
-from ..run import Signals, simulate
+from ..pacing import Signals
+from ..run import simulate
 from .control import LoopController
 from .gate import AuditLog, CommandGate, Limits, ramp_to_safe
 from .lab.local import LocalSite

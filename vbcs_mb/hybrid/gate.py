@@ -12,7 +12,7 @@ inside the stroke braking at BRAKE = 1/2 of the acceleration limit, so the safe 
 always stop it), and |c_k| <= force for a force-controlled one. A command that is not
 finite (or beyond 1e30, an overflow inside the controller) or outside a limit is refused:
 nothing is sent,
-:class:`Trip` (a :class:`~vbcs_mb.run.StopRun`) names the actuator, the value and the
+:class:`Trip` (a :class:`~vbcs_mb.pacing.StopRun`) names the actuator, the value and the
 limit, and the last accepted command stays the actuators' state. The safe ramp
 (:func:`ramp_to_safe`) starts from that last accepted command and its commands pass the
 same gate, so a tripped interlock can never cause a larger command than the one it
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..run import Pacer, StopRun
+from ..pacing import Pacer, StopRun
 
 OVERFLOW = 1e30  # a command beyond this is an overflow inside the controller
 BRAKE = 0.5  # the braking envelope: accepted commands can stop within the stroke at this x the acceleration limit

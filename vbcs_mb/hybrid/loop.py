@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import VbcsError
-from ..run import StopRun
+from ..pacing import StopRun
 from .gate import CommandGate
 
 

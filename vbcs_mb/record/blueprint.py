@@ -5,7 +5,7 @@ operator's column (test status, interlock margins, link)."""
 
 from __future__ import annotations
 
-from .layout import QUANTITY
+from .channels import QUANTITY
 from .style import MAX_LEGEND
 
 LAB_LABELS = "/scene/world/labels/lab"  # labels of the specimen and its actuators: drawn in the close-up only

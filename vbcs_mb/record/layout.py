@@ -7,16 +7,15 @@ wheels), spans a sequential palette of their own, actuator traces target / comma
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..analysis import static_loads, static_midspan_deflection
+from .channels import QUANTITY, actuator_names
 from .sideview import SideView, default_exaggeration, default_force_scale
 from .style import COMMAND, MEASURED, TARGET, car_color, shades, span_colors
 
 GEOMETRY_RATE = 50.0  # Hz: side-view frames per simulated second
-QUANTITY = {"disp": "m", "vel": "m/s", "acc": "m/s^2", "pitch": "rad", "force": "N", "x": "m"}
 
 
 @dataclass(frozen=True)
@@ -33,12 +32,6 @@ class Series:
     minus: tuple = ()
     colors: tuple = ()
     widths: tuple = ()
-
-
-def actuator_names(channel_names) -> list:
-    """``act{a}`` of every ``act{a}.target|cmd|meas|force`` channel, in order of a."""
-    found = {m.group(1) for n in channel_names if (m := re.fullmatch(r"(act\d+)\.(target|cmd|meas|force)", n))}
-    return sorted(found, key=lambda s: int(s[3:]))
 
 
 def actuator_channels(channel_names, actuators=None) -> list:
@@ -163,8 +156,3 @@ class Layout:
                       "(wide grey), command (orange), measured (red)."]
         lines += ["", "Entity paths: docs/recordings.md."]
         return "\n".join(lines)
-
-    def blueprint(self, live=False, limits=None):
-        from .blueprint import blueprint
-
-        return blueprint(self, live, limits)

@@ -259,12 +259,13 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
     try:
         import rerun as rr
 
+        from .blueprint import blueprint
         from .monitor import OperatorPanel
         from .writer import RrdWriter
 
         rows, geo = Ring(rows_width, rows_cap, rows_name), Ring(geo_width, geo_cap, geo_name)
         rec = RrdWriter.open_stream(layout)
-        grpc = rec.serve_grpc(grpc_port=options.port, default_blueprint=layout.blueprint(live=True, limits=limits),
+        grpc = rec.serve_grpc(grpc_port=options.port, default_blueprint=blueprint(layout, live=True, limits=limits),
                               server_memory_limit="25%")
         rr.serve_web_viewer(web_port=options.web_port, open_browser=False, connect_to=grpc)
         writer = RrdWriter(None, layout, rec=rec)

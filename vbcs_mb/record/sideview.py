@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..analysis import static_loads, static_midspan_deflection
+from .channels import actuator_names
 from .style import nice, nice_floor
 
 ROUGHNESS_GRID = 0.1  # m: spacing of the drawn running surface
@@ -298,15 +299,13 @@ def _actuator_layout(actuators, specimen_car, vehicle, channel_names) -> list:
     """Actuators to draw: from ActuatorSpec-like objects (name, kind, contacts: indices into the specimen
     car's contacts, car, end), or, with only ``specimen_car``, the ``act{a}`` channels spread in equal
     consecutive groups over its contacts, front to back."""
-    from .layout import actuator_names
-
     bodies = {b.car: i for i, b in reversed(list(enumerate(vehicle.bodies))) if b.role == "body"}
     mine = [i for i, c in enumerate(vehicle.contacts) if c.car == specimen_car]
     out = []
     if actuators:
         for a in actuators:
             if a.kind == "vertical":
-                # ActuatorSpec.contacts index the specimen car's own contacts (hybrid.specimen.layout)
+                # ActuatorSpec.contacts index the specimen car's own contacts (vbcs_mb.hybrid.rig.layout)
                 idx = [mine[j] for j in a.contacts] if mine else list(a.contacts)
                 out.append({"name": a.name, "kind": "vertical", "contacts": idx})
             elif a.car in bodies:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VbcsError
-from .blueprint import LAB_LABELS
+from .blueprint import LAB_LABELS, blueprint
 from .style import ACTUATOR, DECK, GROUND, SPRING, SURFACE, UNDEFORMED, car_color, shades
 
 
@@ -56,7 +56,7 @@ class RrdWriter:
         if rec is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             rec = self.open_stream(layout)
-            rec.save(self.path, default_blueprint=layout.blueprint())  # before anything is logged
+            rec.save(self.path, default_blueprint=blueprint(layout))  # before anything is logged
         self.rec = rec
         rec.send_recording_name(layout.name)
         self._log_static()

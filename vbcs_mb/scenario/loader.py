@@ -22,9 +22,11 @@ from pathlib import Path
 
 from ..bridge.spec import BridgeSpec
 from ..errors import ScenarioError
-from ..params import Param, unusable
+from ..params import check_value
 from ..setup import Setup
 from ..vehicle.models import find_model, model_dirs
+from .ranges import SECTION as PERTURB
+from .ranges import check_ranges
 from .schema import MOVED, SECTIONS
 
 
@@ -160,9 +162,6 @@ def parse_override(path, item: str):
 
 
 def validate(raw: dict, path) -> Scenario:
-    from ..studies.perturb import SECTION as PERTURB
-    from ..studies.perturb import check_ranges
-
     for section in raw:
         if section not in SECTIONS and section != PERTURB:
             raise ScenarioError(path, f"[{section}]", "unknown section" + _hint(section, [*SECTIONS, PERTURB]))
@@ -182,85 +181,10 @@ def validate(raw: dict, path) -> Scenario:
                 raise ScenarioError(path, f"{section}.{k}", f"this key is now {MOVED[section, k]} (an engine's own "
                                                             "setting)")
             raise ScenarioError(path, f"{section}.{k}", "unknown key" + _hint(k, table))
-    if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.studies.perturb)
+    if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.scenario.ranges)
         values[PERTURB] = {k: list(v) for k, v in check_ranges(raw[PERTURB], tables, path).items()}
     _cross_checks(values, path)
     return Scenario(path, values, model)
-
-
-def check_value(path, key: str, value, p: Param):
-    """Coerce and check one value against its Param; raise a ScenarioError that says what was expected."""
-    kind, rule = p.kind, p.rule
-    rule, _, cap = rule.partition("<=") if kind != "choice" else (rule, "", "")  # "positive<=2": at most 2
-
-    def bad(expected):
-        raise ScenarioError(path, key, f"expected {expected}, got {_shown(value)}")
-
-    if kind == "float|auto":
-        if value == "auto":
-            return value
-        kind = "float"
-    if kind == "float":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            bad(f"a number in {p.unit}" + (' or "auto"' if p.kind == "float|auto" else ""))
-        value = _float(value)
-        if unusable(value, zero=rule != "positive"):
-            bad(unusable(value, zero=rule != "positive"))
-    elif kind == "int":
-        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
-            bad("a whole number")
-        value = int(value)
-    elif kind == "bool":
-        if not isinstance(value, bool):
-            bad("true or false")
-    elif kind == "str":
-        if not isinstance(value, str):
-            bad("a string")
-    elif kind == "choice":
-        options = rule.split("|")
-        fixed = value.upper() if isinstance(value, str) and value.upper() in options else value
-        if fixed not in options:
-            bad("one of " + ", ".join(options))
-        return fixed
-    elif kind == "floats":
-        if not isinstance(value, list) or not value or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in value
-        ):
-            bad(f"a non-empty list of numbers in {p.unit}")
-        value = [_float(x) for x in value]
-        wrong = next((unusable(x, zero=rule != "positive") for x in value if unusable(x)), None)
-        if wrong:
-            bad(f"a list of finite numbers in {p.unit}" if wrong == "a finite number" else
-                f"a list of numbers in {p.unit}, each {wrong}")
-        if rule == "positive" and min(value) <= 0:
-            bad("positive numbers")
-        return value
-    if rule == "positive" and not value > 0:
-        bad(f"a positive {'number' if kind == 'float' else 'whole number'}" + (f" in {p.unit}" if p.unit != "-" else ""))
-    if rule == "nonneg" and not value >= 0:
-        bad("a number >= 0")
-    if rule == "fraction" and not 0 <= value < 1:
-        bad("a number in [0, 1)")
-    if cap and not value <= float(cap):
-        bad(f"at most {cap} {p.unit}".rstrip(" -"))
-    return value
-
-
-def _float(x) -> float:
-    """float(x); an integer too large for a float becomes inf (and fails the finiteness check)."""
-    try:
-        return float(x)
-    except OverflowError:
-        return math.inf if x > 0 else -math.inf
-
-
-def _shown(value, limit=60) -> str:
-    """repr(value), shortened to one readable piece of a line."""
-    try:
-        text = repr(value)
-    except ValueError:  # an integer beyond Python's str conversion limit
-        text = "an integer of more than 4300 digits"
-    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def _cross_checks(values, path) -> None:

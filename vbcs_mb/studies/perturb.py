@@ -17,18 +17,8 @@ perturbed specimen). The benchmark draws its parameters from normal distribution
 the standard deviations of its F1_input_file.m; a uniform draw of half-width sqrt(3)
 sigma has the same variance, which is how the shipped ranges are set (docs/actuator-csi.md).
 
-Draw i comes from its own generator, ``numpy.random.default_rng([seed, i])``, so a draw
-does not depend on how many are made: 20 draws extend 10 without changing them, and a
-sweep of draws resumes like any other.
-
->>> r = {"vehicle.k": (1.0, 2.0), "hybrid.servo_leakage": (0.0, 1e-12)}
->>> d = draws(r, 2, seed=7)
->>> [sorted(x) for x in d]
-[['hybrid.servo_leakage', 'vehicle.k'], ['hybrid.servo_leakage', 'vehicle.k']]
->>> d == draws(r, 3, seed=7)[:2]
-True
->>> overrides({"vehicle.k": 1.5, "hybrid.servo_leakage": 2e-12})
-['hybrid.servo_leakage=2e-12', 'vehicle.k=1.5']
+The draws and their plan are :mod:`vbcs_mb.studies.draws`'s; the ranges are validated with
+the scenario (:mod:`vbcs_mb.scenario.ranges`). This module runs them and reports the spread.
 """
 
 from __future__ import annotations
@@ -38,72 +28,10 @@ import sys
 
 import numpy as np
 
-from ..errors import ScenarioError, VbcsError
+from ..errors import VbcsError
+from ..scenario.ranges import SECTION
 
-__all__ = ["SECTION", "check_ranges", "draws", "overrides", "spread", "perturbed", "spread_table", "add_arguments",
-           "run_cli", "MAX_DRAWS"]
-
-SECTION = "perturb"
-MAX_DRAWS = 10_000
-
-
-def check_ranges(raw, tables: dict, path) -> dict:
-    """Validate a ``[perturb]`` table against the scenario's key tables {section: {key: Param}}.
-
-    Returns {key: (low, high)} with floats, keys sorted; every problem is a ScenarioError
-    naming ``perturb.<key>`` and what was expected.
-    """
-    from ..scenario.loader import check_value
-
-    if not isinstance(raw, dict):
-        raise ScenarioError(path, f"[{SECTION}]", "expected a table of \"section.key\" = [low, high]")
-    out = {}
-    for key in sorted(raw):
-        where = f"{SECTION}.{key}"
-        section, dot, name = key.partition(".")
-        if not dot or section not in tables or section == SECTION:
-            raise ScenarioError(path, where, "expected a scenario key \"section.key\", e.g. \"vehicle.k\"")
-        if name not in tables[section]:
-            import difflib
-
-            close = difflib.get_close_matches(name, list(tables[section]), n=1)
-            hint = f", did you mean '{section}.{close[0]}'?" if close else ""
-            raise ScenarioError(path, where, f"unknown key {key!r}{hint}")
-        p = tables[section][name]
-        if p.kind != "float":
-            raise ScenarioError(path, where, f"only a number can be drawn; {key} is a {p.kind} key")
-        value = raw[key]
-        if (not isinstance(value, list) or len(value) != 2
-                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
-            raise ScenarioError(path, where, f"expected [low, high] in {p.unit}, got {value!r}")
-        low, high = (check_value(path, where, v, p) for v in value)
-        if not low <= high:
-            raise ScenarioError(path, where, f"expected low <= high, got [{low!r}, {high!r}]")
-        out[key] = (low, high)
-    return out
-
-
-def draws(ranges: dict, n: int, seed: int = 0) -> list[dict]:
-    """n draws {key: value}, each key uniform in its [low, high]; draw i from default_rng([seed, i])."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_DRAWS:
-        raise VbcsError(f"--perturb: expected a whole number of draws in 1..{MAX_DRAWS}, got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise VbcsError(f"--perturb-seed: expected a whole number >= 0, got {seed!r}")
-    if not ranges:
-        raise VbcsError("nothing to perturb: the scenario has no [perturb] ranges")
-    keys = sorted(ranges)
-    out = []
-    for i in range(int(n)):
-        rng = np.random.default_rng([int(seed), i])
-        out.append({k: float(rng.uniform(*ranges[k])) for k in keys})
-    return out
-
-
-def overrides(draw: dict) -> list[str]:
-    """A draw as ``--set`` overrides (keys sorted)."""
-    from ..sweep.grid import toml_literal
-
-    return [f"{k}={toml_literal(float(v))}" for k, v in sorted(draw.items())]
+__all__ = ["spread", "perturbed", "spread_table", "add_arguments", "run_cli"]
 
 
 def spread(rows, names) -> dict:
@@ -151,7 +79,7 @@ def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded",
 
     from ..output import write_summary
     from ..sweep.core import run_sweep
-    from ..sweep.draws import plan_draws
+    from .draws import plan_draws
 
     plan = plan_draws(scenario, n, seed, overrides, engine, out)
     res = run_sweep(plan, workers=workers if workers is not None else (os.cpu_count() or 1), scheduler=scheduler,

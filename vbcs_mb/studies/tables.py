@@ -27,14 +27,17 @@ COMPENSATIONS = ("none", "polynomial", "inverse", "adaptive")
 
 
 def run_tables(scenarios: Path, out: Path, cases=("case1", "case2"), engine="handcoded") -> str:
-    from ..api import hybrid
+    from ..compose import hybrid_scenario
+    from ..scenario.loader import load
+    from ..threads import pin
 
+    pin()
     lines = []
     for number, case in zip((5, 6), cases):
         results = {}
         for comp in COMPENSATIONS:
             try:
-                r = hybrid(scenarios / f"{case}.toml", engine, compensation=comp, out=out / case / comp)
+                r, _ = hybrid_scenario(load(scenarios / f"{case}.toml"), engine, compensation=comp, out=out / case / comp)
                 results[comp] = r.summary["metrics"]
             except VbcsError as e:
                 results[comp] = str(e)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from . import executors as ex
 from .grid import SweepError, expand, format_value, run_id
-from .worker import METRICS, complete, metric_names, metrics, run_status
+from .worker import METRICS, finished, metric_names, run_status
 
 FIXED_COLUMNS = ("seed",) + METRICS + ("status", "run_id")
 
@@ -113,23 +113,6 @@ def plan(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="resu
         if keep:
             kept[p.index] = s
     return Plan(scenario, engine, Path(out), keys, points, list(overrides), seeds, drop_timeseries, scenarios=kept)
-
-
-def finished(plan: Plan, point) -> dict | None:
-    """The row of a finished run (read from its files), else None."""
-    d = plan.run_dir(point)
-    try:
-        summary = json.loads((d / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not complete(summary) or summary.get("scenario_sha256") != point.digest \
-            or summary.get("engine") != plan.engine:
-        return None
-    try:
-        wall = json.loads((d / "point.json").read_text()).get("wall_time")
-    except (OSError, ValueError):
-        wall = None
-    return {"id": point.id, "status": "ok", "error": "", **metrics(summary, wall, plan.kind)}
 
 
 def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=None) -> SweepResult:

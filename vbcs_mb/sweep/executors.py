@@ -26,7 +26,7 @@ import time
 from contextlib import contextmanager
 
 from .grid import SweepError
-from .worker import METRICS
+from .worker import METRICS, finished
 
 GRACE = 1.0  # s after a stop request, for the runs in progress to report
 
@@ -87,8 +87,6 @@ def run_pool(plan, todo, workers: int, accept, grace: float = GRACE) -> None:
         pr.join(timeout=1.0)
         if tid in left and not stopping:  # (when stopping, the sweep reads the run folders itself)
             left.discard(tid)
-            from .core import finished
-
             row = finished(plan, by_id[tid])
             accept(row if row is not None else
                    failed_row(tid, f"the worker process died during the run (exit code {pr.exitcode})"))

@@ -1,8 +1,8 @@
 """One run of a sweep, and the loop of a local pool process.
 
 ``run_point(task)`` loads the scenario with the run's overrides and runs it with
-:func:`vbcs_mb.api.run` into ``task["out"]`` (``timeseries.csv``, ``summary.json``:
-the same code path as ``vbcs run``), adds ``point.json`` (the run's overrides and wall time) and returns
+:func:`vbcs_mb.compose.run_scenario` (or :func:`~vbcs_mb.compose.hybrid_scenario`) into
+``task["out"]`` (``timeseries.csv``, ``summary.json``: the same code path as ``vbcs run``), adds ``point.json`` (the run's overrides and wall time) and returns
 the run's row of sweep.csv. Errors never escape: a failed run returns status
 ``failed`` and leaves ``error.txt`` beside its other files. Every executor (the local
 pool, ``--workers 0``, Dask) calls it, so every run takes the same path, with one BLAS
@@ -114,6 +114,25 @@ def hybrid_metrics(summary: dict, wall_time: float | None) -> dict:
             "wall_time": wall_time if wall_time is not None else (summary.get("timing") or summary).get("wall_time_total")}
 
 
+def finished(plan, point) -> dict | None:
+    """The row of a finished run of ``plan`` (a :class:`~vbcs_mb.sweep.core.Plan`), read from its files, else None."""
+    import json
+
+    d = plan.run_dir(point)
+    try:
+        summary = json.loads((d / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not complete(summary) or summary.get("scenario_sha256") != point.digest \
+            or summary.get("engine") != plan.engine:
+        return None
+    try:
+        wall = json.loads((d / "point.json").read_text()).get("wall_time")
+    except (OSError, ValueError):
+        wall = None
+    return {"id": point.id, "status": "ok", "error": "", **metrics(summary, wall, plan.kind)}
+
+
 def run_point(task: dict) -> dict:
     """Run one point; return {"id", "status": ok|failed|interrupted, "error", **metrics}."""
     import json
@@ -126,14 +145,16 @@ def run_point(task: dict) -> dict:
         (out / stale).unlink(missing_ok=True)
     try:
         _preload(task["engine"])
-        from .. import api
+        from ..compose import hybrid_scenario, run_scenario
+        from ..scenario.loader import load
 
         t0 = time.perf_counter()
         started = time.time()
         kind = task.get("kind", "run")
-        scenario = api.load(task["scenario"], list(task["overrides"]))
-        run = api.hybrid if kind == "hybrid" else api.run
-        summary = run(scenario, task["engine"], out=out).summary
+        scenario = load(task["scenario"], list(task["overrides"]))
+        result, rec = (hybrid_scenario if kind == "hybrid" else run_scenario)(scenario, task["engine"], out=out)
+        rec.check()
+        summary = result.summary
     except Exception as e:  # noqa: BLE001 - one failed run must not end the sweep
         out.mkdir(parents=True, exist_ok=True)
         (out / "error.txt").write_text(traceback.format_exc())

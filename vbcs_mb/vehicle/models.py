@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ModelError, ScenarioError
-from ..params import KINDS, RULES, Param
+from ..params import KINDS, RULES, Param, check_value
 from .builder import Vehicle
 from .presets import PRESETS
 
@@ -114,8 +114,6 @@ def load_script(path: Path, scenario="<scenario>") -> Model:
 
 def check_parameters(table, bad) -> None:
     """A model's PARAMETERS: a dict of names to Params whose defaults pass their own rules."""
-    from ..scenario.loader import check_value  # the one place values are checked
-
     if not isinstance(table, dict):
         raise bad(f"PARAMETERS must be a dict of name -> Param, got {_what(table)}")
     for name, p in table.items():

@@ -1,0 +1,107 @@
+"""The compositions behind :mod:`vbcs_mb.api`: a run and a hybrid test of a loaded scenario.
+
+Each stage is a module of its own (the scenario's Setup, the resource estimate, the engine, the
+run loop, the recording, the result folder); these functions put them together the one way every
+caller uses: the API (:func:`vbcs_mb.api.run`, :func:`~vbcs_mb.api.hybrid`,
+:func:`~vbcs_mb.api.crosscheck`) and a sweep's worker (:func:`vbcs_mb.sweep.worker.run_point`),
+so a sweep's run is a ``vbcs run``. They take a loaded :class:`~vbcs_mb.scenario.loader.Scenario`
+(the API pins the threads and loads paths) and return ``(result, recording)``: the caller raises a
+failed recording (``recording.check()``) once the results are written.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+
+from .output import ResultFolder
+
+
+@contextmanager
+def folder(out):
+    """The partial folder to write into (moved to ``out`` when the summary is there), or None."""
+    if out is None:
+        yield None
+        return
+    with ResultFolder(out) as tmp:
+        yield tmp
+
+
+def announce(rec, log) -> None:
+    """The live view's address, before the run starts (``log``, else stdout)."""
+    if rec.live is not None:
+        (log or (lambda line: print(line, flush=True)))(f"live view: open {rec.live.url}")
+
+
+def end_state(result) -> str:
+    """The run's final state for the live view."""
+    return "complete" if result.status == "complete" else f"stopped: {result.summary.get('reason')}"
+
+
+def done(result, out, tmp):
+    """Point the result at its final folder (and its parts at theirs)."""
+    if out is not None:
+        result.path = Path(out)
+        for part in result.parts.values():
+            if getattr(part, "path", None) is not None:
+                part.path = Path(out) / Path(part.path).relative_to(tmp)
+    return result
+
+
+def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: bool = False, allow_large: bool = False,
+                 log=None, live=None, name=None):
+    """:func:`vbcs_mb.api.run` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its recording)."""
+    from .engines import make_engine
+    from .estimate import check_resources
+    from .record import recording
+    from .run import simulate
+
+    setup = sc.to_setup()
+    check_resources(setup, engine, out=out, allow_large=allow_large or sc["run.allow_large"], log=log)
+    named = {"name": name} if name else {}
+    with folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
+        announce(rec, log)
+        eng = make_engine(engine, setup)
+        try:
+            result = simulate(eng, tmp, sc, on_step=rec.bind(eng), realtime=realtime)
+        finally:
+            eng.close()
+        rec.status(end_state(result))
+    return done(result, out, tmp), rec
+
+
+def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None, realtime: bool = False,
+                    reference: bool = True, out=None, rerun=None, key_file=None, site_options=None,
+                    allow_large: bool = False, log=None, live=None):
+    """:func:`vbcs_mb.api.hybrid` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its
+    recording). A test that stops early raises :class:`~vbcs_mb.hybrid.experiment.HybridStopped`
+    (its result pointed at ``out``)."""
+    from .hybrid.experiment import HybridStopped, assemble, run_test
+    from .record import recording
+
+    try:
+        with folder(out) as tmp:
+            exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
+                           out=out, allow_large=allow_large, log=log)
+            started, stopped = False, None
+            try:
+                names = list(exp.engine.channel_names) + list(exp.driver.names)
+                with recording(rerun, exp.setup, live=live, driver=exp.driver, channel_names=names,
+                               specimen_car=exp.exp_setup.car, actuators=exp.driver.acts) as rec:
+                    announce(rec, log)
+                    started = True
+                    try:
+                        result = run_test(exp, tmp, realtime, reference, on_step=rec.bind(exp.engine, exp.driver),
+                                          status=rec.status)
+                    except HybridStopped as e:  # shown as stopped after the safe ramp, raised once it is closed
+                        stopped = e
+                if stopped is not None:
+                    raise stopped
+            finally:
+                if not started:  # the recording or the live view could not start: run_test never closed the site
+                    exp.site.close()
+                exp.engine.close()
+    except HybridStopped as e:  # everything up to the stop is in `out` now (the message names it)
+        done(e.result, out, tmp)
+        raise
+    return done(result, out, tmp), rec
