@@ -216,6 +216,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
 
     from vbcs_mb.engines import make_engine
     from vbcs_mb.errors import VbcsError
+    from vbcs_mb.provenance import Provenance
     from vbcs_mb.run import simulate
 
     t0 = time.perf_counter()
@@ -226,7 +227,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
     except VbcsError as e:
         return Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0), None
     try:  # what vbcs_mb.api.run does, without files
-        res = simulate(eng, None, sc)
+        res = simulate(eng, None, Provenance.of(sc))
     except VbcsError as e:  # after the first step: a divergence or a failure, never acceptable
         return Row(engine, integrator, "defect", message=f"{type(e).__name__}: {e}", wall=time.perf_counter() - t0), None
     finally:

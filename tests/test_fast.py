@@ -27,6 +27,7 @@ from hypothesis import strategies as st
 
 from vbcs_mb.analysis import quasi_static_midspan
 from vbcs_mb.engines import make_engine
+from vbcs_mb.provenance import Provenance
 from vbcs_mb.run import simulate
 from vbcs_mb.scenario.loader import load_text
 from vbcs_mb.sweep.fast import Bridges, axle_forces, crossing, series
@@ -180,7 +181,8 @@ METRICS = ("daf", "max_deck_acceleration_30hz", "min_contact_force_ratio")
 
 
 def engine_summary(s):
-    return simulate(make_engine("handcoded", s.to_setup()), tempfile.mkdtemp(prefix="vbcs-fast-"), s).summary
+    return simulate(make_engine("handcoded", s.to_setup()), tempfile.mkdtemp(prefix="vbcs-fast-"),
+                    Provenance.of(s)).summary
 
 
 def agreement(fast, eng) -> dict:

@@ -30,6 +30,7 @@ from vbcs_mb.cli import guarded
 from vbcs_mb.engines import make_engine
 from vbcs_mb.estimate import Limits, check_resources
 from vbcs_mb.output import read_timeseries
+from vbcs_mb.provenance import Provenance
 from vbcs_mb.run import simulate
 from vbcs_mb.scenario.loader import load
 from vbcs_mb.scenario.schema import SECTIONS
@@ -190,7 +191,7 @@ def run_briefly(path, sets, out, engine):
     setup = scenario.to_setup()
     check_resources(setup, engine, out=out, allow_large=scenario["run.allow_large"], limits=LIMITS, memory=MEMORY)
     short = replace(setup, t_end=min(setup.t_end, STEPS[engine] * setup.dt))
-    simulate(make_engine(engine, short), out, scenario)
+    simulate(make_engine(engine, short), out, Provenance.of(scenario))
     return 0
 
 

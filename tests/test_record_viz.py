@@ -15,6 +15,7 @@ from vbcs_mb.engines import make_engine
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid.site import ActuatorSpec
 from vbcs_mb.output import read_timeseries
+from vbcs_mb.provenance import Provenance
 from vbcs_mb.record import Recorder, default_exaggeration, nice, nice_floor
 from vbcs_mb.run import simulate
 from vbcs_mb.scenario.loader import load
@@ -27,7 +28,7 @@ def run(case, out, overrides=(), record=True, **kw):
     scenario = load(ROOT / "scenarios" / f"{case}.toml", COARSE + list(overrides))
     engine = make_engine("handcoded", scenario.to_setup())
     rec = Recorder.for_engine(out / f"{case}.rrd", engine, **kw) if record else None
-    simulate(engine, out, scenario, on_step=rec.on_step if rec else None)
+    simulate(engine, out, Provenance.of(scenario), on_step=rec.on_step if rec else None)
     if rec:
         rec.close()
     return engine, rec
@@ -178,7 +179,7 @@ def test_hybrid_monitors(tmp_path):
     engine = make_engine("handcoded", scenario.to_setup())
     driver = FakeDriver()
     rec = Recorder.for_engine(tmp_path / "h.rrd", engine, driver=driver, specimen_car=1)
-    simulate(engine, tmp_path, scenario, on_step=rec.on_step, driver=driver)
+    simulate(engine, tmp_path, Provenance.of(scenario), on_step=rec.on_step, driver=driver)
     rec.close()
     csv = read_timeseries(tmp_path / "timeseries.csv")
     _, rows = entity(tmp_path / "h.rrd", "/timeseries/actuators/act1/tracking", "Scalars:scalars")

@@ -20,6 +20,7 @@ from vbcs_mb.crosscheck import step_hint
 from vbcs_mb.engines import make_engine
 from vbcs_mb.errors import VbcsWarning
 from vbcs_mb.output import read_timeseries
+from vbcs_mb.provenance import Provenance
 from vbcs_mb.run import simulate
 from vbcs_mb.scenario.loader import load
 from vbcs_mb.vehicle.builder import VehicleBuilder
@@ -53,7 +54,7 @@ def free_vibration(tmp_path_factory):
     setup = scenario.to_setup()
     out = {}
     for engine in ("handcoded", "exudyn"):
-        simulate(make_engine(engine, setup), tmp / engine, scenario)
+        simulate(make_engine(engine, setup), tmp / engine, Provenance.of(scenario))
         out[engine] = read_timeseries(tmp / engine / "timeseries.csv")
     return out
 

@@ -12,6 +12,7 @@ import pytest
 from conftest import ROOT, viz_script
 
 from vbcs_mb.hybrid.experiment import assemble
+from vbcs_mb.provenance import Provenance
 from vbcs_mb.record import Recorder, recording
 from vbcs_mb.record.live import LiveOptions
 from vbcs_mb.run import simulate
@@ -76,7 +77,7 @@ def wait_drawn(b, shots, live):
 def test_a_recording_from_a_file_is_drawn(tmp_path, shots):
     scenario, engine, driver, setup, site, car = hybrid_case1()
     rec = Recorder.for_engine(tmp_path / "h.rrd", engine, driver=driver, setup=setup, specimen_car=car)
-    simulate(engine, tmp_path, scenario, driver=driver, summary_setup=setup, on_step=rec.on_step)
+    simulate(engine, tmp_path, Provenance.of(scenario), driver=driver, summary_setup=setup, on_step=rec.on_step)
     rec.close()
     site.close()
     server, url = serve(tmp_path / "h.rrd", free_port(), free_port())
@@ -94,7 +95,7 @@ def test_a_live_test_is_drawn(tmp_path, shots):
     with recording(None, setup, live=opts, driver=driver, channel_names=list(engine.channel_names) +
                    list(driver.names), specimen_car=car, actuators=driver.acts) as rec:
         with shots.Browser(rec.live.url, SIZE) as b:  # the viewer opens before the test starts
-            simulate(engine, tmp_path, scenario, driver=driver, summary_setup=setup,
+            simulate(engine, tmp_path, Provenance.of(scenario), driver=driver, summary_setup=setup,
                      on_step=rec.bind(engine, driver))
             rec.status("complete")
             im = wait_drawn(b, shots, live=True)

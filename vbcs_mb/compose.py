@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .output import ResultFolder
+from .provenance import Provenance
 
 
 @contextmanager
@@ -63,7 +64,7 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
         announce(rec, log)
         eng = make_engine(engine, setup)
         try:
-            result = simulate(eng, tmp, sc, on_step=rec.bind(eng), realtime=realtime)
+            result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime)
         finally:
             eng.close()
         rec.status(end_state(result))

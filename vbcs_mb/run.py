@@ -16,38 +16,28 @@ summary is written; ``diverged`` and ``failed`` then raise (:class:`DivergedErro
 
 from __future__ import annotations
 
-import platform
 import time
 from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from .errors import DivergedError, RunFailed, VbcsError
 from .guard import Guard, roughness_bound
 from .output import TimeseriesWriter, write_summary
 from .pacing import Pacer, Signals, StopRun
+from .provenance import Provenance
 from .result import Result
 
 
-def versions() -> dict:
-    """Versions of the packages a result depends on (read from metadata: nothing is imported)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"vbcs_mb": __version__, "python": platform.python_version()}
-    for pkg in ("numpy", "scipy", "numba", "exudyn"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = None
-    return out
-
-
-def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=None, realtime=False,
-             summary_setup=None, signals=None) -> Result:
+def simulate(engine, out=None, provenance: Provenance | None = None, block=500, on_step=None, driver=None,
+             realtime=False, summary_setup=None, signals=None) -> Result:
     """Run ``engine`` to ``setup.t_end``; return the :class:`Result`; with ``out`` also write
     ``timeseries.csv`` (in blocks, as it goes) and ``summary.json`` there.
+
+    ``provenance``: where the run comes from, for its summary (``Provenance.of(scenario)``: the
+    scenario's file, digest and roughness seed; the package versions); by default the setup's
+    source, with no digest or seed.
 
     Without a driver, ``on_step`` or ``realtime``, an engine with ``advance`` is advanced a block
     at a time (its rows and checks are those of step-by-step stepping: tests/test_stepping.py).
@@ -152,12 +142,13 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
     rows = data[: good + 1]
     steps = max(good, 0)  # good = -1: the start itself was not physical (no row is kept)
     t_last = float(rows[-1, 0]) if len(rows) else 0.0
+    prov = provenance if provenance is not None else Provenance(str(setup.source))
     summary = {
         "status": status,
         "reason": reason,
-        "scenario": str(setup.source),
-        "scenario_sha256": scenario.digest() if scenario is not None else None,
-        "seed": scenario["roughness.seed"] if scenario is not None else None,
+        "scenario": prov.source,
+        "scenario_sha256": prov.scenario_sha256,
+        "seed": prov.seed,
         **_describe(engine),
         "dt": setup.dt,
         "steps": steps,
@@ -165,7 +156,7 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
         "timing": {"wall_time": wall, "wall_time_total": time.perf_counter() - start,
                    "us_per_step": wall / max(steps, 1) * 1e6,
                    "real_time_factor": t_last / wall if wall > 0 and t_last > 0 else None},
-        "versions": versions(),
+        "versions": dict(prov.versions),
     }
     if pacer:
         summary["timing"]["realtime"] = pacer.report(steps)

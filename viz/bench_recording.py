@@ -6,7 +6,7 @@ Each repetition runs, in rotating order so all see the same machine load, a new 
 process that loads the scenario, builds the engine and simulates (what ``vbcs run``
 does), in three ways:
 
-* ``plain``: ``simulate(engine, out, scenario)``;
+* ``plain``: ``simulate(engine, out, Provenance.of(scenario))``;
 * ``in-process``: ``rec = Recorder.for_engine(path, engine)`` after the engine is built,
   ``simulate(..., on_step=rec.on_step)``, ``rec.close()`` (pays ``import rerun``);
 * ``background``: ``rec = Recorder(path, setup, background=True)`` *before* the engine is
@@ -35,6 +35,7 @@ def child(mode, scenario_path, out, rrd, overrides) -> dict:
     """One run as ``vbcs run`` would do it; returns timings (s) of its parts."""
     t0 = time.perf_counter()
     from vbcs_mb.engines import make_engine
+    from vbcs_mb.provenance import Provenance
     from vbcs_mb.run import simulate
     from vbcs_mb.scenario.loader import load
 
@@ -54,7 +55,7 @@ def child(mode, scenario_path, out, rrd, overrides) -> dict:
     elif rec is not None:
         rec.start(engine)
     try:
-        s = simulate(engine, out, scenario, on_step=rec.on_step if rec else None)
+        s = simulate(engine, out, Provenance.of(scenario), on_step=rec.on_step if rec else None)
     finally:
         if rec is not None:
             rec.close()

@@ -196,28 +196,28 @@ class LoopController:
     PID on the tracking error) and the filter on the measured displacements and forces that go
     back to the numerical substructure.
 
-    ``h``: the scenario's ``[hybrid]`` section; ``lag``: the actuator model's low-frequency lag
+    ``cfg``: the test's :class:`~vbcs_mb.hybrid.config.HybridConfig`; ``lag``: the actuator model's low-frequency lag
     (s) at this loop's timing (``ActuatorModel.lag`` = 2 xi / w + tau - dt / 2). The
     compensated delay ("auto") is that lag plus the filter's group delay: the command then
     leads by what the actuator and the filter together lag.
     """
 
-    def __init__(self, n: int, h: dict, dt: float, lag: float):
-        fc = h["filter_hz"]
+    def __init__(self, n: int, cfg, dt: float, lag: float):
+        fc = cfg.filter_hz
         self.filters = (LowPass(fc, dt, n=n), LowPass(fc, dt, n=n)) if fc > 0 else None
-        delay = h["compensation_delay"]
+        delay = cfg.compensation_delay
         if delay == "auto":
             delay = lag + (self.filters[0].group_delay() if self.filters else 0.0)
         self.delay = delay
-        band = h["compensation_band_hz"]
-        params = dict(n=n, dt=dt, delay=delay, xi=h["actuator_xi"], w=h["actuator_w"], tau=h["actuator_tau"],
+        band = cfg.compensation_band_hz
+        params = dict(n=n, dt=dt, delay=delay, xi=cfg.actuator_xi, w=cfg.actuator_w, tau=cfg.actuator_tau,
                       band=band)
-        if h["compensation"] == "polynomial":
-            params["order"] = h["compensation_order"]
-        if h["compensation"] == "adaptive" and band:  # start from the model's inverse
-            params["a_init"] = (1.0, lag, 1.0 / h["actuator_w"] ** 2)
-        comp = make_compensator(h["compensation"], **params)
-        pid = PID(h["pid_kp"], h["pid_ki"], h["pid_kd"], dt, n=n)
+        if cfg.compensation == "polynomial":
+            params["order"] = cfg.compensation_order
+        if cfg.compensation == "adaptive" and band:  # start from the model's inverse
+            params["a_init"] = (1.0, lag, 1.0 / cfg.actuator_w ** 2)
+        comp = make_compensator(cfg.compensation, **params)
+        pid = PID(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, dt, n=n)
         self.ctl = Controller(comp, pid, LowPass(fc, dt, n=n) if fc > 0 else None)
 
     def prime(self, x0, rate0) -> None:

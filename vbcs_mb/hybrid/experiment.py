@@ -21,7 +21,9 @@ from ..errors import DivergedError, RunFailed, ScenarioError, VbcsError
 from ..estimate import check_resources
 from ..output import write_summary
 from ..pacing import Signals
+from ..provenance import Provenance
 from ..run import simulate
+from .config import HybridConfig
 from .control import LoopController
 from .gate import AuditLog, CommandGate, Limits, ramp_to_safe
 from .lab.local import LocalSite
@@ -47,7 +49,7 @@ class HybridStopped(VbcsError):
 class Experiment:
     scenario: object
     setup: object  # the full Setup (every carriage): what the reference and the report use
-    h: dict  # the [hybrid] section, with the command line's choices
+    config: HybridConfig  # the [hybrid] section, with the command line's choices
     exp_setup: ExperimentalSetup
     engine: object  # the numerical substructure
     site: object
@@ -57,32 +59,31 @@ class Experiment:
     engine_name: str = "handcoded"
 
 
-def specimen_car(setup, h, path) -> int:
+def specimen_car(setup, cfg: HybridConfig, path) -> int:
     n = setup.vehicle.n_cars
-    car = h["specimen_car"] or (n + 1) // 2
+    car = cfg.specimen_car or (n + 1) // 2
     if car > n:
         raise ScenarioError(path, "hybrid.specimen_car", f"expected 1..{n} (the vehicle has {n} carriages), got {car}")
     return car
 
 
-def limits(h) -> Limits:
-    return Limits(h["stroke_limit"], h["velocity_limit"], h["acceleration_limit"], h["force_limit"],
-                  h.get("tracking_limit", np.inf))
+def limits(cfg: HybridConfig) -> Limits:
+    return Limits(cfg.stroke_limit, cfg.velocity_limit, cfg.acceleration_limit, cfg.force_limit, cfg.tracking_limit)
 
 
-def experimental_setup(setup, h, path) -> ExperimentalSetup:
-    car = specimen_car(setup, h, path)
-    return ExperimentalSetup.for_car(setup.vehicle, car, h["contacts_per_actuator"], h["horizontal"])
+def experimental_setup(setup, cfg: HybridConfig, path) -> ExperimentalSetup:
+    car = specimen_car(setup, cfg, path)
+    return ExperimentalSetup.for_car(setup.vehicle, car, cfg.contacts_per_actuator, cfg.horizontal)
 
 
-def actuator_bank(h, dt, n):
+def actuator_bank(cfg: HybridConfig, dt, n):
     """The virtual lab's actuators: paper Eq. 15, discretised exactly at dt."""
     from .lab.actuator import ActuatorModel
 
-    return ActuatorModel(h["actuator_xi"], h["actuator_w"], h["actuator_tau"], dt, n)
+    return ActuatorModel(*cfg.eq15, dt, n)
 
 
-def virtual_lab(setup, h, exp_setup: ExperimentalSetup) -> LocalSite:
+def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> LocalSite:
     """The removed carriage's own model (at rest on the roughness under it at t = 0), loaded by
     the actuator model ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with
     control-structure interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
@@ -90,20 +91,19 @@ def virtual_lab(setup, h, exp_setup: ExperimentalSetup) -> LocalSite:
     acts = exp_setup.actuators
     w0 = np.asarray(setup.profile(np.array([c.x for c in own.contacts])), dtype=float)
     specimen = VehicleSpecimen(own, acts, w0=w0)
-    if h["actuator"] == "servo_hydraulic":
+    if cfg.actuator == "servo_hydraulic":
         from .lab.csi import ServoLab
         from .lab.servo import ServoParams
 
-        eq15 = (h["actuator_xi"], h["actuator_w"], h["actuator_tau"])
-        return LocalSite(acts, ServoLab(ServoParams.from_hybrid(h), specimen, setup.dt, eq15, setup.t_end))
-    return LocalSite(acts, actuator_bank(h, setup.dt, len(acts)), specimen)
+        return LocalSite(acts, ServoLab(ServoParams.from_hybrid(cfg), specimen, setup.dt, cfg.eq15, setup.t_end))
+    return LocalSite(acts, actuator_bank(cfg, setup.dt, len(acts)), specimen)
 
 
 def lab_site(scenario) -> LocalSite:
     """The virtual lab of a scenario: what ``vbcs lab`` serves."""
     setup = scenario.to_setup()
-    h = scenario.section("hybrid")
-    return virtual_lab(setup, h, experimental_setup(setup, h, scenario.path))
+    cfg = HybridConfig.from_scenario(scenario)
+    return virtual_lab(setup, cfg, experimental_setup(setup, cfg, scenario.path))
 
 
 def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None, site_options=None,
@@ -114,16 +114,13 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
     built the test (and its ``reference`` run) is estimated (:func:`~vbcs_mb.estimate.check_resources`:
     ``out``, ``allow_large`` or ``run.allow_large``, ``log``)."""
     setup = scenario.to_setup()
-    h = scenario.section("hybrid")
-    if compensation:
-        h["compensation"] = compensation
-    h["site"] = site_url or h["site"]
+    cfg = HybridConfig.from_scenario(scenario, compensation, site_url)
     band_max = 0.5 / setup.dt / 3.0  # the band-limiting low-pass sits at 3 x the band, below Nyquist
-    if h["compensation_band_hz"] >= band_max:
+    if cfg.compensation_band_hz >= band_max:
         raise ScenarioError(scenario.path, "hybrid.compensation_band_hz", f"expected below {band_max:g} Hz at "
                                                                          f"dt = {setup.dt:g} s (or 0), got "
-                                                                         f"{h['compensation_band_hz']:g}")
-    xs = experimental_setup(setup, h, scenario.path)
+                                                                         f"{cfg.compensation_band_hz:g}")
+    xs = experimental_setup(setup, cfg, scenario.path)
     rest, own = setup.vehicle.without_car(xs.car)
     # the driver's channels: at most 4 per actuator (one per 1+ contacts, 2 horizontal), 1 per specimen body
     check_resources(setup, engine_name, extra_channels=4 * (len(own.contacts) + 2) + len(own.bodies),
@@ -131,16 +128,16 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
                     log=log)
     engine = make_engine(engine_name, replace(setup, vehicle=rest))
     try:
-        remote = parse_site_url(h["site"]).scheme != "local"
+        remote = parse_site_url(cfg.site).scheme != "local"
     except VbcsError as e:
         raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
-    options = {**remote_options(h, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
-    site = open_site(h["site"], xs.actuators, setup.dt, lambda: virtual_lab(setup, h, xs), **options)
+    options = {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
+    site = open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
     site.connect()
     n = len(xs.actuators)
-    controller = LoopController(n, h, setup.dt, actuator_bank(h, setup.dt, n).lag)
-    gate = CommandGate(xs.actuators, limits(h), setup.dt)
-    exp = Experiment(scenario, setup, h, xs, engine, site, controller, gate, engine_name=engine_name)
+    controller = LoopController(n, cfg, setup.dt, actuator_bank(cfg, setup.dt, n).lag)
+    gate = CommandGate(xs.actuators, limits(cfg), setup.dt)
+    exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name)
     channels = site.channels() if hasattr(site, "channels") else ()
     exp.driver = HybridDriver(engine, site, controller, xs, gate, channels)
     return exp
@@ -172,7 +169,7 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
     with Signals() as sig:
         try:
             try:
-                result = simulate(exp.engine, out, exp.scenario, driver=exp.driver, realtime=realtime,
+                result = simulate(exp.engine, out, Provenance.of(exp.scenario), driver=exp.driver, realtime=realtime,
                                   summary_setup=exp.setup, on_step=on_step, signals=sig)
             except (DivergedError, RunFailed) as e:
                 result, error = e.result, e
@@ -218,8 +215,8 @@ def _report(exp, result, out, reference, sig) -> None:
     s, ref, ref_disp = result.summary, None, None
     if reference:
         try:
-            ref = simulate(make_engine(exp.engine_name, exp.setup), out / "reference" if out else None, exp.scenario,
-                           signals=sig)
+            ref = simulate(make_engine(exp.engine_name, exp.setup), out / "reference" if out else None,
+                           Provenance.of(exp.scenario), signals=sig)
         except (DivergedError, RunFailed) as e:
             ref = e.result
         s["reference"] = {"dir": str(out / "reference") if out else None, "status": ref.summary["status"],
@@ -250,7 +247,7 @@ def _safe_ramp(exp, sig, log, realtime) -> dict:
                 f"ramp left); Ctrl-C or SIGTERM again forces exit (the actuators then hold their last command)")
         return False
 
-    ramp = ramp_to_safe(exp.site, exp.gate, exp.gate.start, exp.h["ramp_time"], should_abort, realtime)
+    ramp = ramp_to_safe(exp.site, exp.gate, exp.gate.start, exp.config.ramp_time, should_abort, realtime)
     ramp["signals"] = sig.names[n0:]  # received during the ramp
     if not ramp["completed"] and presses() >= 3:
         log(f"forced exit: the safe ramp stopped after {ramp['steps']} of {ramp['planned_steps']} steps")
@@ -258,15 +255,16 @@ def _safe_ramp(exp, sig, log, realtime) -> dict:
 
 
 def _section(exp, ramp) -> dict:
-    h, site = exp.h, exp.site
-    out = {"specimen_car": exp.exp_setup.car, "site": h["site"], "compensation": h["compensation"],
-           "compensation_delay": exp.controller.delay, "compensation_band_hz": h["compensation_band_hz"], "actuators": [a.__dict__ for a in exp.exp_setup.actuators],
+    cfg, site = exp.config, exp.site
+    out = {"specimen_car": exp.exp_setup.car, "site": cfg.site, "compensation": cfg.compensation,
+           "compensation_delay": exp.controller.delay, "compensation_band_hz": cfg.compensation_band_hz,
+           "actuators": [a.__dict__ for a in exp.exp_setup.actuators],
            "limits": exp.gate.limits.__dict__, "commands_sent": exp.gate.sent}
     plant = getattr(site, "plant", None)
     if hasattr(plant, "describe"):
         out["actuator"] = plant.describe()
-    elif h["site"] == "local":
-        out["actuator"] = {"model": "eq15", "xi": h["actuator_xi"], "w": h["actuator_w"], "tau": h["actuator_tau"]}
+    elif cfg.site == "local":
+        out["actuator"] = {"model": "eq15", "xi": cfg.actuator_xi, "w": cfg.actuator_w, "tau": cfg.actuator_tau}
     if hasattr(site, "stats"):
         out["link"] = site.stats()
     out["safe_ramp"] = ramp

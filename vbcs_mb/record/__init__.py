@@ -7,7 +7,7 @@ Wiring into a run (``vbcs run ... --rerun FILE.rrd``)::
     engine = make_engine("handcoded", setup)
     rec.start(engine)                                    # binds, logs the t = 0 row
     try:
-        summary = simulate(engine, out, scenario, on_step=rec.on_step)
+        summary = simulate(engine, out, Provenance.of(scenario), on_step=rec.on_step)
     finally:
         rec.close()                                      # sends the rest, writes the footer
 

@@ -112,9 +112,9 @@ class ServoParams:
                                 f"number{'' if positive else ' >= 0'}, got {v!r}")
 
     @classmethod
-    def from_hybrid(cls, h: dict) -> "ServoParams":
-        """From a scenario's [hybrid] section (the ``servo_*`` keys)."""
-        return cls(**{name: float(h[key]) for key, name in KEYS.items() if key in h})
+    def from_hybrid(cls, cfg) -> "ServoParams":
+        """From a test's :class:`~vbcs_mb.hybrid.config.HybridConfig` (the ``servo_*`` keys)."""
+        return cls(**{name: float(getattr(cfg, key)) for key, name in KEYS.items()})
 
     @property
     def k_h(self) -> float:

@@ -8,12 +8,12 @@ describes. The lab's limits come from the command line (``--stroke-limit`` ...),
 
 from __future__ import annotations
 
-import math
 import signal
 import sys
 import threading
 
 from ...errors import VbcsError
+from ..config import LabConfig
 from .limits import Envelope
 
 LIMITS = {"stroke_limit": "M", "velocity_limit": "M/S", "acceleration_limit": "M/S2", "force_limit": "N",
@@ -40,22 +40,18 @@ def overrides(args) -> list:
 
 def envelope_from(scenario) -> Envelope:
     """The lab's own limits: ``[lab]``, "auto" taking the ``[hybrid]`` interlock of the same name."""
-    lab, h = scenario.section("lab"), scenario.section("hybrid")
-
-    def pick(name):
-        return h.get(name, math.inf) if lab[name] == "auto" else lab[name]
-
-    return Envelope(stroke=pick("stroke_limit"), velocity=pick("velocity_limit"),
-                    acceleration=pick("acceleration_limit"), force=pick("force_limit"))
+    lab = LabConfig.from_scenario(scenario)
+    return Envelope(stroke=lab.stroke_limit, velocity=lab.velocity_limit, acceleration=lab.acceleration_limit,
+                    force=lab.force_limit)
 
 
 def options_from_args(args, scenario) -> dict:
     """:class:`~vbcs_mb.hybrid.link.labserver.LabServer` keywords: key, envelope, hold and ramp times."""
     from .auth import link_key
 
-    lab = scenario.section("lab")
-    return dict(key=link_key(args.key, scenario), envelope=envelope_from(scenario), hold_timeout=lab["hold_timeout"],
-                ramp_time=lab["ramp_time"])
+    lab = LabConfig.from_scenario(scenario)
+    return dict(key=link_key(args.key, scenario), envelope=envelope_from(scenario), hold_timeout=lab.hold_timeout,
+                ramp_time=lab.ramp_time)
 
 
 def run(args, site_for) -> int:

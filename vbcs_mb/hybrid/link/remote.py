@@ -55,10 +55,10 @@ def open_site(url: str, actuators, dt: float, local_factory=None, **options):
     return UdpSite(url, actuators, dt, **options)
 
 
-def site_options(h: dict, realtime: bool, key) -> dict:
-    """:class:`UdpSite` keywords from a scenario's ``[hybrid]`` section."""
-    return dict(key=key, realtime=bool(realtime), max_hold=h["max_hold"], step_timeout=h["step_timeout"],
-                link_timeout=h["link_timeout"])
+def site_options(cfg, realtime: bool, key) -> dict:
+    """:class:`UdpSite` keywords from a test's :class:`~vbcs_mb.hybrid.config.HybridConfig`."""
+    return dict(key=key, realtime=bool(realtime), max_hold=cfg.max_hold, step_timeout=cfg.step_timeout,
+                link_timeout=cfg.link_timeout)
 
 
 class UdpSite:

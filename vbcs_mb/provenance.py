@@ -1,0 +1,47 @@
+"""Where a result comes from: the scenario file, its digest and seed, the package versions.
+
+:func:`vbcs_mb.run.simulate` writes a :class:`Provenance` into every summary (``scenario``,
+``scenario_sha256``, ``seed``, ``versions``); a sweep finds a finished run by its digest.
+
+>>> p = Provenance("scenarios/case1.toml", "ab12", 7)
+>>> p.source, p.seed, sorted(p.versions)[:2]
+('scenarios/case1.toml', 7, ['exudyn', 'numba'])
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+
+from . import __version__
+
+
+def versions() -> dict:
+    """Versions of the packages a result depends on (read from metadata: nothing is imported)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"vbcs_mb": __version__, "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "numba", "exudyn"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """``source``: the scenario file (or a setup's own name); ``scenario_sha256``: the digest of its
+    resolved values (:meth:`~vbcs_mb.scenario.loader.Scenario.digest`), ``seed`` its roughness seed
+    (None for a setup made in code); ``versions``: of the packages a result depends on, read when
+    the provenance is made."""
+
+    source: str
+    scenario_sha256: str | None = None
+    seed: int | None = None
+    versions: dict = field(default_factory=versions, hash=False)
+
+    @classmethod
+    def of(cls, scenario) -> Provenance:
+        """A loaded scenario's provenance."""
+        return cls(str(scenario.path), scenario.digest(), scenario["roughness.seed"])
