@@ -1,5 +1,5 @@
 """What a whole `vbcs run` pays besides its work: it imports only the numerical stack's floor
-(vbcs_mb.bench.FLOOR) and loads its cached kernels without numba's compiler."""
+(vbcs_mb.speed.FLOOR) and loads its cached kernels without numba's compiler."""
 
 import json
 import subprocess
@@ -7,7 +7,7 @@ import sys
 
 from conftest import ROOT
 
-from vbcs_mb.bench import FLOOR
+from vbcs_mb.speed import FLOOR
 
 MODULES = "import json, sys; print(json.dumps(sorted(sys.modules)))"
 
@@ -94,7 +94,8 @@ def test_a_cold_cache_runs_a_small_run_in_python_and_compiles_in_the_background(
 
 def test_warm_compiles_what_a_run_loads(tmp_path):
     # the background compile's crossing: every kernel of a central-difference run, with its types
-    from vbcs_mb.engines import stepping, warm
+    from vbcs_mb import warmup
+    from vbcs_mb.engines import stepping
 
-    warm.warm(("central_difference",))
+    warmup.warm(("central_difference",))
     assert stepping.advance_central_difference.signatures

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from . import executors as ex
 from .grid import SweepError, expand, format_value, run_id
-from .worker import METRICS, complete, metric_names, metrics, run_status
+from .worker import METRICS, finished, metric_names, run_status
 
 FIXED_COLUMNS = ("seed",) + METRICS + ("status", "run_id")
 
@@ -65,7 +65,7 @@ class Plan:
 
 
 @dataclass
-class Result:
+class SweepResult:
     """What :func:`run_sweep` did: rows (grid order) and counts."""
 
     plan: Plan
@@ -120,29 +120,12 @@ def plan(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="resu
                 deps=deps)
 
 
-def finished(plan: Plan, point) -> dict | None:
-    """The row of a finished run (read from its files), else None."""
-    d = plan.run_dir(point)
-    try:
-        summary = json.loads((d / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not complete(summary) or summary.get("scenario_sha256") != point.digest \
-            or summary.get("engine") != plan.engine:
-        return None
-    try:
-        wall = json.loads((d / "point.json").read_text()).get("wall_time")
-    except (OSError, ValueError):
-        wall = None
-    return {"id": point.id, "status": "ok", "error": "", **metrics(summary, wall, plan.kind)}
-
-
-def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=None) -> Result:
-    """Run every unfinished point of ``plan``; write sweep.csv; return a :class:`Result`."""
+def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=None) -> SweepResult:
+    """Run every unfinished point of ``plan``; write sweep.csv; return a :class:`SweepResult`."""
     t0 = time.perf_counter()
     plan.out.mkdir(parents=True, exist_ok=True)
     write_manifest(plan, "dask" if scheduler is not None else ("local" if workers == 0 else "process-pool"))
-    res = Result(plan, {})
+    res = SweepResult(plan, {})
     todo = []
     for p in plan.points:
         row = finished(plan, p)
@@ -193,7 +176,7 @@ def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=No
     return res
 
 
-def _reconcile(plan: Plan, res: Result) -> None:
+def _reconcile(plan: Plan, res: SweepResult) -> None:
     """After a stop, the files are the truth: a run whose row was lost in the stop but whose
     summary is complete is finished; one with an interrupted summary is marked so."""
     for p in plan.points:
