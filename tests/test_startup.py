@@ -74,7 +74,7 @@ def test_plain_python_kernels_give_the_compiled_numbers_to_the_bit():
 
 
 def test_a_cold_cache_runs_a_small_run_in_python_and_compiles_in_the_background(monkeypatch):
-    from vbcs_mb.engines import handcoded, jit, warm
+    from vbcs_mb.engines import jit, warm
     from vbcs_mb.scenario.loader import load
 
     started = []
@@ -83,11 +83,11 @@ def test_a_cold_cache_runs_a_small_run_in_python_and_compiles_in_the_background(
     monkeypatch.delenv("VBCS_KERNELS", raising=False)
     case1, case2 = (load(ROOT / "scenarios" / f"{c}.toml").to_setup() for c in ("case1", "case2"))
     try:
-        assert handcoded.first_run_in_python(case1, "central_difference") and jit.python_mode()
+        assert warm.first_run_in_python(case1, "central_difference", 0) and jit.python_mode()
         assert started == [("central_difference",)]
         # Case 2 in Python would take ~50 s: it compiles here instead (announcing each kernel)
-        assert handcoded.python_seconds(case2) > handcoded.PYTHON_BUDGET > handcoded.python_seconds(case1)
-        assert not handcoded.first_run_in_python(case2, "central_difference") and not jit.python_mode()
+        assert warm.python_seconds(case2) > warm.PYTHON_BUDGET > warm.python_seconds(case1)
+        assert not warm.first_run_in_python(case2, "central_difference", 0) and not jit.python_mode()
     finally:
         jit.set_python_mode(False)
 

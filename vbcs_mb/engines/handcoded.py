@@ -24,6 +24,7 @@ from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
 from . import jit
+from .warm import first_run_in_python
 from .base import channel_names
 from .coupling import RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
@@ -111,7 +112,7 @@ class HandcodedEngine:
 
     def __init__(self, setup: Setup, integrator: str = "central_difference", modal_cutoff_hz="auto"):
         self.setup = setup
-        self.python = first_run_in_python(setup, integrator)
+        self.python = first_run_in_python(setup, integrator, COMPILED.get(integrator))
         self._contact_forces, self._fill_row = jit.impl(contact_forces), jit.impl(fill_row)
         self.integrator_name = integrator
         self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup.dt), modal_cutoff_hz == "auto"
@@ -397,39 +398,6 @@ class HandcodedEngine:
         self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
-
-
-def first_run_in_python(setup: Setup, integrator: str) -> bool:
-    """Whether this run steps through the kernels as plain Python (:func:`vbcs_mb.engines.jit.python`), and
-    set that mode: where the kernels are not compiled yet (the first run after an install or an
-    update) and the run is small enough that plain Python takes less time than compiling them
-    (~12 s of CPU); the compile then runs in a background process (:mod:`.warm`) for the next runs.
-    ``VBCS_KERNELS=compiled`` or ``python`` forces either; a paced run compiles (:class:`jit.compiled_only`)."""
-    import os
-
-    force = os.environ.get("VBCS_KERNELS", "") or ("compiled" if jit._compiled_only else "")
-    k = ADVANCE.get(COMPILED.get(integrator), contact_forces)
-    cold = force != "python" and jit.cold(k)
-    on = force == "python" or (force != "compiled" and cold and python_seconds(setup) < PYTHON_BUDGET)
-    jit.set_python_mode(on)
-    if on and cold:
-        from .warm import in_background
-
-        in_background(integrator)
-        jit.notice(f"vbcs: first run on this machine: stepping in plain Python (~{python_seconds(setup):.1f} s) "
-                   f"while the compiled kernels build in the background (about {jit.COMPILE_ESTIMATE} of CPU, once)")
-    elif cold:
-        jit.announce_compiles()
-    return on
-
-
-PYTHON_BUDGET = 3.0  # s: a plain-Python run estimated below this beats the first compile
-PYTHON_STEP = (250e-6, 100e-6)  # s per step, and per contact per step, of a plain-Python run (Case 1: 0.4 s, 2: 48 s)
-
-
-def python_seconds(setup: Setup) -> float:
-    """Estimated time of a plain-Python run of ``setup`` (:data:`PYTHON_STEP`)."""
-    return setup.n_steps * (PYTHON_STEP[0] + PYTHON_STEP[1] * len(setup.vehicle.contacts))
 
 
 def window_sum(x, w, width) -> float:

@@ -208,7 +208,7 @@ _compiled_only: list = []  # non-empty: no plain-Python runs (a paced loop needs
 
 class compiled_only:
     """``with compiled_only(on):`` engines built inside compile their kernels rather than run them as plain
-    Python on a cold cache (:func:`vbcs_mb.engines.handcoded.first_run_in_python`): a loop paced to the
+    Python on a cold cache (:func:`vbcs_mb.engines.warm.first_run_in_python`): a loop paced to the
     wall clock (``--realtime``) needs the compiled speed from its first step."""
 
     def __init__(self, on: bool = True):

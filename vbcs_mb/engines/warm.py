@@ -1,4 +1,7 @@
-"""Start the compile of the hand-coded engine's kernels in a background process.
+"""The first run on a machine: plain Python while the kernels compile in a background process.
+
+:func:`first_run_in_python` decides, for each hand-coded engine built, whether its run steps
+through the kernels as plain Python (a cold cache and a small run) or compiles them.
 
 :func:`in_background` starts ``python -m vbcs_mb.warmup`` (the tiny crossing that compiles every
 kernel a run calls into numba's cache) detached: what the first small run on a machine does
@@ -54,3 +57,34 @@ def in_background(*integrators) -> bool:
     return True
 
 
+def first_run_in_python(setup, integrator: str, method) -> bool:
+    """Whether this run steps through the kernels as plain Python (:func:`vbcs_mb.engines.jit.python`), and
+    set that mode: where the kernels are not compiled yet (the first run after an install or an
+    update) and the run is small enough that plain Python takes less time than compiling them
+    (~12 s of CPU); the compile then runs in a background process (:func:`in_background`) for the next runs.
+    ``VBCS_KERNELS=compiled`` or ``python`` forces either; a paced run compiles (:class:`jit.compiled_only`)."""
+    from . import jit
+    from .coupling import contact_forces
+    from .stepping import ADVANCE
+
+    force = os.environ.get("VBCS_KERNELS", "") or ("compiled" if jit._compiled_only else "")
+    k = ADVANCE.get(method, contact_forces)  # the compiled loop of the integrator (``method``), else the contacts
+    cold = force != "python" and jit.cold(k)
+    on = force == "python" or (force != "compiled" and cold and python_seconds(setup) < PYTHON_BUDGET)
+    jit.set_python_mode(on)
+    if on and cold:
+        in_background(integrator)
+        jit.notice(f"vbcs: first run on this machine: stepping in plain Python (~{python_seconds(setup):.1f} s) "
+                   f"while the compiled kernels build in the background (about {jit.COMPILE_ESTIMATE} of CPU, once)")
+    elif cold:
+        jit.announce_compiles()
+    return on
+
+
+PYTHON_BUDGET = 3.0  # s: a plain-Python run estimated below this beats the first compile
+PYTHON_STEP = (250e-6, 100e-6)  # s per step, and per contact per step, of a plain-Python run (Case 1: 0.4 s, 2: 48 s)
+
+
+def python_seconds(setup) -> float:
+    """Estimated time of a plain-Python run of ``setup`` (:data:`PYTHON_STEP`)."""
+    return setup.n_steps * (PYTHON_STEP[0] + PYTHON_STEP[1] * len(setup.vehicle.contacts))
