@@ -7,13 +7,15 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 
 import numpy as np
 import pytest
 from conftest import ROOT
-from test_record_viz import entity
+from test_record_viz import csv10, entity
 
 from vbcs_mb.errors import VbcsError
+from vbcs_mb.output import read_timeseries
 from vbcs_mb import api
 from vbcs_mb.record.live import LiveOptions, Ring, add_arguments, options_from_args
 from vbcs_mb.view import free_port, rerun_executable
@@ -22,7 +24,11 @@ CASE1 = ROOT / "scenarios/case1.toml"
 
 
 def live_options(**kw):
-    return LiveOptions("127.0.0.1", free_port(), free_port(), **kw)
+    kw.setdefault("hold", 0.0)  # tests close the view at once after the test
+    while True:
+        opts = LiveOptions("127.0.0.1", free_port(), free_port(), **kw)
+        if opts.port != opts.history_port:
+            return opts
 
 
 class Client:
@@ -54,34 +60,57 @@ def run_hybrid(out, live=None, on_url=None, realtime=True, rerun=None, extra=())
                       reference=False, out=out, rerun=rerun, live=live, log=log).summary
 
 
-def test_a_connected_client_receives_the_entities(tmp_path):
-    opts, got = live_options(series_hz=1000.0), {}  # every step
+def static_texts(path, name="/live/status"):
+    """Every static TextDocument logged at ``name``, in order."""
+    from rerun.chunk import RrdReader
 
-    def connect(line):  # called with the address before the test starts
-        got["client"] = Client(f"rerun+http://127.0.0.1:{opts.port}/proxy", tmp_path / "client.rrd")
+    chunks = RrdReader(path).stream().filter(content=name, is_static=True).to_chunks()
+    return [t for c in chunks for row in c.to_record_batch().column("TextDocument:text").to_pylist() for t in row]
+
+
+def history_of(opts):
+    with urllib.request.urlopen(f"http://127.0.0.1:{opts.history_port}/history.rrd", timeout=60) as r:
+        return r.read()
+
+
+def test_a_viewer_that_joins_after_the_test_gets_all_of_it_and_a_connected_one_the_stream(tmp_path):
+    opts, got = live_options(series_hz=1000.0, hold=0.5), {}  # every step
+
+    def log(line):
+        if line.startswith("live view: open "):  # before the test starts
+            got["client"] = Client(f"rerun+http://127.0.0.1:{opts.port}/proxy", tmp_path / "client.rrd")
+        elif line.startswith("live view: the test is over; still serving "):  # the results are written
+            assert (tmp_path / "out/summary.json").exists()
+            (tmp_path / "history.rrd").write_bytes(history_of(opts))
 
     try:
-        s = run_hybrid(tmp_path / "out", opts, connect)
+        s = api.hybrid(api.load(CASE1), "handcoded", compensation="inverse", realtime=True, reference=False,
+                       out=tmp_path / "out", live=opts, log=log).summary
     finally:
-        time.sleep(1.0)
         got["client"].stop()
-    rrd = tmp_path / "client.rrd"
+    rrd = tmp_path / "history.rrd"
     t, rows = entity(rrd, "/timeseries/actuators/act1/tracking", "Scalars:scalars")
     n = s["steps"]  # 1209: the crossing (0.9 s) and its free-vibration tail (run.tail)
-    assert n > 900 and len(t) == n + 1 and len(rows[0]) == 3  # every step, target/command/measured
-    assert np.allclose(np.diff(t), 1e-3)
+    assert n > 900 and len(t) == n + 1 and len(rows[0]) == 3  # every step from t = 0, target/command/measured
+    assert np.allclose(np.diff(t), 1e-3) and t[0] == 0.0
+    csv = read_timeseries(tmp_path / "out/timeseries.csv")
+    assert np.array_equal(csv10([r[2] for r in rows]), csv["act1.meas"])  # the test's own numbers
     t, _ = entity(rrd, "/scene/world/bridge/deck", "LineStrips2D:strips")
-    assert len(t) == n // 40 + 1  # 25 Hz frames at dt = 1 ms
+    assert len(t) == n // 40 + 1  # 25 Hz frames at dt = 1 ms, from t = 0
     t, margins = entity(rrd, "/live/margins", "Scalars:scalars")
     assert len(margins[0]) == 4 and max(m[0] for m in margins) > 0  # stroke, velocity, force, limit = 1
     assert all(m[3] == 1.0 for m in margins) and all(0 <= m[i] < 1 for m in margins for i in range(3))
     _, band = entity(rrd, "/live/band/act1", "Scalars:scalars")
     assert band[0] == pytest.approx([0.02, -0.02], rel=1e-12)  # the gate's tracking limit (hybrid.tracking_limit)
-    _, texts = entity(rrd, "/live/status", "TextDocument:text")
-    texts = [x[0] for x in texts]
-    assert texts[0].startswith(("## WAITING", "## RUNNING")) and texts[-1].startswith("## COMPLETE")
-    assert any(x.startswith("## RUNNING") for x in texts)
-    assert "Interlock margins" in texts[-1] and "0 rows and 0 frames skipped" in texts[-1]
+    texts = static_texts(rrd)
+    assert len(texts) == 1 and texts[0].startswith("## COMPLETE")  # static: the viewer shows nothing else
+    assert "Interlock margins" in texts[0] and "0 rows and 0 frames skipped" in texts[0]
+    assert f"t = {n * 1e-3:.3f} s" in texts[0]
+    # the client connected before the start received the stream live, ending with the test's end and state
+    t, _ = entity(tmp_path / "client.rrd", "/timeseries/actuators/act1/tracking", "Scalars:scalars")
+    assert t[-1] == pytest.approx(n * 1e-3)
+    heads = [x.split("\n", 1)[0] for x in static_texts(tmp_path / "client.rrd")]
+    assert heads[-1] == "## COMPLETE" and "## RUNNING" in heads
 
 
 def test_killing_the_viewer_mid_test_changes_nothing(tmp_path):
@@ -109,11 +138,14 @@ def test_killing_the_viewer_mid_test_changes_nothing(tmp_path):
 def test_no_viewer_at_all_and_the_address_is_printed(tmp_path, capsys):
     from vbcs_mb.cli import main
 
-    web, grpc = free_port(), free_port()
-    assert main(["run", str(CASE1), "--out", str(tmp_path), "--set", "run.t_end=0.3",
-                 "--rerun-live", f"localhost:{grpc}", "--rerun-live-web-port", str(web)]) == 0
+    o = live_options()
+    web, grpc = o.web_port, o.port
+    assert main(["run", str(CASE1), "--out", str(tmp_path), "--set", "run.t_end=0.3", "--rerun-live",
+                 f"localhost:{grpc}", "--rerun-live-web-port", str(web), "--rerun-live-hold", "0"]) == 0
     out = capsys.readouterr().out
-    assert f"live view: open http://localhost:{web}/?url=rerun%2Bhttp://localhost:{grpc}/proxy" in out
+    assert (f"live view: open http://localhost:{web}/?url=http://localhost:{web + 1}/history.rrd"
+            f"&url=rerun%2Bhttp://localhost:{grpc}/proxy") in out
+    assert "still serving" not in out  # --rerun-live-hold 0: closed at once
 
 
 def test_ring_drops_the_oldest_rows_and_never_waits():
@@ -148,6 +180,81 @@ def test_live_options():
         options_from_args(ap.parse_args(["--rerun-live", "localhost:x"]))
     with pytest.raises(VbcsError, match="two different ports"):
         options_from_args(ap.parse_args(["--rerun-live", ":9090"]))
+    with pytest.raises(VbcsError, match="two different ports"):  # 9091 serves the history
+        options_from_args(ap.parse_args(["--rerun-live", ":9091"]))
+    assert o.hold is None and o.history_port == 9102
+    assert options_from_args(ap.parse_args(["--rerun-live", "--rerun-live-hold", "2.5"])).hold == 2.5
+    with pytest.raises(VbcsError, match="--rerun-live-hold: expected seconds >= 0, got -1"):
+        options_from_args(ap.parse_args(["--rerun-live", "--rerun-live-hold", "-1"]))
+
+
+class Terminal:
+    """stdin of an operator at a terminal: a pipe that says it is a tty."""
+
+    def __init__(self):
+        import os
+
+        r, self.w = os.pipe()
+        self.f = os.fdopen(r)
+
+    def isatty(self):
+        return True
+
+    def fileno(self):
+        return self.f.fileno()
+
+    def readline(self):
+        return self.f.readline()
+
+    def press_enter(self):
+        import os
+
+        os.write(self.w, b"\n")
+
+
+def test_the_view_stays_up_until_enter_on_a_terminal_and_a_bounded_time_without_one(monkeypatch):
+    from vbcs_mb.record import hold, live
+
+    lines = []
+    term = Terminal()
+    threading.Timer(0.5, term.press_enter).start()
+    t0 = time.monotonic()
+    hold.wait_for_close("URL", None, lines.append, term)  # no limit on a terminal: until Enter
+    assert 0.4 < time.monotonic() - t0 < 5
+    assert lines == ["live view: the test is over; still serving URL: press Enter or Ctrl-C to close it"]
+    monkeypatch.setattr(live, "HOLD", 0.3)  # 60 s without a terminal
+    t0 = time.monotonic()
+    hold.wait_for_close("URL", None, lines.append, open("/dev/null"))
+    assert 0.25 < time.monotonic() - t0 < 3
+    assert lines[-1] == "live view: the test is over; still serving URL for 0.3 s (--rerun-live-hold): Ctrl-C closes it"
+    threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT)).start()  # Ctrl-C ends the wait, no exception
+    t0 = time.monotonic()
+    hold.wait_for_close("URL", 30.0, lines.append, open("/dev/null"))
+    assert time.monotonic() - t0 < 5
+    hold.wait_for_close("URL", 0.0, lines.append, term)  # 0: nothing said, no wait
+    assert len(lines) == 3
+
+
+def test_a_closed_live_view_can_be_started_again_at_once_on_the_same_ports():
+    import socket
+
+    from vbcs_mb.record import recording
+    from vbcs_mb.scenario.loader import load
+
+    setup = load(CASE1, ["run.t_end=0.1"]).to_setup()
+    opts = live_options()
+    for attempt in range(2):
+        with recording(None, setup, live=opts) as rec:
+            clients = []
+            for port in (opts.port, opts.web_port, opts.history_port):  # connections the servers will close
+                c = socket.create_connection(("127.0.0.1", port), timeout=10)
+                clients.append(c)
+            with urllib.request.urlopen(f"http://127.0.0.1:{opts.web_port}/", timeout=20) as r:
+                assert r.status == 200
+        rec.linger()  # hold 0: closes
+        for c in clients:
+            c.close()
+    assert rec.live.closed
 
 
 def test_a_taken_port_is_one_line_before_the_test_starts(tmp_path):
@@ -179,10 +286,10 @@ def test_the_status_shows_an_interlock_stop_and_the_safe_ramp(tmp_path):
     finally:
         time.sleep(1.0)
         got["client"].stop()
-    _, texts = entity(tmp_path / "client.rrd", "/live/status", "TextDocument:text")
-    heads = [x[0].split("\n", 1)[0] for x in texts]
+    texts = static_texts(tmp_path / "client.rrd")
+    heads = [x.split("\n", 1)[0] for x in texts]
     assert "## RAMPING TO SAFE" in heads and heads[-1] == "## STOPPED"
-    last = texts[-1][0]
+    last = texts[-1]
     assert "interlock at t = " in last and "exceeds the stroke limit 0.0001 m" in last
 
 

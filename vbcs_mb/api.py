@@ -85,6 +85,7 @@ def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: boo
     is allocated (:func:`~vbcs_mb.estimate.check_resources`); ``log(line)`` gets the estimate
     of a long run (and the live view's address). ``rerun``, ``live``: see the module doc."""
     result, rec = _run(scenario, engine, out, rerun, realtime, allow_large, log, live)
+    rec.linger(log)  # the live view stays up for late viewers, the results written
     rec.check()  # a failed recording: after the results are written
     return result
 
@@ -125,6 +126,7 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     from .record import recording
 
     sc = _scenario(scenario)
+    started = False
     try:
         with _folder(out) as tmp:
             exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
@@ -149,8 +151,11 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
                 exp.engine.close()
     except HybridStopped as e:  # everything up to the stop is in `out` now (the message names it)
         _done(e.result, out, tmp)
+        if started:
+            rec.linger(log)  # the live view shows the stop to late viewers
         raise
     result = _done(result, out, tmp)
+    rec.linger(log)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
 

@@ -48,8 +48,10 @@ def rerun_executable() -> Path:
     return exe
 
 
-def web_url(web_port: int, grpc_port: int, host="127.0.0.1") -> str:
-    return f"http://{host}:{web_port}/?url=rerun%2Bhttp://{host}:{grpc_port}/proxy"
+def web_url(web_port: int, grpc_port: int, host="127.0.0.1", history_port=None) -> str:
+    """The web viewer's address for a gRPC stream (and, for a live view, the history served before it)."""
+    first = f"url=http://{host}:{history_port}/history.rrd&" if history_port else ""
+    return f"http://{host}:{web_port}/?{first}url=rerun%2Bhttp://{host}:{grpc_port}/proxy"
 
 
 def free_port(host="127.0.0.1") -> int:

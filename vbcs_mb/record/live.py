@@ -12,6 +12,11 @@ viewer, a loaded machine) the ring overwrites the oldest rows and the child skip
 server buffers (``server_memory_limit``, oldest data dropped). The test's numbers do not
 depend on any of it (tests/test_live.py checks bit-identical results with a viewer killed
 mid-test). The file recording (``--rerun FILE.rrd``) has its own writer and is unchanged.
+
+Viewers may join at any moment: the live process keeps what it sent and serves it as one compact
+.rrd (:mod:`.history`), which the printed address loads beside the live stream. After the test the
+view stays up (:meth:`LiveView.linger`: until Enter or Ctrl-C on a terminal, else ``HOLD`` s, or
+``--rerun-live-hold``), its status saying how the test ended; the ports can be reused at once.
 """
 
 from __future__ import annotations
@@ -22,22 +27,38 @@ from dataclasses import dataclass
 
 DEFAULT_ADDRESS = "127.0.0.1:9876"
 DEFAULT_WEB_PORT = 9090
+HOLD = 60.0  # s the view stays up after the test when nobody is at a terminal to close it
 
 
 @dataclass(frozen=True)
 class LiveOptions:
-    """Where to serve (``host`` only names the printed address: rerun's server listens on every interface),
-    the web viewer's port, how often the child sends time series (ms), at what rate (Hz: every step down
-    to this; a web viewer rendering in software on a busy machine falls minutes behind at 1 kHz x 40
-    entities), side-view frames (Hz), the ring's length (s)."""
+    """Where to serve (``host`` only names the printed address: the servers listen on every interface),
+    the web viewer's port (the history is served on the next one), how often the child sends (ms: each
+    send is one message per entity, and a web viewer rendering in software ingests a few a second), at
+    what rate (Hz: every step down to this), side-view frames (Hz), the ring's length (s); ``hold``: s the
+    view stays up after the test (None: until Enter or Ctrl-C on a terminal, else :data:`HOLD`);
+    ``server_buffer``: what rerun's gRPC server keeps for a viewer that connects (the history comes from
+    :mod:`.history`: this only has to bridge the moment of joining)."""
 
     host: str = "127.0.0.1"
     port: int = 9876
     web_port: int = DEFAULT_WEB_PORT
-    series_ms: float = 100.0
+    series_ms: float = 500.0
     series_hz: float = 200.0
     geometry_hz: float = 25.0
     ring_seconds: float = 8.0
+    hold: float | None = None
+    server_buffer: str = "256KiB"
+
+    @property
+    def history_port(self) -> int:
+        return self.web_port + 1
+
+    def url(self, host=None) -> str:
+        """The web viewer's address: the history, then the live stream (one recording in the viewer)."""
+        from ..view import web_url
+
+        return web_url(self.web_port, self.port, host or self.host, history_port=self.history_port)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -46,7 +67,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"watch the test live: serve it to rerun's web viewer (gRPC on HOST:PORT, default "
                         f"{DEFAULT_ADDRESS}) and print the address")
     p.add_argument("--rerun-live-web-port", type=int, default=DEFAULT_WEB_PORT, metavar="PORT",
-                   help=f"HTTP port of the live web viewer (default {DEFAULT_WEB_PORT})")
+                   help=f"HTTP port of the live web viewer (default {DEFAULT_WEB_PORT}); the test's history for "
+                        "viewers that join late is served on the next port")
+    p.add_argument("--rerun-live-hold", type=float, default=None, metavar="SECONDS",
+                   help=f"how long the live view stays up after the test (default: until Enter or Ctrl-C on a "
+                        f"terminal, else {HOLD:g} s; 0: close at once)")
 
 
 def options_from_args(args) -> LiveOptions | None:
@@ -61,10 +86,14 @@ def options_from_args(args) -> LiveOptions | None:
         port = int(port)
     except ValueError:
         raise VbcsError(f"--rerun-live: expected HOST:PORT (e.g. {DEFAULT_ADDRESS}), got {spec!r}") from None
-    if not 0 < port < 65536 or not 0 < args.rerun_live_web_port < 65536 or port == args.rerun_live_web_port:
-        raise VbcsError(f"--rerun-live: expected two different ports in 1..65535, got {port} and "
-                        f"{args.rerun_live_web_port}")
-    return LiveOptions(host or "127.0.0.1", port, args.rerun_live_web_port)
+    web = args.rerun_live_web_port
+    if not 0 < port < 65536 or not 0 < web < 65535 or port in (web, web + 1):
+        raise VbcsError(f"--rerun-live: expected two different ports in 1..65535, the gRPC port not the web port "
+                        f"+ 1 (the history's), got {port} and {web}")
+    hold = getattr(args, "rerun_live_hold", None)
+    if hold is not None and not hold >= 0:
+        raise VbcsError(f"--rerun-live-hold: expected seconds >= 0, got {hold:g}")
+    return LiveOptions(host or "127.0.0.1", port, web, hold=hold)
 
 
 class Ring:
@@ -135,7 +164,8 @@ class LiveView:
         from .writer import RecordingError
 
         self.options, self.layout = options, layout
-        for what, port in (("gRPC", options.port), ("web viewer", options.web_port)):
+        for what, port in (("gRPC", options.port), ("web viewer", options.web_port),
+                           ("history", options.history_port)):
             if not _port_free(port):
                 raise RecordingError(f"live rerun view: port {port} ({what}) is in use; choose another with "
                                      f"--rerun-live HOST:PORT / --rerun-live-web-port")
@@ -156,7 +186,7 @@ class LiveView:
         child_end.close()
         self.url = self.grpc = None
         self.driver = None
-        self.closed = False
+        self.closed = self.finished = False
         end = time.monotonic() + timeout
         while self.url is None:
             if self.back.poll(0.2):
@@ -208,25 +238,47 @@ class LiveView:
 
     def status(self, text: str) -> None:
         """The state of the test, shown as text in the view ("running", "ramping to safe: ...", "stopped: ...")."""
-        if not self.closed:
+        if not self.finished:
             self.msgs.put_nowait(("status", text))
 
-    def close(self, state=None, timeout=10.0) -> None:
-        """Send the last rows and the final state, stop the live process (bounded wait) and free the rings."""
-        if self.closed:
+    def finish(self, state=None, timeout=10.0) -> None:
+        """The test is over: send the last rows and its final state, and keep serving (bounded wait)."""
+        if self.finished:
             return
         if state:
             self.status(state)
-        self.closed = True
-        self.msgs.put_nowait(("close",))
+        self.finished = True
+        self.msgs.put_nowait(("finish",))
         end = time.monotonic() + timeout
         while self.proc.is_alive() and time.monotonic() < end:
             if self.back.poll(0.2):
                 self._recv()
                 break
+
+    def linger(self, log=print, hold=None, stdin=None) -> None:
+        """Keep serving after the test for viewers that join late (:func:`.hold.wait_for_close`), then close."""
+        from .hold import wait_for_close
+
+        self.finish()
+        if self.proc.is_alive():
+            wait_for_close(self.url, self.options.hold if hold is None else hold, log, stdin, self.proc.is_alive)
+        self.close()
+
+    def close(self, state=None, timeout=10.0) -> None:
+        """Finish (if not yet), stop the live process (bounded wait) and free the rings."""
+        if self.closed:
+            return
+        self.finish(state, timeout)
+        self.closed = True
+        self.msgs.put_nowait(("close",))
+        end = time.monotonic() + timeout
+        while self.proc.is_alive() and time.monotonic() < end:
+            if self.back.poll(0.2) and self._recv()[0] != "finished":
+                break
         self._stop()
 
     def _stop(self) -> None:
+        self.finished = self.closed = True
         self.msgs.cancel_join_thread()
         if self.proc.is_alive():
             self.proc.join(2.0)
@@ -239,9 +291,12 @@ class LiveView:
 
 
 def _port_free(port: int) -> bool:
+    """Whether a server can listen on ``port`` now: bound with SO_REUSEADDR, as rerun's and ours are, so a
+    port whose last connections are in TIME_WAIT (a live view just closed) counts as free."""
     import socket
 
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("0.0.0.0", port))
         except OSError:
@@ -250,47 +305,56 @@ def _port_free(port: int) -> bool:
 
 
 def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_name, geo_width, geo_cap, msgs, back):
-    """The live process: serve, then every ``series_ms`` send what the rings hold that is new."""
+    """The live process: serve, then every ``series_ms`` send what the rings hold that is new; after "finish"
+    keep serving (the history too) until "close" or the test's process is gone."""
     import queue as queues
     import signal
     import traceback
+    import uuid
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the test; the parent then closes us
     try:
         import rerun as rr
 
+        from . import history as hist
         from .monitor import OperatorPanel
         from .writer import RrdWriter
 
         rows, geo = Ring(rows_width, rows_cap, rows_name), Ring(geo_width, geo_cap, geo_name)
-        rec = RrdWriter.open_stream(layout)
+        rid = str(uuid.uuid4())
+        history = hist.History(layout, limits, rid)
+        http = hist.serve(history, options.history_port)
+        rec = RrdWriter.open_stream(layout, rid)
         grpc = rec.serve_grpc(grpc_port=options.port, default_blueprint=layout.blueprint(live=True, limits=limits),
-                              server_memory_limit="25%")
+                              server_memory_limit=options.server_buffer)
         rr.serve_web_viewer(web_port=options.web_port, open_browser=False, connect_to=grpc)
         writer = RrdWriter(None, layout, rec=rec)
-        panel = OperatorPanel(layout, rec)
+        panel = OperatorPanel(layout, rec, history)
         panel.set_limits(limits)
-        host = options.host
-        from ..view import web_url
-
-        back.send(("info", {"grpc": grpc.replace("127.0.0.1", host),
-                            "url": web_url(options.web_port, options.port, host)}))
+        back.send(("info", {"grpc": grpc.replace("127.0.0.1", options.host), "url": options.url()}))
     except BaseException:
         try:
             back.send(("error", traceback.format_exc().strip().splitlines()[-1]))
         except OSError:
             pass
         return
+    import multiprocessing as mp
+
     import numpy as np
 
     nch = len(layout.channel_names)
     nd, v = len(layout.view.deck_x), layout.view
     dt = layout.setup.dt
     keep = max(1, int(round(1.0 / (options.series_hz * dt))))
-    import multiprocessing as mp
-
     parent = mp.parent_process()
-    closing = False
+    finishing, state = False, "running"  # -> "finished" (all sent, still serving) -> "close"
+
+    def answer(msg):
+        try:
+            back.send(msg)
+        except OSError:
+            pass
+
     while True:
         if parent is not None and not parent.is_alive():  # the test's process died: stop serving
             break
@@ -298,32 +362,47 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
             while True:
                 msg = msgs.get_nowait()
                 if msg[0] == "close":
-                    closing = True
+                    state = "close"
+                elif msg[0] == "finish":
+                    finishing = True
                 elif msg[0] == "status":  # every change of state is shown, however brief
                     panel.state = msg[1]
                     panel.log_status(rows.dropped, geo.dropped, force=True)
         except queues.Empty:
             pass
+        if state == "close":
+            break
+        if state == "finished":
+            time.sleep(0.2)
+            continue
         R, lost = rows.read()
         if len(R):
             sent = np.round(R[:, 0] / dt).astype(np.int64) % keep == 0  # every keep-th step of the run
+            if finishing and not sent[-1]:
+                sent[-1] = True  # the last row of the test
             if sent.any():
                 writer.log_block(R[sent, 0], R[sent, 1:1 + nch])
+                history.block(R[sent, 0], R[sent, 1:1 + nch])
             panel.log_rows(R[:, 0], R[:, 1:1 + nch], R[:, -2:], sent, lost)
         G, _ = geo.read()
         if len(G):
-            writer.log_geometry(G[:, 0], G[:, 1:1 + nch], G[:, 1 + nch:1 + nch + nd],
-                                G[:, 1 + nch + nd:] if v.rough else None)
-        panel.log_status(rows.dropped, geo.dropped, force=closing)
-        if closing:
-            break
+            parts = (G[:, 0], G[:, 1:1 + nch], G[:, 1 + nch:1 + nch + nd], G[:, 1 + nch + nd:] if v.rough else None)
+            writer.log_geometry(*parts)
+            history.geometry(*parts)
+        panel.log_status(rows.dropped, geo.dropped, force=finishing)
+        history.tick()
+        if finishing:
+            writer.log_ideal()
+            rec.flush()
+            history.done = True
+            state = "finished"
+            answer(("finished",))
+            continue
         time.sleep(options.series_ms / 1e3)
     rec.flush()
-    try:
-        back.send(("done",))
-    except OSError:
-        pass
+    answer(("done",))
     time.sleep(0.5)  # let the server hand the last messages to connected viewers
+    http.shutdown()
     rec.disconnect()
     rows.close()
     geo.close()

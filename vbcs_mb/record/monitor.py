@@ -1,7 +1,8 @@
 """The operator's views of a live test, computed in the live process from the rows it receives.
 
-- ``/live/status`` (TextDocument): the state of the test (running, ramping to safe, stopped and
-  why, complete), the time, the largest interlock margins and tracking errors, the link;
+- ``/live/status`` (TextDocument, static: the viewer shows the latest wherever its time cursor is, so
+  a test that has ended never reads RUNNING): the state of the test (running, ramping to safe, stopped
+  and why, complete), the time, the largest interlock margins and tracking errors, the link;
 - ``/live/margins`` (Scalars): stroke, velocity and force as fractions of their interlock limits,
   the largest over the actuators, with the limit (1) drawn;
 - ``/live/band/act{a}`` (Scalars): the tracking-error band (+-, m), drawn with the actuator's error;
@@ -26,10 +27,13 @@ STATUS_EVERY = 0.5  # s of wall time between status texts
 
 
 class OperatorPanel:
-    def __init__(self, layout, rec):
+    """Computes and logs the operator's views to ``rec``; ``history`` (a :class:`~.history.History`) keeps a
+    copy of every series and the last status for viewers that join late."""
+
+    def __init__(self, layout, rec, history=None):
         import rerun as rr
 
-        self.rr, self.rec, self.layout = rr, rec, layout
+        self.rr, self.rec, self.layout, self.history = rr, rec, layout, history
         self.idx = {n: i for i, n in enumerate(layout.channel_names)}
         self.state, self.lim, self.t = "waiting: the test has not started", {}, 0.0
         self.worst = {m: (0.0, "") for m in MARGINS}
@@ -54,11 +58,17 @@ class OperatorPanel:
         self.cols = {q: np.array([col(a, q) for a in lim["names"]]) for q in ("target", "cmd", "meas", "force")}
         self.disp = np.array([c == "disp" for c in lim["control"]])
 
-    def _columns(self, entity, t, S):
+    def send(self, entity, t, S):
+        """Rows S (n, k) of one Scalars entity at times t (n,) s."""
         from .writer import _scalar_columns
 
         self.rec.send_columns(entity, indexes=[self.rr.TimeColumn("sim_time", duration=t)],
                               columns=_scalar_columns(np.asarray(S, dtype=float)))
+
+    def _columns(self, entity, t, S):
+        self.send(entity, t, S)
+        if self.history is not None:
+            self.history.scalars(entity, t, S)
 
     def log_rows(self, t, rows, link, sent=None, lost=0) -> None:
         """A block of consecutive rows (n, channels) at times t (n,), with the link samples (n, 2); margins
@@ -127,7 +137,11 @@ class OperatorPanel:
         if not force and now < self._next_status and self.state == getattr(self, "_shown", None):
             return
         self._next_status, self._shown = now + STATUS_EVERY, self.state
-        rr = self.rr
-        self.rec.set_time("sim_time", duration=self.t)
-        self.rec.log("live/status", rr.TextDocument(self.text(dropped_rows, dropped_frames),
-                                                    media_type=rr.MediaType.MARKDOWN))
+        text = self.text(dropped_rows, dropped_frames)
+        self.show(text)
+        if self.history is not None:
+            self.history.status = text
+
+    def show(self, text: str) -> None:
+        """The status text, static: it replaces the previous one whatever time the viewer shows."""
+        self.rec.log("live/status", self.rr.TextDocument(text, media_type=self.rr.MediaType.MARKDOWN), static=True)

@@ -174,7 +174,8 @@ class recording:
     ``with recording(path, setup, live=options, driver=driver, **options) as rec:
     simulate(..., on_step=rec.bind(engine, driver))``. Leaving the block closes both but does not raise a
     writer failure: the caller finishes its own work first (the hybrid test's safe ramp, the summary) and
-    then calls :meth:`check`. :meth:`status` shows the state of the test in the live view.
+    then calls :meth:`linger` (the live view stays up for late viewers) and :meth:`check`. :meth:`status` shows
+    the state of the test in the live view.
     """
 
     def __init__(self, path, setup, live=None, driver=None, **kw):
@@ -232,14 +233,21 @@ class recording:
     def __exit__(self, exc_type, exc, tb):
         if self.live is not None:
             state = self._state or "complete"
-            if exc_type is not None:
-                state = f"stopped: {exc_type.__name__}: {exc}"
-            self.live.close(state)
+            if exc_type is not None:  # an error: no time for late viewers
+                self.live.close(f"stopped: {exc_type.__name__}: {exc}")
+            else:  # everything sent; still served until linger() (late viewers)
+                self.live.finish(state)
         if self.rec is not None:
             try:
                 self.rec.close()
             except RecordingError as e:
                 self.error = e
+
+    def linger(self, log=None) -> None:
+        """After the results are written: keep the live view up for viewers that join late
+        (:meth:`~vbcs_mb.record.live.LiveView.linger`), then close it. Nothing without a live view."""
+        if self.live is not None:
+            self.live.linger(log or (lambda line: print(line, flush=True)))
 
     def check(self) -> None:
         """Raise the writer's failure, if there was one (a VbcsError: the CLI prints one line, exit 2)."""

@@ -191,16 +191,20 @@ class RrdWriter:
             points(f"{LAB_LABELS[1:]}/specimen", f["specimen_label"])
         self.frames_logged += G
 
-    def close(self) -> None:
-        """Write the monitors' ideal lines, flush, write the footer and close the file (idempotent)."""
-        if self.closed:
-            return
+    def log_ideal(self) -> None:
+        """The XY monitors' line measured = target, over 1.1 x the largest value logged (static)."""
         rr = self.rr
         for j, (a, *_) in enumerate(self.layout.monitors):
             m = 1.1 * self._amp[j] or 1.0
             self.rec.log(f"monitors/{a}/world/ideal",
                          rr.LineStrips2D([[[-m, -m], [m, m]]], colors=[UNDEFORMED], labels=["measured = target"]),
                          static=True)
+
+    def close(self) -> None:
+        """Write the monitors' ideal lines, flush, write the footer and close the file (idempotent)."""
+        if self.closed:
+            return
+        self.log_ideal()
         self.rec.flush()
         self.rec.disconnect()
         self.closed = True
