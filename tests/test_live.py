@@ -12,7 +12,7 @@ import urllib.request
 import numpy as np
 import pytest
 from conftest import ROOT
-from test_record_viz import csv10, entity
+from test_record_viz import entity, same_as_csv
 
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.output import read_timeseries
@@ -94,14 +94,14 @@ def test_a_viewer_that_joins_after_the_test_gets_all_of_it_and_a_connected_one_t
     assert n > 900 and len(t) == n + 1 and len(rows[0]) == 3  # every step from t = 0, target/command/measured
     assert np.allclose(np.diff(t), 1e-3) and t[0] == 0.0
     csv = read_timeseries(tmp_path / "out/timeseries.csv")
-    assert np.array_equal(csv10([r[2] for r in rows]), csv["act1.meas"])  # the test's own numbers
+    same_as_csv([r[2] for r in rows], csv["act1.meas"], 1e3)  # the test's own numbers, in mm
     t, _ = entity(rrd, "/scene/world/bridge/deck", "LineStrips2D:strips")
     assert len(t) == n // 40 + 1  # 25 Hz frames at dt = 1 ms, from t = 0
     t, margins = entity(rrd, "/live/margins", "Scalars:scalars")
     assert len(margins[0]) == 4 and max(m[0] for m in margins) > 0  # stroke, velocity, force, limit = 1
     assert all(m[3] == 1.0 for m in margins) and all(0 <= m[i] < 1 for m in margins for i in range(3))
     _, band = entity(rrd, "/live/band/act1", "Scalars:scalars")
-    assert band[0] == pytest.approx([0.02, -0.02], rel=1e-12)  # the gate's tracking limit (hybrid.tracking_limit)
+    assert band[0] == pytest.approx([20.0, -20.0], rel=1e-12)  # mm: the gate's tracking limit, 0.02 m
     texts = static_texts(rrd)
     assert len(texts) == 1 and texts[0].startswith("## COMPLETE")  # static: the viewer shows nothing else
     assert "Interlock margins" in texts[0] and "0 rows and 0 frames skipped" in texts[0]

@@ -79,6 +79,11 @@ def csv10(x):
     return np.array([float(f"{v:.10g}") for v in x])
 
 
+def same_as_csv(logged, csv_values, scale=1.0):
+    """The recording holds plotted values (mm, kN: ``scale`` x SI); back in SI they are the CSV's to its 10 digits."""
+    np.testing.assert_allclose(np.asarray(logged, dtype=float) / scale, csv_values, rtol=1e-9, atol=1e-300)
+
+
 @pytest.fixture(scope="module")
 def case1(tmp_path_factory):
     out = tmp_path_factory.mktemp("case1")
@@ -99,12 +104,31 @@ def test_case1_midspan_history_equals_csv(case1):
     t, rows = entity(out / "case1.rrd", "/timeseries/midspan/disp", "Scalars:scalars")
     assert len(t) == len(csv["t"]) == 301  # t = 0 and 300 steps
     np.testing.assert_allclose(t, csv["t"], rtol=0, atol=1e-12)  # ns timeline
-    logged = np.array([r[0] for r in rows])
-    assert np.array_equal(csv10(logged), csv["span1.mid.disp"])  # equal to the CSV's 10 digits
-    for ent, ch in (("/timeseries/midspan/acc", "span1.mid.acc"), ("/timeseries/car1/contacts/force", "contact1.force"),
-                    ("/timeseries/car1/body/disp", "car1.body.disp")):
+    same_as_csv([r[0] for r in rows], csv["span1.mid.disp"], 1e3)  # mm
+    for ent, ch, scale in (("/timeseries/midspan/acc", "span1.mid.acc", 1.0),
+                           ("/timeseries/car1/contacts/force", "contact1.force", 1e-3),  # kN
+                           ("/timeseries/car1/body/disp", "car1.body.disp", 1e3)):
         _, rows = entity(out / "case1.rrd", ent, "Scalars:scalars")
-        assert np.array_equal(csv10([r[0] for r in rows]), csv[ch]), ch
+        same_as_csv([r[0] for r in rows], csv[ch], scale)
+
+
+def test_case1_deck_acceleration_30hz_is_the_summarys_with_the_en_limits(case1):
+    import json
+
+    from vbcs_mb.analysis import lowpass_from_rest
+
+    out, engine, rec = case1
+    csv = read_timeseries(out / "timeseries.csv")
+    t, rows = entity(out / "case1.rrd", "/timeseries/midspan/acc30", "Scalars:scalars")
+    a30 = np.array([r[0] for r in rows])
+    ref = lowpass_from_rest(csv["span1.mid.acc"], 1e-3)  # the last settle time (3 / 30 Hz) left out
+    assert len(t) == len(ref) == 301 - 100 and t[0] == 0.0
+    np.testing.assert_allclose(a30, ref, rtol=1e-6, atol=1e-9 * np.max(np.abs(ref)))
+    summary = json.loads((out / "summary.json").read_text())
+    assert np.max(np.abs(a30)) == pytest.approx(summary["max_deck_acceleration_30hz"], rel=1e-9)
+    assert np.max(np.abs(a30)) < np.max(np.abs(csv["span1.mid.acc"]))  # the low-pass takes the wheel harmonics
+    t, lim = entity(out / "case1.rrd", "/timeseries/midspan/en1990", "Scalars:scalars")
+    assert np.allclose(t, [0.0, 0.3], atol=1e-9) and lim[0] == [3.5, 5.0, -3.5, -5.0]  # EN 1990 A2.4.4.2.1, m/s^2
 
 
 def test_case1_geometry_rows_follow_the_geometry_rate(case1):
@@ -134,8 +158,9 @@ def test_case1_blueprint_and_exaggeration_are_in_the_recording(case1):
     # above the rail limits it to 50 (sideview.default_exaggeration)
     assert rec.exaggeration == 50.0 == default_exaggeration(engine.setup)
     names = view_names(out / "case1.rrd")
-    for n in ("Side view (displacements x50)", "car1 close-up (displacements x50)", "Midspan displacement (m)",
-              "Car body displacement (m)", "car1 contact forces (N)", "About"):
+    for n in ("Side view (displacements x50)", "car1 close-up (x50)", "Midspan displacement (mm)",
+              "Midspan acceleration (m/s²): raw, 30 Hz, EN 1990 limits", "Car body displacement (mm)",
+              "car1 contact forces (kN)", "About"):
         assert n in names
     text = static_values(out / "case1.rrd", "/info/readme", "TextDocument:text")[0]
     assert "drawn **x50**" in text and "50 kN" in text
@@ -148,9 +173,9 @@ def test_case2_background_recording(case2):
     t, rows = entity(out / "case2.rrd", "/timeseries/midspan/disp", "Scalars:scalars")
     assert len(rows[0]) == 5  # five spans in one entity
     for j in range(5):
-        assert np.array_equal(csv10([r[j] for r in rows]), csv[f"span{j + 1}.mid.disp"])
+        same_as_csv([r[j] for r in rows], csv[f"span{j + 1}.mid.disp"], 1e3)
     _, rows = entity(out / "case2.rrd", "/timeseries/car3/contacts/force", "Scalars:scalars")
-    assert np.array_equal(csv10([r[0] for r in rows]), csv["contact33.force"])  # 16 contacts per car
+    same_as_csv([r[0] for r in rows], csv["contact33.force"], 1e-3)  # 16 contacts per car
     t, strips = entity(out / "case2.rrd", "/scene/world/bridge/deck", "LineStrips2D:strips")
     assert len(t) == 16 and len(strips[0]) == 5
     _, bogies = entity(out / "case2.rrd", "/scene/world/vehicle/car5/bogies", "LineStrips2D:strips")
@@ -182,16 +207,17 @@ def test_hybrid_monitors(tmp_path):
     rec.close()
     csv = read_timeseries(tmp_path / "timeseries.csv")
     _, rows = entity(tmp_path / "h.rrd", "/timeseries/actuators/act1/tracking", "Scalars:scalars")
-    assert np.array_equal(csv10([r[2] for r in rows]), csv["act1.meas"])  # target, command, measured
+    same_as_csv([r[2] for r in rows], csv["act1.meas"], 1e3)  # target, command, measured (mm)
     _, err = entity(tmp_path / "h.rrd", "/timeseries/actuators/act1/error", "Scalars:scalars")
-    np.testing.assert_allclose([e[0] for e in err], csv["act1.meas"] - csv["act1.target"], atol=1e-12)
+    np.testing.assert_allclose([e[0] * 1e-3 for e in err], csv["act1.meas"] - csv["act1.target"], atol=1e-12)
     t, xy = entity(tmp_path / "h.rrd", "/monitors/act1/world/trace", "Points2D:positions")
     assert len(t) == 301  # one point per step, in mm: (target, measured)
     np.testing.assert_allclose([p[0][1] / p[0][0] for p in xy[1:] if abs(p[0][0]) > 1e-3], 0.9, rtol=1e-5)
     t, act = entity(tmp_path / "h.rrd", "/scene/world/lab/actuators", "LineStrips2D:strips")
     assert len(t) == 16 and len(act[0]) == 2  # piston and loading beam
     names = view_names(tmp_path / "h.rrd")
-    assert {"act1: target, command, measured", "act1: tracking error", "act1: measured vs target (mm)"} <= set(names)
+    assert {"act1: target, command, measured (mm)", "act1 tracking error (mm)", "act1 measured vs target (mm)"} \
+        <= set(names)
     assert static_values(tmp_path / "h.rrd", "/scene/world/labels/lab/specimen", "Points2D:labels") \
         == ["car1: the specimen, in the lab"]  # drawn in the close-up only (blueprint.LAB_LABELS)
 
@@ -275,9 +301,13 @@ def test_compare_figures(figures, case1, tmp_path):
     run("case1", other, ["bridge.elements_per_span=20"], record=False)
     figs = figures.compare_figures(other, out, tmp_path / "png", labels=("20 elements", "10 elements"))
     assert set(figs) == {"midspan-disp", "midspan-vel", "midspan-acc", "body-disp", "car1-contact-force"}
-    assert titles(figs["midspan-disp"]) == ["span1.mid.disp"]
-    legend = [t.get_text() for t in figs["midspan-disp"].axes[0].get_legend().get_texts()]
-    assert legend[0] == "10 elements" and legend[1].startswith("20 elements (PVE ") and "RMSD" in legend[1]
+    name, score = titles(figs["midspan-disp"])[0].split("\n")
+    assert name == "span1.mid.disp" and score.startswith("20 elements: PVE ") and "RMSD" in score
+    legend = [t.get_text() for t in figs["midspan-disp"].legends[0].get_texts()]
+    assert legend == ["10 elements", "20 elements"]  # the figure's: no legend over the data
+    assert "raw: PVE" in titles(figs["midspan-acc"])[0] and "\\n30 Hz low-pass: PVE" in titles(figs["midspan-acc"])[0]
+    assert figs["midspan-disp"].axes[0].get_ylabel() == "mm"
+    assert "scenarios/case1.toml" in figs["midspan-disp"].get_suptitle()
     assert sorted(p.name for p in (tmp_path / "png").iterdir()) == sorted(f"compare-{g}.png" for g in figs)
 
 
@@ -292,7 +322,7 @@ def test_run_and_hybrid_commands_write_recordings(tmp_path):
     assert r.returncode == 0, r.stderr
     csv = read_timeseries(tmp_path / "run/timeseries.csv")
     t, rows = entity(tmp_path / "case1.rrd", "/timeseries/midspan/disp", "Scalars:scalars")
-    np.testing.assert_allclose(csv10([v[0] for v in rows]), csv["span1.mid.disp"], rtol=0, atol=1e-13)
+    same_as_csv([v[0] for v in rows], csv["span1.mid.disp"], 1e3)
     assert view_names(tmp_path / "case1.rrd")  # the blueprint is there
     r = subprocess.run(base + ["hybrid", str(ROOT / "scenarios/case2.toml"), "--out", str(tmp_path / "hyb"),
                                "--set", "run.t_end=0.5", "--no-reference", "--rerun", str(tmp_path / "case2.rrd")],

@@ -184,7 +184,7 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
             recordings.append(rec)
         check = compare_engines(setup, results)
         if tmp is not None:
-            write_report(tmp, sc.path, check)
+            write_report(tmp, sc, check)
     if out is not None:
         check.path = Path(out)
         for name, r in results.items():

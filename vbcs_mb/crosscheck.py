@@ -148,28 +148,70 @@ def _refused(setup) -> bool:
     return False
 
 
-def plot(test, ref, channels, path, dt, static, labels=("handcoded", "exudyn")) -> None:
+PLOT_UNITS = {"disp": ("mm", 1e3), "vel": ("mm/s", 1e3), "acc": ("m/s²", 1.0), "pitch": ("mrad", 1e3),
+              "force": ("kN", 1e-3)}
+
+
+def panel_title(channel) -> str:
+    """What a panel compares, as :func:`prepared` does: 'span1.mid.acc, 30 Hz low-pass'."""
+    if channel.endswith((".acc", ".vel")):
+        return f"{channel}, 30 Hz low-pass (as compared)"
+    if channel.endswith(".force"):
+        return f"{channel}, dynamic part (force - static load)"
+    return channel
+
+
+def plot(test, ref, channels, path, dt, static, labels=("handcoded", "exudyn"), rows=(), title="") -> None:
+    """overlay.png: one panel per channel (two columns), in mm / m/s² / kN, each with what is compared (the
+    30 Hz low-pass, the dynamic part of a force) and its RMSD / PVE / CC in the legend; ``title`` on top."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(channels), 1, figsize=(9, 2.2 * len(channels)), sharex=True, squeeze=False)
-    for ax, ch in zip(axes[:, 0], channels):
+    metrics = {r["channel"]: r for r in rows}
+    cols = 1 if len(channels) <= 3 else 2
+    nrow = -(-len(channels) // cols)
+    fig, axes = plt.subplots(nrow, cols, figsize=(6.2 * cols, 2.2 * nrow + 0.9), sharex=True, squeeze=False,
+                             constrained_layout=True)
+    for ax, ch in zip(axes.flat, channels):
+        unit, scale = PLOT_UNITS.get(ch.rsplit(".", 1)[-1], ("", 1.0))
         r, x = prepared(ch, ref[ch], dt, static), prepared(ch, test[ch], dt, static)
-        ax.plot(ref["t"][: len(r)], r, "k-", lw=1.4, label=f"{labels[1]} (reference)")
-        ax.plot(test["t"][: len(x)], x, "C1--", lw=1.0, label=labels[0])
-        ax.set_ylabel(ch, fontsize=8)
+        m = metrics.get(ch)
+        score = f"\n{labels[0]}: RMSD {m['rmsd']:.2%}, PVE {m['pve']:.2%}, CC {m['cc']:.4f}" if m else ""
+        ax.plot(ref["t"][: len(r)], scale * r, "k-", lw=1.4, label=f"{labels[1]} (reference)")
+        ax.plot(test["t"][: len(x)], scale * x, "C1--", lw=1.0, label=labels[0])
+        ax.set_title(panel_title(ch) + score, fontsize=9)
+        ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, loc="best")
-    axes[-1, 0].set_xlabel("t (s)")
-    fig.tight_layout()
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    for ax in list(axes.flat)[len(channels):]:
+        ax.remove()
+    fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="outside lower center", fontsize=8, ncol=2)
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+def overrides(scenario) -> list:
+    """``section.key=value`` of every key a Scenario holds differently from its file (what ``--set`` changed);
+    [] for a path or a scenario without a readable file."""
+    from .errors import VbcsError
+    from .scenario.loader import load
+
+    try:
+        base = load(scenario.path).values
+    except (AttributeError, VbcsError, OSError, TypeError):
+        return []
+    return [f"{sec}.{k}={v!r}" if isinstance(v, str) else f"{sec}.{k}={v}" for sec, table in scenario.values.items()
+            for k, v in table.items() if base.get(sec, {}).get(k, v) != v]
+
+
 def write_report(folder, scenario, check: Crosscheck) -> None:
-    """``report.md``, ``overlay.png`` and ``summary.json`` (:meth:`Crosscheck.summary`) in ``folder``."""
+    """``report.md``, ``overlay.png`` and ``summary.json`` (:meth:`Crosscheck.summary`) in ``folder``;
+    ``scenario``: the Scenario (its ``--set`` overrides go into the overlay's title) or its path."""
     from .output import write_summary
 
     folder = Path(folder)
@@ -178,8 +220,11 @@ def write_report(folder, scenario, check: Crosscheck) -> None:
     first_contact = next((c for c in test.names if c.endswith(".force")), None)
     key = spans + ["span1.mid.acc"] + [c for c in ("car1.body.disp", "car1.bogie1.disp") if c in test]
     key += [first_contact] if first_contact else []
+    sets = overrides(scenario)
+    scenario = getattr(scenario, "path", scenario)
+    head = f"{Path(str(scenario)).name}: {check.test} against {check.reference} (the reference), dt {check.dt * 1e3:g} ms"
     plot(test.channels, ref.channels, key, folder / "overlay.png", check.dt, check.static,
-         (check.test, check.reference))
+         (check.test, check.reference), check.rows, head + ("\n" + " ".join(f"--set {o}" for o in sets) if sets else ""))
     failed = check.failed
     rows = check.rows
     lines = [f"# Cross-check: {check.test} against {check.reference} (the reference)\n", f"Scenario: `{scenario}`\n",

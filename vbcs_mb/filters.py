@@ -82,3 +82,32 @@ def sosfiltfilt(sos, x) -> np.ndarray:
     back = np.ascontiguousarray(y[::-1])
     sosfilt(sos, back, zi * back[0], y)
     return y[::-1][edge:-edge].copy()
+
+
+class CausalLowpass:
+    """The same Butterworth run forward only, over columns ``cols`` of blocks of rows, its state carried from
+    block to block (a live view cannot wait for the rest of the record); ``None`` without columns.
+
+    >>> f = CausalLowpass([0], 1e-3)
+    >>> y = np.concatenate([f(np.ones((50, 1))), f(np.ones((450, 1)))])[:, 0]
+    >>> bool(abs(y[-1] - 1.0) < 1e-6), bool(y[0] < 0.01)   # a step settles to 1; it starts from rest
+    (True, True)
+    """
+
+    def __init__(self, cols, dt, fc=30.0, order=4):
+        self.cols = list(cols)
+        self.sos = butter_sos(order, fc, 1.0 / dt) if self.cols and fc < 0.5 / dt else None
+        self.zi = np.zeros((len(self.cols), order // 2, 2))
+
+    def __call__(self, rows):
+        if not self.cols:
+            return None
+        X = np.asarray(rows, dtype=float)[:, self.cols]
+        if self.sos is None:
+            return X
+        Y = np.empty_like(X)
+        for j in range(X.shape[1]):
+            y = np.empty(len(X))
+            sosfilt(self.sos, np.ascontiguousarray(X[:, j]), self.zi[j], y)
+            Y[:, j] = y
+        return Y

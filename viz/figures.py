@@ -28,8 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-UNITS = {"disp": "m", "vel": "m/s", "acc": "m/s$^2$", "pitch": "rad", "force": "N", "x": "m",
-         "cmd": "m", "meas": "m", "target": "m"}
+UNITS = {"disp": ("mm", 1e3), "vel": ("mm/s", 1e3), "acc": ("m/s²", 1.0), "pitch": ("mrad", 1e3),
+         "force": ("kN", 1e-3), "x": ("m", 1.0), "cmd": ("mm", 1e3), "meas": ("mm", 1e3), "target": ("mm", 1e3)}
 
 
 def _save(fig, out, name) -> Path | None:
@@ -128,6 +128,23 @@ def read_result(path) -> tuple[dict, dict]:
     return read_timeseries(path / "timeseries.csv"), summary
 
 
+def _about(summary) -> str:
+    """'\nscenarios/case1.toml, handcoded, inverse compensation' from a result's summary.json."""
+    where = Path(str(summary.get("scenario", "")))
+    try:
+        where = where.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        where = Path(where.parent.name) / where.name
+    parts = [str(where) if summary.get("scenario") else "", str(summary.get("engine", ""))]
+    comp = (summary.get("hybrid") or {}).get("compensation")
+    if comp:
+        parts.append(f"{comp} compensation")
+    sets = summary.get("overrides") or []
+    parts += [f"--set {o}" for o in sets]
+    text = ", ".join(p for p in parts if p)
+    return f"\n{text}" if text else ""
+
+
 def _car(name):
     m = re.match(r"car(\d+)\.", name)
     return int(m.group(1)) if m else None
@@ -175,6 +192,16 @@ def _metrics_label(x, ref) -> str:
     return f" (PVE {100 * m['pve']:.2f} %, RMSD {100 * m['rmsd']:.2f} %, CC {m['cc']:.4f})"
 
 
+def _lowpassed_label(x, ref, dt) -> str:
+    """The metrics after the EN 1990 30 Hz low-pass (what the deck-acceleration check reads)."""
+    from vbcs_mb.analysis import lowpass_from_rest
+
+    ok = np.isfinite(x) & np.isfinite(ref)
+    if not ok.all():
+        return ""
+    return "\n30 Hz low-pass" + _metrics_label(lowpass_from_rest(x, dt), lowpass_from_rest(ref, dt))
+
+
 def overlay_figure(channels, test, ref, labels=("test", "reference"), title="", ref_channels=None):
     """One axis per channel: ref (and its name) against test, metrics of test vs ref in the legend."""
     ref_channels = ref_channels or channels
@@ -184,20 +211,26 @@ def overlay_figure(channels, test, ref, labels=("test", "reference"), title="", 
     fig, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 2.3 * rows + 0.6), squeeze=False, sharex=True,
                              constrained_layout=True)
     t = ref["t"]
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     for ax, ch, rch in zip(axes.flat, channels, ref_channels):
         y = _align(test["t"], test[ch], t)
-        ax.plot(t, ref[rch], color="0.2", lw=1.0, label=labels[1])
-        ax.plot(t, y, color="C3", lw=0.9, ls="--", label=labels[0] + _metrics_label(y, ref[rch]))
-        q = ch.rsplit(".", 1)[-1]
-        ax.set_title(ch if ch == rch else f"{ch} vs {rch}", fontsize=10)
-        ax.set_ylabel(UNITS.get(q, ""))
-        ax.legend(fontsize=7, loc="best")
+        unit, scale = UNITS.get(ch.rsplit(".", 1)[-1], ("", 1.0))
+        ax.plot(t, scale * ref[rch], color="0.2", lw=1.0, label=labels[1])
+        ax.plot(t, scale * y, color="C3", lw=0.9, ls="--", label=labels[0])
+        score = _metrics_label(y, ref[rch]).strip(" ()")
+        if ch.endswith((".acc", ".vel")) and score:
+            score = "raw: " + score + _lowpassed_label(y, ref[rch], dt).replace(" (", ": ").rstrip(")")
+        name = ch if ch == rch else f"{ch} vs {rch}"
+        ax.set_title(name + (f"\n{labels[0]}: {score}" if score else ""), fontsize=8.5)  # metrics: no legend on the data
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     for ax in list(axes.flat)[n:]:
         ax.remove()
+    fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="outside lower center", fontsize=8, ncol=2)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, fontsize=10)
     return fig
 
 
@@ -212,6 +245,7 @@ def compare_figures(test_dir, ref_dir, out=None, channels=None, labels=None, car
     test, ts = read_result(test_dir)
     ref, rs = read_result(ref_dir)
     labels = tuple(labels) if labels else (Path(test_dir).name, Path(ref_dir).name)
+    about = _about(ts)
     car = car or (ts.get("hybrid") or {}).get("specimen_car") or 1
     common = [n for n in ref if n in test and n != "t"]
     if channels:
@@ -222,13 +256,14 @@ def compare_figures(test_dir, ref_dir, out=None, channels=None, labels=None, car
         groups[f"car{car}-contact-force"] = mine[:16]
     figs = {}
     for g, chans in groups.items():
-        figs[g] = overlay_figure(chans, test, ref, labels, title=f"{labels[0]} vs {labels[1]}: {g}")
+        figs[g] = overlay_figure(chans, test, ref, labels, title=f"{labels[0]} vs {labels[1]}: {g}{about}")
         _save(figs[g], out, f"compare-{g}.png")
     acts = sorted({m.group(1) for n in test if (m := re.fullmatch(r"(act\d+)\.meas", n))}, key=lambda s: int(s[3:]))
     if acts:
         pairs = [(f"{a}.meas", f"{a}.target" if f"{a}.target" in test else f"{a}.cmd") for a in acts]
         figs["actuators"] = overlay_figure([m for m, _ in pairs], test, test, ("measured", "target"),
-                                           title=f"{labels[0]}: actuator tracking", ref_channels=[r for _, r in pairs])
+                                           title=f"{labels[0]}: actuator tracking{about}",
+                                           ref_channels=[r for _, r in pairs])
         _save(figs["actuators"], out, "compare-actuators.png")
     return figs
 

@@ -75,7 +75,7 @@ class History:
         rec = RrdWriter.open_stream(L, self.recording_id)
         mem = rec.memory_recording()
         rec.send_blueprint(L.blueprint(live=True, limits=self.limits), make_active=False, make_default=True)
-        writer = RrdWriter(None, L, rec=rec)
+        writer = RrdWriter(None, L, rec=rec, live=True)
         if blocks:
             writer.log_block(np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks]))
         if frames:

@@ -16,14 +16,18 @@ from .sideview import SideView, default_exaggeration, default_force_scale
 from .style import COMMAND, MEASURED, TARGET, car_color, shades, span_colors
 
 GEOMETRY_RATE = 50.0  # Hz: side-view frames per simulated second
-QUANTITY = {"disp": "m", "vel": "m/s", "acc": "m/s^2", "pitch": "rad", "force": "N", "x": "m"}
+# what engineers read: the plotted unit and its factor from the channel's SI unit (the .rrd holds plotted values)
+QUANTITY = {"disp": ("mm", 1e3), "vel": ("mm/s", 1e3), "acc": ("m/s²", 1.0), "pitch": ("mrad", 1e3),
+            "force": ("kN", 1e-3), "x": ("m", 1.0)}
+ACC30, EN_LIMITS = "timeseries/midspan/acc30", "timeseries/midspan/en1990"  # deck acceleration, 30 Hz; its limits
 
 
 @dataclass(frozen=True)
 class Series:
     """Channels logged together as one Scalars entity (one row per step, one value per channel).
 
-    ``cols`` index the row; if ``minus`` is given the values are ``row[cols] - row[minus]``.
+    ``cols`` index the row; if ``minus`` is given the values are ``row[cols] - row[minus]``; they are logged
+    times ``scale``, in ``unit``.
     """
 
     entity: str
@@ -33,6 +37,7 @@ class Series:
     minus: tuple = ()
     colors: tuple = ()
     widths: tuple = ()
+    scale: float = 1.0  # plotted = scale x SI value (1e3: m -> mm)
 
 
 def actuator_names(channel_names) -> list:
@@ -60,18 +65,22 @@ def series_layout(setup, channel_names, actuators=None) -> list:
     idx = {n: i for i, n in enumerate(channel_names)}
     used, out = set(), []
 
-    def add(entity, names, labels, unit, minus=(), colors=(), widths=()):
+    def add(entity, names, labels, quantity, minus=(), colors=(), widths=()):
         used.update(names)
         used.update(minus)
+        unit, scale = QUANTITY.get(quantity, (quantity, 1.0))
         out.append(Series(entity, tuple(idx[n] for n in names), tuple(labels), unit, tuple(idx[n] for n in minus),
-                          tuple(colors), tuple(widths)))
+                          tuple(colors), tuple(widths), scale))
 
     spans = range(1, setup.bridge.spans + 1)
     for q in ("disp", "vel", "acc"):
         names = [f"span{j}.mid.{q}" for j in spans if f"span{j}.mid.{q}" in idx]
         if names:
-            add(f"timeseries/midspan/{q}", names, [n.split(".")[0] for n in names], QUANTITY[q],
-                colors=span_colors(setup.bridge.spans)[:len(names)])
+            colors = span_colors(setup.bridge.spans)[:len(names)]
+            if q == "acc":  # the raw signal thin and light, under its 30 Hz low-pass (ACC30)
+                colors = [shades(c, 3)[2] for c in colors]
+            add(f"timeseries/midspan/{q}", names, [n.split(".")[0] + (" raw" if q == "acc" else "") for n in names],
+                q, colors=colors, widths=[1.0] * len(names) if q == "acc" else ())
     v = setup.vehicle
     for k in sorted({b.car for b in v.bodies} | {c.car for c in v.contacts}):
         groups = {}
@@ -82,18 +91,18 @@ def series_layout(setup, channel_names, actuators=None) -> list:
             for q in ("disp", "pitch"):
                 names = [f"{b}.{q}" for b in bodies if f"{b}.{q}" in idx]
                 if names:
-                    add(f"timeseries/car{k}/{group}/{q}", names, [n.rsplit(".", 1)[0] for n in names], QUANTITY[q],
+                    add(f"timeseries/car{k}/{group}/{q}", names, [n.rsplit(".", 1)[0] for n in names], q,
                         colors=shades(car_color(k), len(names)))
         if f"car{k}.x" in idx:
-            add(f"timeseries/car{k}/x", [f"car{k}.x"], [f"car{k}.x"], "m", colors=[car_color(k)])
+            add(f"timeseries/car{k}/x", [f"car{k}.x"], [f"car{k}.x"], "x", colors=[car_color(k)])
         for q in ("disp", "force"):
             names = [f"{c.name}.{q}" for c in v.contacts if c.car == k and f"{c.name}.{q}" in idx]
             if names:
-                add(f"timeseries/car{k}/contacts/{q}", names, [n.split(".")[0] for n in names], QUANTITY[q],
+                add(f"timeseries/car{k}/contacts/{q}", names, [n.split(".")[0] for n in names], q,
                     colors=shades(car_color(k), len(names)))
     style = {"target": (TARGET, 3.5), "command": (COMMAND, 1.5), "measured": (MEASURED, 1.5)}
     for a in actuator_channels(channel_names, actuators):
-        unit = "N" if a["control"] == "force" else "m"
+        unit = "force" if a["control"] == "force" else "disp"
         ref = a["target"] or a["cmd"]
         present = [(n, label) for n, label in ((a["target"], "target"), (a["cmd"], "command"),
                                                (a["measured"], "measured")) if n]
@@ -105,7 +114,7 @@ def series_layout(setup, channel_names, actuators=None) -> list:
         other = a["force"] if a["control"] == "disp" else a["meas"]
         if other:
             add(f"timeseries/actuators/{a['name']}/{'force' if a['control'] == 'disp' else 'disp'}", [other],
-                ["measured"], "N" if a["control"] == "disp" else "m", colors=[MEASURED])
+                ["measured"], "force" if a["control"] == "disp" else "disp", colors=[MEASURED])
     for n in channel_names:
         if n not in used:
             add("timeseries/other/" + n.replace(".", "/"), [n], [n], "")
@@ -136,6 +145,7 @@ class Layout:
         self.view = SideView(setup, self.channel_names, self.exaggeration, self.force_scale, specimen_car, actuators,
                              self.static_deflection)
         self.setup = self.view.setup
+        self.acc = next((s for s in self.series if s.entity == "timeseries/midspan/acc"), None)
         idx = {n: i for i, n in enumerate(self.channel_names)}
         self.monitors = []  # (actuator, reference column, measured column, scale to the plotted unit, unit)
         for a in actuator_channels(self.channel_names, actuators):
@@ -154,7 +164,8 @@ class Layout:
             f"- Displacements drawn **x{self.exaggeration:g}**" + (
                 f"; the side view also stretches heights x{w.stretch:g}, the close-up (car {w.focus}) does not."
                 if w.stretch > 1 else f" (heights true); the close-up follows car {w.focus}."),
-            f"- Force arrows: 1 m = {self.force_scale / 1e3:g} kN, pressing down, tip at the contact.",
+            f"- Force arrows: one per bogie (the sum of its wheels' forces; a wheel without one: its own), "
+            f"1 m = {self.force_scale / 1e3:g} kN, pressing down, tip at the wheels.",
             "- One colour per car in every view (shades: its bogies and wheels, front dark).",
             f"- Frames every {self.every * s.dt * 1e3:g} ms; series every step on `sim_time`.",
         ]

@@ -25,6 +25,10 @@ import argparse
 import time
 from dataclasses import dataclass
 
+from .ring import Ring
+
+__all__ = ["LiveOptions", "LiveView", "Ring", "add_arguments", "options_from_args"]
+
 DEFAULT_ADDRESS = "127.0.0.1:9876"
 DEFAULT_WEB_PORT = 9090
 HOLD = 60.0  # s the view stays up after the test when nobody is at a terminal to close it
@@ -94,58 +98,6 @@ def options_from_args(args) -> LiveOptions | None:
     if hold is not None and not hold >= 0:
         raise VbcsError(f"--rerun-live-hold: expected seconds >= 0, got {hold:g}")
     return LiveOptions(host or "127.0.0.1", port, web, hold=hold)
-
-
-class Ring:
-    """Rows of floats in shared memory: one writer (the loop), one reader (the live process).
-
-    ``put`` writes the row, then the count (x86 and ARM64 keep this order for a reader that reads
-    the count first); ``read`` copies what is new and drops what was overwritten meanwhile.
-    """
-
-    def __init__(self, width: int, capacity: int, name: str | None = None):
-        import numpy as np
-        from multiprocessing import shared_memory
-
-        self.width, self.capacity = int(width), max(2, int(capacity))
-        size = 8 * (2 + self.capacity * self.width)
-        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=size)
-        self.owner = name is None
-        self.head = np.ndarray((2,), dtype=np.int64, buffer=self.shm.buf)  # rows written, (unused)
-        self.data = np.ndarray((self.capacity, self.width), dtype=np.float64, buffer=self.shm.buf, offset=16)
-        if self.owner:
-            self.head[:] = 0
-        self.seen = 0  # reader side: rows consumed
-        self.dropped = 0
-
-    @property
-    def name(self) -> str:
-        return self.shm.name
-
-    def put(self, row) -> None:
-        n = int(self.head[0])
-        self.data[n % self.capacity] = row
-        self.head[0] = n + 1
-
-    def read(self):
-        """(rows new since the last read, in order; rows lost to overwriting this time)."""
-        import numpy as np
-
-        n = int(self.head[0])
-        first = max(self.seen, n - self.capacity + 1)  # keep one slot of margin against the writer
-        idx = np.arange(first, n) % self.capacity
-        rows = self.data[idx].copy()
-        after = int(self.head[0])
-        torn = max(0, after - self.capacity + 1 - first)  # overwritten while copying
-        lost = first - self.seen + torn
-        self.seen, self.dropped = n, self.dropped + lost
-        return rows[torn:], lost
-
-    def close(self) -> None:
-        self.head = self.data = None
-        self.shm.close()
-        if self.owner:
-            self.shm.unlink()
 
 
 class LiveView:
@@ -317,6 +269,8 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
         import rerun as rr
 
         from . import history as hist
+        from ..filters import CausalLowpass
+        from .layout import ACC30
         from .monitor import OperatorPanel
         from .writer import RrdWriter
 
@@ -328,7 +282,8 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
         grpc = rec.serve_grpc(grpc_port=options.port, default_blueprint=layout.blueprint(live=True, limits=limits),
                               server_memory_limit=options.server_buffer)
         rr.serve_web_viewer(web_port=options.web_port, open_browser=False, connect_to=grpc)
-        writer = RrdWriter(None, layout, rec=rec)
+        writer = RrdWriter(None, layout, rec=rec, live=True)
+        acc30 = CausalLowpass(layout.acc.cols if layout.acc is not None else [], layout.setup.dt)
         panel = OperatorPanel(layout, rec, history)
         panel.set_limits(limits)
         back.send(("info", {"grpc": grpc.replace("127.0.0.1", options.host), "url": options.url()}))
@@ -380,9 +335,13 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
             sent = np.round(R[:, 0] / dt).astype(np.int64) % keep == 0  # every keep-th step of the run
             if finishing and not sent[-1]:
                 sent[-1] = True  # the last row of the test
+            F = acc30(R[:, 1:1 + nch])
             if sent.any():
                 writer.log_block(R[sent, 0], R[sent, 1:1 + nch])
                 history.block(R[sent, 0], R[sent, 1:1 + nch])
+                if F is not None:
+                    writer.log_acc30(R[sent, 0], F[sent])
+                    history.scalars(ACC30, R[sent, 0], F[sent])
             panel.log_rows(R[:, 0], R[:, 1:1 + nch], R[:, -2:], sent, lost)
         G, _ = geo.read()
         if len(G):

@@ -5,7 +5,7 @@
   and why, complete), the time, the largest interlock margins and tracking errors, the link;
 - ``/live/margins`` (Scalars): stroke, velocity and force as fractions of their interlock limits,
   the largest over the actuators, with the limit (1) drawn;
-- ``/live/band/act{a}`` (Scalars): the tracking-error band (+-, m), drawn with the actuator's error;
+- ``/live/band/act{a}`` (Scalars): the tracking-error band (+-, mm), drawn with the actuator's error;
 - ``/live/link/rtt_us``, ``/live/link/held`` (Scalars): a remote lab's last round trip and the
   measurements held so far.
 
@@ -103,7 +103,8 @@ class OperatorPanel:
                 self.err[name] = float(np.max(np.abs(meas[:, a] - target[:, a])))
                 if L["band"]:
                     ends = t[[0, -1]]
-                    self._columns(f"live/band/{name}", ends, np.array([[L["band"], -L["band"]]] * 2))
+                    b = 1e3 * L["band"]  # mm, as the tracking error it is drawn with
+                    self._columns(f"live/band/{name}", ends, np.array([[b, -b]] * 2))
         if L.get("remote"):
             ok = np.isfinite(link[:, 0])
             if ok.any():

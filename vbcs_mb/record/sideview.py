@@ -60,10 +60,24 @@ def default_exaggeration(setup, deflection=None, roughness_peak=None) -> float:
     return E
 
 
+def contact_groups(vehicle) -> list:
+    """Contacts drawn as one force arrow: those under the same body (a bogie's wheels, a body resting on its
+    contacts directly), front to back; a contact hung on no body is its own group. Case 2: 4 per bogie."""
+    top = {}
+    for sp in vehicle.springs:
+        top.setdefault(sp.bottom, sp.top)
+    groups = {}
+    for i, c in enumerate(vehicle.contacts):
+        groups.setdefault(top.get(c.name, c.name), []).append(i)
+    return [np.array(g) for g in groups.values()]
+
+
 def default_force_scale(setup, loads=None) -> float:
-    """Force per metre of arrow (N/m): the 1-2-5 number nearest the largest static contact load."""
-    P = static_loads(setup) if loads is None else loads
-    return nice(max(float(np.max(np.abs(P), initial=0.0)), 1.0))
+    """Force per metre of arrow (N/m): the 1-2-5 number nearest the largest static load of one arrow (the sum
+    over its :func:`contact_groups`), so the arrows are about 1 m long."""
+    P = static_loads(setup) if loads is None else np.asarray(loads)
+    groups = [float(np.sum(P[g])) for g in contact_groups(setup.vehicle)] if len(P) else [0.0]
+    return nice(max(max(abs(x) for x in groups), 1.0))
 
 
 def _rect(half_l, half_h) -> tuple:
@@ -105,6 +119,8 @@ class SideView:
         self.contact_dx = np.array([c.x - v.car_centre(c.car) for c in contacts])
         self.contact_disp = np.array([col(f"{c.name}.disp") for c in contacts], dtype=int)
         self.contact_force = np.array([col(f"{c.name}.force") for c in contacts], dtype=int)
+        self.groups = contact_groups(v)  # one force arrow each
+        self.group_car = np.array([self.contact_car[g[0]] for g in self.groups], dtype=int)
         self.springs = []  # (top body, its offset, ("body" | "contact", index), bottom offset)
         for s in v.springs:
             if s.top in self.body_index:
@@ -172,6 +188,26 @@ class SideView:
         xs = sorted({float(x) for s0 in b.span_starts() for x in (s0, s0 + b.span_length)})
         return [np.array([[x, 0.0], [x - 0.35, -0.6], [x + 0.35, -0.6], [x, 0.0]]) for x in xs]
 
+    def ruler(self) -> dict:
+        """What the side views are read by: a distance ruler under the bridge (ticks every nice(length / 8) m,
+        labelled), and beyond the bridge's end a vertical bar of 1 m drawn (= 1 / E m of displacement) and a
+        force arrow of 1 m (= force_scale N). {"lines": strips, "labels": (points, texts), "arrow": (origin, vector)}."""
+        b = self.setup.bridge
+        low = self.vertical_range()[0] + 0.15
+        step = nice(b.length / 8)
+        ticks = np.arange(0.0, b.length + step / 2, step)
+        lines = [np.array([[0.0, low], [b.length, low]])] + [np.array([[x, low], [x, low + 0.2]]) for x in ticks]
+        pts = [[x, low + 0.45] for x in ticks]
+        texts = [f"{x:g} m" for x in ticks]
+        x0 = b.length + 2.0
+        lines.append(np.array([[x0, 0.0], [x0, 1.0]]))
+        lines += [np.array([[x0 - 0.3, y], [x0 + 0.3, y]]) for y in (0.0, 1.0)]
+        pts.append([x0 + 0.6, 0.5])
+        texts.append(f"{1e3 / self.E:.3g} mm (x{self.E:g})")
+        pts.append([x0 + 2.6, 0.5])
+        texts.append(f"{self.fscale / 1e3:g} kN")
+        return {"lines": lines, "labels": (np.array(pts), texts), "arrow": ([x0 + 2.0, 1.0], [0.0, -1.0])}
+
     def ground(self) -> list:
         b = self.setup.bridge
         starts = b.span_starts()
@@ -222,8 +258,11 @@ class SideView:
         yc = E * self._take(R, self.contact_disp)
         f = self._take(R, self.contact_force) / self.fscale  # arrow length, m
         out["contact_xy"] = np.stack([xc, yc], -1)
-        out["arrow_origins"] = np.stack([xc, yc + f], -1)
-        out["arrow_vectors"] = np.stack([np.zeros_like(f), -f], -1)
+        gx = np.stack([xc[:, g].mean(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
+        gy = np.stack([yc[:, g].mean(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
+        gf = np.stack([f[:, g].sum(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
+        out["arrow_origins"] = np.stack([gx, gy + gf], -1)  # one arrow per group, tip at its contacts' middle
+        out["arrow_vectors"] = np.stack([np.zeros_like(gf), -gf], -1)
 
         def point(i, off, face):  # a point on body i's face (+1 top, -1 bottom) at along-body offset off
             h = face * self.body_half[i, 1]

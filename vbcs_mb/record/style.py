@@ -21,6 +21,7 @@ DECK, UNDEFORMED, GROUND, SURFACE, SPRING = (30, 60, 140), (190, 190, 190), (120
     (160, 160, 160)
 ACTUATOR = (214, 39, 40)
 TARGET, COMMAND, MEASURED, LIMIT = (90, 90, 90), (255, 127, 14), (214, 39, 40), (200, 160, 160)
+LIMIT_35, LIMIT_5 = (200, 30, 30), (120, 120, 120)  # EN 1990 A2 deck acceleration limits: ballasted, direct fastening
 MAX_LEGEND = 6  # series per plot that a legend shows without cutting them off
 
 

@@ -13,7 +13,9 @@ import numpy as np
 
 from ..errors import VbcsError
 from .blueprint import LAB_LABELS
-from .style import ACTUATOR, DECK, GROUND, SPRING, SURFACE, UNDEFORMED, car_color, shades
+from .layout import ACC30, EN_LIMITS
+from .style import ACTUATOR, DECK, GROUND, LIMIT_5, LIMIT_35, SPRING, SURFACE, UNDEFORMED, car_color, shades, \
+    span_colors
 
 
 class RecordingError(VbcsError):
@@ -43,14 +45,19 @@ def _strip_array(P):
 
 
 class RrdWriter:
-    """Writes a Layout's entities to ``path`` (an .rrd file); :meth:`open_stream` makes the RecordingStream."""
+    """Writes a Layout's entities to ``path`` (an .rrd file); :meth:`open_stream` makes the RecordingStream.
 
-    def __init__(self, path, layout, rec=None):
+    The deck acceleration's 30 Hz low-pass (``ACC30``, the summary's ``max_deck_acceleration_30hz``) is the
+    zero-phase one of the summary, sent by :meth:`close` over the whole record; a live view (``live=True``)
+    sends a causal one as it goes (:meth:`log_acc30`), named so."""
+
+    def __init__(self, path, layout, rec=None, live=False):
         import rerun as rr
 
-        self.rr, self.layout = rr, layout
+        self.rr, self.layout, self.live = rr, layout, live
         self.path = Path(path) if path else None
         self._amp = np.zeros(len(layout.monitors))
+        self._acc_t, self._acc = [], []  # the raw deck acceleration, for the zero-phase low-pass at close
         self.rows_logged = self.frames_logged = 0
         self.closed = False
         if rec is None:
@@ -79,6 +86,17 @@ class RrdWriter:
             colors = list(s.colors) or shades((90, 90, 90), len(s.cols))
             kw = {"widths": list(s.widths)} if s.widths else {}
             rec.log(s.entity, rr.SeriesLines(names=list(s.names), colors=colors, **kw), static=True)
+        if L.acc is not None:
+            n = len(L.acc.cols)
+            how = "30 Hz causal" if self.live else "30 Hz"
+            rec.log(ACC30, rr.SeriesLines(names=[f"{x.split()[0]} {how}" for x in L.acc.names],
+                                          colors=span_colors(L.setup.bridge.spans)[:n], widths=[2.0] * n), static=True)
+            rec.log(EN_LIMITS, rr.SeriesLines(names=["EN 1990: 3.5 ballasted", "EN 1990: 5 direct fastening",
+                                                     "-3.5", "-5"], colors=[LIMIT_35, LIMIT_5, LIMIT_35, LIMIT_5],
+                                              widths=[1.5] * 4), static=True)
+            t_end = max(float(L.setup.t_end), float(L.setup.dt))
+            rec.send_columns(EN_LIMITS, indexes=[rr.TimeColumn("sim_time", duration=[0.0, t_end])],
+                             columns=_scalar_columns(np.tile([3.5, 5.0, -3.5, -5.0], (2, 1))))
         # y up: the 2D view draws y downwards, so the world frame is flipped (and heights stretched) once here
         rec.log("scene/world", rr.Transform3D(scale=[1.0, -v.stretch, 1.0]), static=True)
         rec.log("scene/world", rr.AnyValues(exaggeration=L.exaggeration, force_scale_N_per_m=L.force_scale,
@@ -98,6 +116,12 @@ class RrdWriter:
         else:
             rec.log("scene/world/track/ground", rr.LineStrips2D(v.ground(), colors=[GROUND], radii=ui(1.5)),
                     static=True)
+        r = v.ruler()  # distances, the vertical scale (1 m drawn) and the force scale
+        rec.log("scene/world/ruler/lines", rr.LineStrips2D(r["lines"], colors=[GROUND], radii=ui(1.0)), static=True)
+        rec.log("scene/world/ruler/arrow", rr.Arrows2D(origins=[r["arrow"][0]], vectors=[r["arrow"][1]],
+                                                       colors=[GROUND], radii=ui(1.5)), static=True)
+        rec.log("scene/world/ruler/labels", rr.Points2D(r["labels"][0], labels=r["labels"][1], colors=[GROUND],
+                                                        radii=ui(0.1), show_labels=True), static=True)
         for ic, k in enumerate(v.cars):
             lab, color = k == L.specimen_car, car_color(k)
             for group, sel in v.car_groups(ic).items():
@@ -139,7 +163,10 @@ class RrdWriter:
             S = rows[:, s.cols]
             if s.minus:
                 S = S - rows[:, s.minus]
-            rec.send_columns(s.entity, indexes=index, columns=_scalar_columns(S))
+            rec.send_columns(s.entity, indexes=index, columns=_scalar_columns(s.scale * S if s.scale != 1 else S))
+        if L.acc is not None and not self.live:
+            self._acc_t.append(t)
+            self._acc.append(rows[:, L.acc.cols])
         for j, (a, ic, im, scale, _) in enumerate(L.monitors):
             P = scale * rows[:, [ic, im]]
             self._amp[j] = max(self._amp[j], float(np.max(np.abs(P))))
@@ -177,7 +204,7 @@ class RrdWriter:
             sp = [i for i, s in enumerate(v.springs) if v.body_car[s[0]] == ic]
             if sp:
                 strips(f"scene/world/vehicle/car{k}/springs", f["springs"][:, sp].reshape(-1, 2, 2), len(sp))
-            cc = np.flatnonzero(v.contact_car == ic)
+            cc = np.flatnonzero(v.group_car == ic)
             if len(cc):
                 rec.send_columns(f"scene/world/vehicle/car{k}/forces", indexes=index,
                                  columns=rr.Arrows2D.columns(origins=f["arrow_origins"][:, cc].reshape(-1, 2),
@@ -190,6 +217,23 @@ class RrdWriter:
         if "specimen_label" in f:
             points(f"{LAB_LABELS[1:]}/specimen", f["specimen_label"])
         self.frames_logged += G
+
+    def log_acc30(self, t, S) -> None:
+        """Deck accelerations low-passed at 30 Hz (n, spans) at times t (n,) s."""
+        if len(t):
+            self.rec.send_columns(ACC30, indexes=[self.rr.TimeColumn("sim_time", duration=np.asarray(t, float))],
+                                  columns=_scalar_columns(np.asarray(S, dtype=float)))
+
+    def _zero_phase_acc30(self) -> None:
+        """The summary's 30 Hz low-pass of the whole record (its last settle time left out, as there)."""
+        from ..analysis import lowpass_from_rest
+
+        if not self._acc:
+            return
+        t, A = np.concatenate(self._acc_t), np.concatenate(self._acc)
+        F = np.column_stack([lowpass_from_rest(A[:, j], self.layout.setup.dt) for j in range(A.shape[1])])
+        self.log_acc30(t[:len(F)], F)
+        self._acc_t, self._acc = [], []
 
     def log_ideal(self) -> None:
         """The XY monitors' line measured = target, over 1.1 x the largest value logged (static)."""
@@ -204,6 +248,7 @@ class RrdWriter:
         """Write the monitors' ideal lines, flush, write the footer and close the file (idempotent)."""
         if self.closed:
             return
+        self._zero_phase_acc30()
         self.log_ideal()
         self.rec.flush()
         self.rec.disconnect()

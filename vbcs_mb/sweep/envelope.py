@@ -49,6 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scenario key for every crossing (repeatable), e.g. bridge.damping_ratio=0.02")
     p.add_argument("--out", default=None, help="output directory (default: results/<scenario name>-envelope)")
+    p.add_argument("--design-speed", type=float, default=None, metavar="KMH",
+                   help="the line's maximum speed: envelope.png marks 1.2 x it (default: the top of --speeds / 1.2)")
     p.add_argument("--no-plots", action="store_true", help="do not draw envelope.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -67,7 +69,7 @@ def handler(args) -> int:
     t0 = time.perf_counter()
     out = Path(args.out) if args.out else Path("results") / (Path(args.scenario).stem + "-envelope")
     res = run(args.scenario, parse_values(args.trains), parse_values(args.speeds), args.overrides, out,
-              progress=not args.quiet, plots=not args.no_plots)
+              progress=not args.quiet, plots=not args.no_plots, design_speed=args.design_speed)
     env = res.envelope
     line = f"envelope: {len(res.plan.points)} crossings in {time.perf_counter() - t0:.1f} s"
     if env:
@@ -90,7 +92,8 @@ def handler(args) -> int:
     return 0
 
 
-def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True):
+def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
+        design_speed=None):
     """The check from Python: a core.Result with ``envelope`` (rows of envelope.csv) and ``plots``."""
     from ..scenario.loader import load
     from .core import plan
@@ -114,7 +117,12 @@ def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress
             if res.rows.get(p.index, {}).get("status") == "ok"]
     res.envelope = envelope(rows)
     write_table(Path(out) / "envelope.csv", res.envelope)
-    res.plots = [plot(Path(out) / "envelope.png", rows, res.envelope, Path(scenario).stem)] if plots and rows else []
+    if plots and rows:
+        design = design_speed or max(float(v) for v in speeds) / 1.2  # the grid's top taken as 1.2 x the line's
+        res.plots = [plot(Path(out) / "envelope.png", rows, res.envelope, Path(scenario).stem,
+                          base.to_setup().bridge, list(overrides), design)]
+    else:
+        res.plots = []
     return res
 
 
@@ -147,36 +155,49 @@ def _limits():
     return LIMITS
 
 
-def plot(path: Path, rows: list, env: list, name: str) -> Path:
-    """envelope.png: deck acceleration (with the EN 1990 A2 limits) and DAF against speed."""
+def plot(path: Path, rows: list, env: list, name: str, bridge=None, overrides=(), design_speed=None) -> Path:
+    """envelope.png: deck acceleration (with the EN 1990 A2 limits, clipped so they stay readable) and DAF
+    against speed; every train behind the envelope, its resonance speeds v = f0 D / k marked in its colour,
+    the 1.2 x design-speed line, the speeds where wheels lost contact (a ``separations`` column) and the
+    bridge's span, f0 and damping in the title."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(8.0, 7.0), dpi=120)
+    from . import annotate as an
+
+    fig = Figure(figsize=(9.0, 7.5), dpi=120)
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 1, sharex=True)
     trains = list(dict.fromkeys(r[TRAIN] for r in rows))
+    colors = [f"C{i % 10}" for i in range(len(trains))]
     v = [r[SPEED] for r in env]
-    for ax, m, label in ((axes[0], "max_deck_acceleration_30hz", "deck acceleration, 30 Hz low-pass (m/s²)"),
-                         (axes[1], "daf", "DAF (max |midspan disp| / quasi-static)")):
-        for i, t in enumerate(trains):
+    for ax, m, label in ((axes[0], "max_deck_acceleration_30hz", "deck acceleration, 30 Hz (m/s²)"),
+                         (axes[1], "daf", "DAF (max |disp| / quasi-static)")):
+        for t, c in zip(trains, colors):
             pts = sorted((r[SPEED], r[m]) for r in rows if r[TRAIN] == t)
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", lw=0.8, color=f"C{i % 10}", alpha=0.6,
-                    label=f"HSLM-{t}")
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", lw=0.8, color=c, alpha=0.6, label=f"HSLM-{t}")
         ax.plot(v, [r[m] for r in env], "k-", lw=2.0, label="envelope (max over the trains)")
         top = max(env, key=lambda r: r[m])
         ax.plot([top[SPEED]], [top[m]], "ko", ms=5)
-        right = top[SPEED] > (v[0] + v[-1]) / 2
-        ax.annotate(f" {top[m]:.3g} ({top[m + '_train']}, {top[SPEED]:g} km/h) ", (top[SPEED], top[m]), fontsize=8,
-                    ha="right" if right else "left", va="bottom")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
+        if bridge is not None:
+            an.mark_resonances(ax, bridge.frequency(1), trains, colors, (min(v), max(v)))
+        an.mark_design_speed(ax, design_speed)
+        an.mark_separations(ax, an.separation_speeds(rows))
+    acc = max(env, key=lambda r: r["max_deck_acceleration_30hz"])
     for y, text in _limits():
-        axes[0].axhline(y, color="r" if y < 4 else "0.4", ls="--", lw=1.2, label=f"EN 1990 A2 limit: {text}")
-    axes[0].set_ylim(0, max(max(r["max_deck_acceleration_30hz"] for r in env), 5.0) * 1.1)
-    axes[0].legend(fontsize=7, ncol=2, loc="upper left")
+        axes[0].axhline(y, color="C3" if y < 4 else "0.35", ls="--", lw=1.4, label=f"EN 1990 A2 limit: {text}")
+    an.clip_acceleration(axes[0], acc["max_deck_acceleration_30hz"], acc[SPEED])
+    for ax, m, top in ((axes[0], "max_deck_acceleration_30hz", acc), (axes[1], "daf", max(env, key=lambda r: r["daf"]))):
+        if top[m] <= ax.get_ylim()[1]:  # else the clip note says it
+            ax.annotate(f" max {top[m]:.3g} ({top[m + '_train']}, {top[SPEED]:g} km/h) ", (top[SPEED], top[m]),
+                        fontsize=8, ha="right" if top[SPEED] > (v[0] + v[-1]) / 2 else "left", va="bottom")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, ncol=4, loc="lower center", frameon=False)
     axes[1].set_xlabel("speed (km/h)")
-    axes[0].set_title(f"{name}: EN 1991-2 HSLM-A envelope ({len(rows)} crossings, exact modal solution)", fontsize=10)
-    fig.tight_layout()
+    head = f"{an.title(name, 'exact modal solution', overrides)}: EN 1991-2 HSLM-A envelope, {len(rows)} crossings"
+    fig.suptitle(head + (f"\n{an.bridge_line(bridge)}" if bridge is not None else ""), fontsize=10)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path)
     return path

@@ -43,8 +43,11 @@ def curves(rows: list, keys: list, metric: str) -> dict:
 def plot(out_dir, rows=None, keys=None, title=None) -> list:
     """Draw ``daf.png`` and ``deck_acceleration.png`` in ``out_dir``; return their paths.
 
-    Nothing is drawn (returns []) unless ``run.speed_kmh`` is a swept key.
+    Nothing is drawn (returns []) unless ``run.speed_kmh`` is a swept key. The title names the scenario,
+    the engine and the ``--set`` overrides, and the bridge (span, f0, damping); a swept HSLM train gets its
+    resonance speeds v = f0 D / k marked; speeds with wheel separations (``separations > 0``) are marked.
     """
+    from . import annotate as an
     from .core import read_csv
 
     out_dir = Path(out_dir)
@@ -57,27 +60,37 @@ def plot(out_dir, rows=None, keys=None, title=None) -> list:
         rows = read_csv(out_dir / "sweep.csv")
     if SPEED not in keys:
         return []
+    bridge = an.bridge_of(manifest["scenario"], manifest.get("set", ())) if manifest.get("scenario") else None
     if title is None:
         name = Path(manifest.get("scenario", "sweep")).stem
-        title = f"{name} ({manifest.get('engine', 'handcoded')})"
+        title = an.title(name, manifest.get("engine", "handcoded"), manifest.get("set", ()))
+        if bridge is not None:
+            title += "\n" + an.bridge_line(bridge)
+    trains = None
+    if "vehicle.train" in keys and bridge is not None:
+        trains = bridge.frequency(1)
     paths = []
     for metric, fname, ylabel, limits in (
         ("daf", "daf.png", "DAF = max |midspan disp| / max |quasi-static|", ()),
         ("max_deck_acceleration_30hz", "deck_acceleration.png", "max deck acceleration, 30 Hz low-pass (m/s²)",
          LIMITS),
     ):
-        paths.append(_draw(out_dir / fname, curves(rows, keys, metric), ylabel, limits, title))
+        paths.append(_draw(out_dir / fname, curves(rows, keys, metric), ylabel, limits, title, trains,
+                           an.separation_speeds(rows)))
     return paths
 
 
-def _draw(path: Path, data: dict, ylabel: str, limits, title: str) -> Path:
+def _draw(path: Path, data: dict, ylabel: str, limits, title: str, f0=None, separated=()) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.5, 4.5), dpi=120)
+    from . import annotate as an
+
+    fig = Figure(figsize=(8.0, 5.0), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     colors = [f"C{i % 10}" for i in range(len(data))]
+    speeds = [float(x) for d in data.values() for x in d[0]] or [0.0, 1.0]
     for (label, (v, med, lo, hi, n)), c in zip(data.items(), colors):
         name = label or None
         if n > 1:
@@ -86,17 +99,22 @@ def _draw(path: Path, data: dict, ylabel: str, limits, title: str) -> Path:
             ax.plot(v, med, "-", color=c, lw=1.5, label=f"{label + ': ' if label else ''}median")
         else:
             ax.plot(v, med, ".-", color=c, lw=1.2, ms=4, label=name)
+    if f0 is not None:  # swept trains: their resonance speeds
+        an.mark_resonances(ax, f0, [lb.split("= ")[-1] for lb in data], colors, (min(speeds), max(speeds)))
+    an.mark_separations(ax, separated)
     ymax = max([float(np.max(d[3])) for d in data.values()] or [1.0])
     for y, text in limits:
-        ax.axhline(y, color="k" if y < 4 else "0.45", ls="--", lw=1.0, label=f"EN 1990 A2 limit: {text}")
+        ax.axhline(y, color="C3" if y < 4 else "0.35", ls="--", lw=1.4, label=f"EN 1990 A2 limit: {text}")
     if limits:
-        ax.set_ylim(0, max(ymax, max(y for y, _ in limits)) * 1.08)
+        top = max(data.items(), key=lambda kv: float(np.max(kv[1][3])), default=None)
+        where = float(top[1][0][int(np.argmax(top[1][3]))]) if top else None
+        an.clip_acceleration(ax, ymax, where)
     ax.set_xlabel("speed (km/h)")
     ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=9)
     ax.grid(True, alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8, loc="best")
+        ax.legend(fontsize=7, loc="upper left", ncol=2 if len(data) > 5 else 1)
     fig.tight_layout()
     fig.savefig(path)
     return path
