@@ -305,7 +305,7 @@ def test_compare_figures(figures, case1, tmp_path):
     assert name == "span1.mid.disp" and score.startswith("20 elements: PVE ") and "RMSD" in score
     legend = [t.get_text() for t in figs["midspan-disp"].legends[0].get_texts()]
     assert legend == ["10 elements", "20 elements"]  # the figure's: no legend over the data
-    assert "raw: PVE" in titles(figs["midspan-acc"])[0] and "\\n30 Hz low-pass: PVE" in titles(figs["midspan-acc"])[0]
+    assert "raw: PVE" in titles(figs["midspan-acc"])[0] and "\n30 Hz low-pass: PVE" in titles(figs["midspan-acc"])[0]
     assert figs["midspan-disp"].axes[0].get_ylabel() == "mm"
     assert "scenarios/case1.toml" in figs["midspan-disp"].get_suptitle()
     assert sorted(p.name for p in (tmp_path / "png").iterdir()) == sorted(f"compare-{g}.png" for g in figs)
