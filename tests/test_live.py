@@ -213,7 +213,7 @@ class Terminal:
 
 
 def test_the_view_stays_up_until_enter_on_a_terminal_and_a_bounded_time_without_one(monkeypatch):
-    from vbcs_mb.record import hold, live
+    from vbcs_mb.record import hold
 
     lines = []
     term = Terminal()
@@ -222,7 +222,7 @@ def test_the_view_stays_up_until_enter_on_a_terminal_and_a_bounded_time_without_
     hold.wait_for_close("URL", None, lines.append, term)  # no limit on a terminal: until Enter
     assert 0.4 < time.monotonic() - t0 < 5
     assert lines == ["live view: the test is over; still serving URL: press Enter or Ctrl-C to close it"]
-    monkeypatch.setattr(live, "HOLD", 0.3)  # 60 s without a terminal
+    monkeypatch.setattr(hold, "HOLD", 0.3)  # 60 s without a terminal
     t0 = time.monotonic()
     hold.wait_for_close("URL", None, lines.append, open("/dev/null"))
     assert 0.25 < time.monotonic() - t0 < 3

@@ -9,7 +9,7 @@ in a hybrid test one tab per actuator; two plots per column, further plots as ta
 
 from __future__ import annotations
 
-from .layout import ACC30, EN_LIMITS
+from .channels import ACC30, EN_LIMITS
 from .style import MAX_LEGEND
 
 LAB_LABELS = "/scene/world/labels/lab"  # labels of the specimen and its actuators: drawn in the close-up only

@@ -65,6 +65,7 @@ class History:
 
     def snapshot(self) -> bytes:
         """The history as .rrd bytes: the blueprint, the static data, then one send per entity."""
+        from .blueprint import blueprint
         from .monitor import OperatorPanel
         from .writer import RrdWriter
 
@@ -74,7 +75,7 @@ class History:
         L = self.layout
         rec = RrdWriter.open_stream(L, self.recording_id)
         mem = rec.memory_recording()
-        rec.send_blueprint(L.blueprint(live=True, limits=self.limits), make_active=False, make_default=True)
+        rec.send_blueprint(blueprint(L, live=True, limits=self.limits), make_active=False, make_default=True)
         writer = RrdWriter(None, L, rec=rec, live=True)
         if blocks:
             writer.log_block(np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks]))

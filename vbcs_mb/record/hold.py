@@ -1,7 +1,7 @@
 """How long a live view stays up after its test: until the operator closes it, or a bounded time.
 
 On a terminal: until Enter or Ctrl-C (or ``--rerun-live-hold`` s). Without one (a script, a scheduler, CI:
-stdin is not a terminal) nobody can press a key, so it stays :data:`~.live.HOLD` s (60) unless
+stdin is not a terminal) nobody can press a key, so it stays :data:`HOLD` s (60) unless
 ``--rerun-live-hold`` says otherwise, and a non-interactive run never hangs. SIGTERM closes it too.
 The test's results are written before the wait starts; closing it changes nothing in them.
 """
@@ -13,12 +13,12 @@ import sys
 import threading
 import time
 
+HOLD = 60.0  # s the view stays up after the test when nobody is at a terminal to close it
+
 
 def wait_for_close(url, hold, log, stdin=None, alive=lambda: True) -> None:
-    """Wait ``hold`` s (None: forever on a terminal, else :data:`~.live.HOLD`), or until Enter (on a terminal),
+    """Wait ``hold`` s (None: forever on a terminal, else :data:`HOLD`), or until Enter (on a terminal),
     Ctrl-C or SIGTERM, or until ``alive()`` turns false; ``log`` gets one line saying so first."""
-    from .live import HOLD
-
     stdin = sys.stdin if stdin is None else stdin
     try:
         tty = bool(stdin.isatty())

@@ -7,19 +7,15 @@ wheels), spans a sequential palette of their own, actuator traces target / comma
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..analysis import static_loads, static_midspan_deflection
+from .channels import QUANTITY, actuator_names
 from .sideview import SideView, default_exaggeration, default_force_scale
 from .style import COMMAND, MEASURED, TARGET, car_color, shades, span_colors
 
 GEOMETRY_RATE = 50.0  # Hz: side-view frames per simulated second
-# what engineers read: the plotted unit and its factor from the channel's SI unit (the .rrd holds plotted values)
-QUANTITY = {"disp": ("mm", 1e3), "vel": ("mm/s", 1e3), "acc": ("m/s²", 1.0), "pitch": ("mrad", 1e3),
-            "force": ("kN", 1e-3), "x": ("m", 1.0)}
-ACC30, EN_LIMITS = "timeseries/midspan/acc30", "timeseries/midspan/en1990"  # deck acceleration, 30 Hz; its limits
 
 
 @dataclass(frozen=True)
@@ -38,12 +34,6 @@ class Series:
     colors: tuple = ()
     widths: tuple = ()
     scale: float = 1.0  # plotted = scale x SI value (1e3: m -> mm)
-
-
-def actuator_names(channel_names) -> list:
-    """``act{a}`` of every ``act{a}.target|cmd|meas|force`` channel, in order of a."""
-    found = {m.group(1) for n in channel_names if (m := re.fullmatch(r"(act\d+)\.(target|cmd|meas|force)", n))}
-    return sorted(found, key=lambda s: int(s[3:]))
 
 
 def actuator_channels(channel_names, actuators=None) -> list:
@@ -174,8 +164,3 @@ class Layout:
                       "(wide grey), command (orange), measured (red)."]
         lines += ["", "Entity paths: docs/recordings.md."]
         return "\n".join(lines)
-
-    def blueprint(self, live=False, limits=None):
-        from .blueprint import blueprint
-
-        return blueprint(self, live, limits)

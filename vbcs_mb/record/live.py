@@ -25,13 +25,13 @@ import argparse
 import time
 from dataclasses import dataclass
 
+from .hold import HOLD
 from .ring import Ring
 
 __all__ = ["LiveOptions", "LiveView", "Ring", "add_arguments", "options_from_args"]
 
 DEFAULT_ADDRESS = "127.0.0.1:9876"
 DEFAULT_WEB_PORT = 9090
-HOLD = 60.0  # s the view stays up after the test when nobody is at a terminal to close it
 
 
 @dataclass(frozen=True)
@@ -268,9 +268,10 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
     try:
         import rerun as rr
 
-        from . import history as hist
         from ..filters import CausalLowpass
-        from .layout import ACC30
+        from . import history as hist
+        from .blueprint import blueprint
+        from .channels import ACC30
         from .monitor import OperatorPanel
         from .writer import RrdWriter
 
@@ -279,7 +280,7 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
         history = hist.History(layout, limits, rid)
         http = hist.serve(history, options.history_port)
         rec = RrdWriter.open_stream(layout, rid)
-        grpc = rec.serve_grpc(grpc_port=options.port, default_blueprint=layout.blueprint(live=True, limits=limits),
+        grpc = rec.serve_grpc(grpc_port=options.port, default_blueprint=blueprint(layout, live=True, limits=limits),
                               server_memory_limit=options.server_buffer)
         rr.serve_web_viewer(web_port=options.web_port, open_browser=False, connect_to=grpc)
         writer = RrdWriter(None, layout, rec=rec, live=True)

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VbcsError
-from .blueprint import LAB_LABELS
-from .layout import ACC30, EN_LIMITS
+from .blueprint import LAB_LABELS, blueprint
+from .channels import ACC30, EN_LIMITS
 from .style import ACTUATOR, DECK, GROUND, LIMIT_5, LIMIT_35, SPRING, SURFACE, UNDEFORMED, car_color, shades, \
     span_colors
 
@@ -63,7 +63,7 @@ class RrdWriter:
         if rec is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             rec = self.open_stream(layout)
-            rec.save(self.path, default_blueprint=layout.blueprint())  # before anything is logged
+            rec.save(self.path, default_blueprint=blueprint(layout))  # before anything is logged
         self.rec = rec
         rec.send_recording_name(layout.name)
         self._log_static()
