@@ -150,7 +150,8 @@ def test_case1_geometry_rows_follow_the_geometry_rate(case1):
     # the drawn deck at midspan is the midspan deflection times the exaggeration (Hermite-exact at a node)
     deck = np.array(strips[-1][0])
     assert deck[10, 0] == pytest.approx(12.5)
-    assert deck[10, 1] == pytest.approx(rec.exaggeration * csv["span1.mid.disp"][-1], rel=1e-5, abs=1e-6)
+    assert rec.layout.deck_exaggeration == 500.0  # nice(1 m / 2.21 mm): the sag drawn 1.1 m
+    assert deck[10, 1] == pytest.approx(500.0 * csv["span1.mid.disp"][-1], rel=1e-5, abs=1e-6)
 
 
 def test_case1_blueprint_and_exaggeration_are_in_the_recording(case1):
@@ -159,12 +160,12 @@ def test_case1_blueprint_and_exaggeration_are_in_the_recording(case1):
     # above the rail limits it to 50 (sideview.default_exaggeration)
     assert rec.exaggeration == 50.0 == default_exaggeration(engine.setup)
     names = view_names(out / "case1.rrd")
-    for n in ("Side view (displacements x50)", "car1 close-up (x50)", "Midspan displacement (mm)",
+    for n in ("Side view (deck x500, vehicle x50)", "car1 close-up (deck x500, vehicle x50)", "Midspan displacement (mm)",
               "Midspan acceleration (m/s²): raw, 30 Hz, EN 1990 limits", "Car body displacement (mm)",
               "car1 contact forces (kN)", "About"):
         assert n in names
     text = static_values(out / "case1.rrd", "/info/readme", "TextDocument:text")[0]
-    assert "drawn **x50**" in text and "50 kN" in text
+    assert "Deck deflection drawn **x500**" in text and "**x50**" in text and "50 kN" in text
 
 
 def test_case2_background_recording(case2):
@@ -181,7 +182,11 @@ def test_case2_background_recording(case2):
     assert len(t) == 16 and len(strips[0]) == 5
     _, bogies = entity(out / "case2.rrd", "/scene/world/vehicle/car5/bogies", "LineStrips2D:strips")
     assert len(bogies[0]) == 4
-    assert "Side view (displacements x20, heights x5)" in view_names(out / "case2.rrd")
+    assert "Side view (deck x100, vehicle x20, heights x5)" in view_names(out / "case2.rrd")
+    _, arrows = entity(out / "case2.rrd", "/scene/world/vehicle/car3/forces", "Arrows2D:vectors")
+    csv_f = sum(csv[f"contact{c}.force"][-1] for c in range(33, 37))  # car 3's first bogie: contacts 33-36
+    assert len(arrows[-1]) == 4  # one arrow per bogie, not one per wheel (16)
+    assert -arrows[-1][0][1] == pytest.approx(csv_f / rec.force_scale, rel=1e-5)
 
 
 class FakeDriver:

@@ -246,11 +246,13 @@ def recording_end(rrd) -> float:
     return t
 
 
-def screenshot(url: str, out, wait=15.0, size=(1600, 1000), chromium="chromium", at=None, t_end=None) -> Path:
-    """Open url in headless Chromium, wait ``wait`` s (real time), optionally seek to ``at`` s, save a PNG."""
+def screenshot(url: str, out, wait=15.0, size=(1600, 1000), chromium="chromium", at=None, t_end=None,
+               timeout=60.0) -> Path:
+    """Open url in headless Chromium, wait ``wait`` s (real time), optionally seek to ``at`` s, save a PNG;
+    ``timeout``: s per DevTools call (a screenshot of a busy software-rendered viewer can take a minute)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with Browser(url, size, chromium) as b:
+    with Browser(url, size, chromium, timeout=timeout) as b:
         time.sleep(wait)
         print(f"loaded {wait:g} s; waiting for the time panel", file=sys.stderr, flush=True)
         end = time.monotonic() + 60.0

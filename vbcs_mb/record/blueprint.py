@@ -90,10 +90,10 @@ def blueprint(layout, live=False, limits=None):
     import rerun.blueprint as rrb
 
     L, v = layout, layout.view
-    E = f"x{L.exaggeration:g}"
+    E = f"deck x{L.deck_exaggeration:g}, vehicle x{L.exaggeration:g}"
     (x0, x1), (y0, y1) = v.bounds()
     side = rrb.Spatial2DView(origin="/scene", contents=["/scene/**", f"- {LAB_LABELS}/**"],
-                             name=f"Side view (displacements {E}" + (f", heights x{v.stretch:g})" if v.stretch > 1 else ")"),
+                             name=f"Side view ({E}" + (f", heights x{v.stretch:g})" if v.stretch > 1 else ")"),
                              visual_bounds=rrb.VisualBounds2D(x_range=[x0, x1], y_range=[-y1, -y0]))
     (cx0, cx1), (cy0, cy1) = v.closeup_bounds()
     closeup = rrb.Spatial2DView(origin="/scene/world/follow", contents=["/scene/**"],

@@ -134,6 +134,7 @@ class Layout:
         self.series = series_layout(setup, self.channel_names, actuators)
         self.view = SideView(setup, self.channel_names, self.exaggeration, self.force_scale, specimen_car, actuators,
                              self.static_deflection)
+        self.deck_exaggeration = self.view.Ed
         self.setup = self.view.setup
         self.acc = next((s for s in self.series if s.entity == "timeseries/midspan/acc"), None)
         idx = {n: i for i, n in enumerate(self.channel_names)}
@@ -151,7 +152,8 @@ class Layout:
             f"`{s.source}`: {v.name}, {v.n_cars} car(s), {len(v.contacts)} contacts, {s.speed * 3.6:g} km/h over "
             f"{b.spans} x {b.span_length:g} m; dt {s.dt * 1e3:g} ms.",
             "",
-            f"- Displacements drawn **x{self.exaggeration:g}**" + (
+            f"- Deck deflection drawn **x{self.deck_exaggeration:g}**, the vehicle's and the track's displacements "
+            f"relative to the deck (roughness, bounce, pitch, strokes) **x{self.exaggeration:g}**" + (
                 f"; the side view also stretches heights x{w.stretch:g}, the close-up (car {w.focus}) does not."
                 if w.stretch > 1 else f" (heights true); the close-up follows car {w.focus}."),
             f"- Force arrows: one per bogie (the sum of its wheels' forces; a wheel without one: its own), "

@@ -73,6 +73,14 @@ def contact_groups(vehicle) -> list:
     return [np.array(g) for g in groups.values()]
 
 
+def deck_exaggeration(setup, deflection=None, vehicle=None) -> float:
+    """E_d, the deck's factor: nice(1 m / static midspan deflection) (the sag drawn about 1 m), at least the
+    vehicle's and track's ``vehicle`` factor (:func:`default_exaggeration`). Case 1: 500; Case 2: 100."""
+    d = static_midspan_deflection(setup) if deflection is None else deflection
+    E = nice(1.0 / max(d, 1e-9))
+    return max(E, vehicle or 0.0)
+
+
 def default_force_scale(setup, loads=None) -> float:
     """Force per metre of arrow (N/m): the 1-2-5 number nearest the largest static load of one arrow (the sum
     over its :func:`contact_groups`), so the arrows are about 1 m long."""
@@ -93,9 +101,11 @@ class SideView:
     channel values (and sampled deck deflections) into points."""
 
     def __init__(self, setup, channel_names, exaggeration, force_scale, specimen_car=None, actuators=None,
-                 static_deflection=None, panel_aspect=6.0):
+                 static_deflection=None, panel_aspect=6.0, deck_exaggeration=None):
         self.setup = replace(setup, profile=None)  # sampled below; the rest pickles light
         self.E, self.fscale = float(exaggeration), float(force_scale)
+        d0 = static_midspan_deflection(setup) if static_deflection is None else static_deflection
+        self.Ed = float(deck_exaggeration) if deck_exaggeration else _deck_factor(setup, d0, self.E)
         idx = {n: i for i, n in enumerate(channel_names)}
         col = lambda name: idx.get(name, -1)  # noqa: E731
         v, b = setup.vehicle, setup.bridge
@@ -111,6 +121,11 @@ class SideView:
         self.body_disp = np.array([col(f"{p.name}.disp") for p in bodies], dtype=int)
         self.body_pitch = np.array([col(f"{p.name}.pitch") for p in bodies], dtype=int)
         self.body_index = {p.name: i for i, p in enumerate(bodies)}
+        supports = {i: [] for i in range(len(bodies))}  # where each body rests: its springs' top points
+        for sp in v.springs:
+            if sp.top in self.body_index:
+                supports[self.body_index[sp.top]].append(sp.top_offset)
+        self.body_supports = [np.array(sorted(set(supports[i]))) for i in range(len(bodies))]
         self.main_body = np.array([min((i for i in range(len(bodies)) if self.body_car[i] == c),
                                        key=lambda i: (bodies[i].role != "body", i), default=-1)
                                    for c in range(len(self.cars))], dtype=int)
@@ -141,8 +156,8 @@ class SideView:
         self.specimen = specimen_car
         self.actuators = _actuator_layout(actuators, specimen_car, v, channel_names)
         self.act_meas = np.array([col(f"{a['name']}.meas") for a in self.actuators], dtype=int)
-        self.static_deflection = static_midspan_deflection(setup) if static_deflection is None else static_deflection
-        self.floor = -max(1.5, 2.5 * self.E * self.static_deflection)
+        self.static_deflection = d0
+        self.floor = -max(1.5, 2.5 * self.Ed * self.static_deflection)
         self.focus = specimen_car if specimen_car in self.cars else self.cars[(len(self.cars) - 1) // 2]
         fi = self.cars.index(self.focus)
         ends = [self.body_dx[i] + sgn * self.body_half[i, 0] for i in np.flatnonzero(self.body_car == fi)
@@ -163,7 +178,7 @@ class SideView:
     def vertical_range(self) -> tuple:
         """(low, high) of what is drawn (m, y up, true scale): the lab floor or the sagging deck, the roof."""
         top = max([h + hh[1] for h, hh in zip(self.body_h, self.body_half)], default=1.0)
-        low = min(-1.0, -1.5 * self.E * self.static_deflection - 0.6)
+        low = min(-1.0, -1.5 * self.Ed * self.static_deflection - 0.6)
         if self.actuators:
             low = min(low, self.floor - 0.3)
         return low, top + 0.8
@@ -204,7 +219,7 @@ class SideView:
         lines.append(np.array([[x0, 0.0], [x0, 1.0]]))
         lines += [np.array([[x0 - 0.3, y], [x0 + 0.3, y]]) for y in (0.0, 1.0)]
         pts.append([x0 + 0.6, 0.5])
-        texts.append(f"{1e3 / self.E:.3g} mm (x{self.E:g})")
+        texts.append(f"1 m: deck {1e3 / self.Ed:.3g} mm, vehicle {1e3 / self.E:.3g} mm")
         pts.append([x0 + 2.6, 0.5])
         texts.append(f"{self.fscale / 1e3:g} kN")
         return {"lines": lines, "labels": (np.array(pts), texts), "arrow": ([x0 + 2.0, 1.0], [0.0, -1.0])}
@@ -231,8 +246,37 @@ class SideView:
         out = R[:, np.maximum(cols, 0)] if len(cols) else np.zeros((len(R), 0))
         return np.where(cols >= 0, out, 0.0)
 
+    def _deck_at(self, deck, X) -> np.ndarray:
+        """Deck deflection (m) at track positions X (G, P) in each frame: the sampled deck, 0 off the spans."""
+        return np.stack([np.interp(X[g], self.deck_x, deck[g], left=0.0, right=0.0) for g in range(len(X))]) \
+            if X.size else np.zeros(X.shape)
+
+    def _resting(self, deck, xb) -> tuple:
+        """Per body, the line the deck under it is drawn by: (deflection at its centre, slope), (G, nb). The chord
+        through the deck at its outermost supports (its springs' top points), raised to the deck's highest point
+        above it along the body (a body over a support rests on the hump there), so the deck stays under it."""
+        G, nb = xb.shape
+        wq, slope = np.zeros((G, nb)), np.zeros((G, nb))
+        for i in range(nb):
+            off = self.body_supports[i]
+            a, b = (off[0], off[-1]) if len(off) >= 2 else (0.0, 0.0)
+            if b > a:
+                W = self._deck_at(deck, xb[:, i:i + 1] + np.array([[a, b]]))
+                slope[:, i] = (W[:, 1] - W[:, 0]) / (b - a)
+                wq[:, i] = W[:, 0] - slope[:, i] * a
+            else:
+                wq[:, i] = self._deck_at(deck, xb[:, i:i + 1] + a)[:, 0]
+            u = np.linspace(-self.body_half[i, 0], self.body_half[i, 0], 9)
+            above = self._deck_at(deck, xb[:, i:i + 1] + u[None, :]) - (wq[:, i:i + 1] + slope[:, i:i + 1] * u)
+            wq[:, i] += np.maximum(above.max(1), 0.0)
+        return wq, slope
+
     def frames(self, t, R, deck=None, surface=None) -> dict:
-        s, E = self.setup, self.E
+        """Points of every drawn part. A vertical displacement u at x is drawn E_d w(x) + E (u - w(x)): the deck
+        deflection w at E_d (its sag about 1 m), what the vehicle and the track do relative to it at E (the
+        roughness, bounce, pitch, strokes); a body rests on the straight line through the deck under its
+        supports (its springs' top points), so it follows the drawn deck without dipping into it."""
+        s, E, Ed = self.setup, self.E, self.Ed
         G = len(t)
         shift = np.where(self.car_xcol >= 0, R[:, np.maximum(self.car_xcol, 0)],
                          self.car_centre + s.speed * t[:, None])  # (G, cars)
@@ -240,23 +284,25 @@ class SideView:
         mid = self._take(R, self.mid_cols)
         if deck is None:
             deck = mid @ self.W_deck.T
-        out["deck"] = np.stack([np.broadcast_to(self.deck_x, deck.shape), E * deck], -1).reshape(
+        out["deck"] = np.stack([np.broadcast_to(self.deck_x, deck.shape), Ed * deck], -1).reshape(
             G * s.bridge.spans, self.deck_pts, 2)
         if self.rough:
             if surface is None:
                 surface = mid @ self.W_surface.T
             out["surface"] = np.stack([np.broadcast_to(self.surface_x, surface.shape),
-                                       E * (surface + self.surface_r)], -1)
+                                       Ed * surface + E * self.surface_r], -1)
         xb = shift[:, self.body_car] + self.body_dx
-        yb = self.body_h + E * self._take(R, self.body_disp)
-        th = E * self._take(R, self.body_pitch)
+        wq, slope = self._resting(deck, xb)
+        yb = self.body_h + Ed * wq + E * (self._take(R, self.body_disp) - wq)
+        th = Ed * slope + E * (self._take(R, self.body_pitch) - slope)
         c, sn = np.cos(th), np.sin(th)
         lx, ly = _rect(self.body_half[:, 0], self.body_half[:, 1])  # (nb, 5)
         X = xb[..., None] + lx * c[..., None] - ly * sn[..., None]
         Y = yb[..., None] + lx * sn[..., None] + ly * c[..., None]
         out["bodies"] = np.stack([X, Y], -1)  # (G, nb, 5, 2)
         xc = shift[:, self.contact_car] + self.contact_dx
-        yc = E * self._take(R, self.contact_disp)
+        wc = self._deck_at(deck, xc)
+        yc = Ed * wc + E * (self._take(R, self.contact_disp) - wc)
         f = self._take(R, self.contact_force) / self.fscale  # arrow length, m
         out["contact_xy"] = np.stack([xc, yc], -1)
         gx = np.stack([xc[:, g].mean(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
@@ -287,11 +333,13 @@ class SideView:
             i = self.main_body[self.cars.index(self.specimen)]
             out["specimen_label"] = np.stack([xb[:, i], yb[:, i]], -1)[:, None]
         strips, feet = [], []
-        meas = E * self._take(R, self.act_meas)
+        meas = self._take(R, self.act_meas)
         for a, spec in enumerate(self.actuators):
             if spec["kind"] == "vertical":  # a piston from the lab floor to the measured position, a beam across
                 xs = xc[:, spec["contacts"]]
-                xm, top = xs.mean(1), meas[:, a]
+                xm = xs.mean(1)
+                wm = self._deck_at(deck, xm[:, None])[:, 0]
+                top = Ed * wm + E * (meas[:, a] - wm)
                 strips.append(np.stack([np.stack([xm, np.full(G, self.floor)], -1), np.stack([xm, top], -1)], 1))
                 strips.append(np.stack([np.stack([xs.min(1) - 0.3, top], -1), np.stack([xs.max(1) + 0.3, top], -1)], 1))
                 feet.append(np.stack([xm, np.full(G, self.floor - 0.15)], -1))
@@ -355,3 +403,6 @@ def _actuator_layout(actuators, specimen_car, vehicle, channel_names) -> list:
         return out
     n = len(mine) // len(names)
     return [{"name": a, "kind": "vertical", "contacts": mine[i * n:(i + 1) * n]} for i, a in enumerate(names)]
+
+
+_deck_factor = deck_exaggeration

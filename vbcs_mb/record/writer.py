@@ -99,7 +99,8 @@ class RrdWriter:
                              columns=_scalar_columns(np.tile([3.5, 5.0, -3.5, -5.0], (2, 1))))
         # y up: the 2D view draws y downwards, so the world frame is flipped (and heights stretched) once here
         rec.log("scene/world", rr.Transform3D(scale=[1.0, -v.stretch, 1.0]), static=True)
-        rec.log("scene/world", rr.AnyValues(exaggeration=L.exaggeration, force_scale_N_per_m=L.force_scale,
+        rec.log("scene/world", rr.AnyValues(exaggeration=L.exaggeration, deck_exaggeration=L.deck_exaggeration,
+                                            force_scale_N_per_m=L.force_scale,
                                             overview_height_stretch=v.stretch,
                                             units="m, x along the track, y up"), static=True)
         b = L.setup.bridge
