@@ -37,13 +37,18 @@ def hybrid_case1(t_end=0.4):
 
 
 def panels(live):
-    """(name, rectangle as fractions of the page, what drawn data looks like) of the blueprint's views."""
-    top = 36 / SIZE[1], 1.1 / 4.1  # under the viewer's top bar; the top row's share of the rest
-    names = ["bridge", "vehicle", "actuators"] + (["operator"] if live else [])  # equal columns
-    edges = np.linspace(0, 1, len(names) + 1)
+    """(name, rectangle as fractions of the page, what drawn data looks like) of the blueprint's views
+    (vbcs_mb/record/blueprint.py: top row 1.2 / 4.2 of the height, three columns below)."""
+    top = 36 / SIZE[1], 1.2 / 4.2  # under the viewer's top bar; the top row's share of the rest
     y0, y1, y2 = top[0], top[0] + top[1] * (1 - 2 * top[0]), 1 - top[0]
-    out = [("side view", (0.0, y0, 0.7, y1)), ("close-up", (0.7, y0 + 0.03, 1.0, y1))]  # under its tab bar
-    out += [(name, (a, y1, b, y2)) for (a, b), name in zip(zip(edges[:-1], edges[1:]), names)]
+    if live:  # the scene (tabs: side view, close-up, About), the test status, the interlock margins
+        out = [("side view", (0.0, y0 + 0.03, 0.5, y1), "colour"), ("test status", (0.5, y0, 0.75, y1), "text"),
+               ("margins", (0.75, y0, 1.0, y1), "colour")]
+    else:
+        out = [("side view", (0.0, y0, 0.7, y1), "colour"), ("close-up", (0.7, y0 + 0.03, 1.0, y1), "colour")]
+    edges = np.linspace(0, 1, 4)
+    out += [(name, (a, y1, b, y2), "colour") for (a, b), name in zip(zip(edges[:-1], edges[1:]),
+                                                                     ["bridge", "vehicle", "actuators"])]
     return out
 
 
@@ -51,11 +56,14 @@ def check_drawn(im, live):
     w, h = im.size
     px = np.asarray(im, dtype=int)
     assert px.std() > 20, "blank screenshot"
-    for name, (fx0, fy0, fx1, fy1) in panels(live):
+    for name, (fx0, fy0, fx1, fy1), kind in panels(live):
         box = px[int(fy0 * h) + 30:int(fy1 * h) - 5, int(fx0 * w) + 5:int(fx1 * w) - 5]  # below the view's title
-        n = int(((box.max(-1) - box.min(-1)) > 80).sum())  # coloured pixels: lines, boxes, series
+        if kind == "text":  # dark text on white
+            n = int((box.sum(-1) < 250).sum())
+        else:  # coloured pixels: lines, boxes, series
+            n = int(((box.max(-1) - box.min(-1)) > 80).sum())
         # an empty view is grey-on-white ("No data available."); 300 px is a few short strokes of a series
-        assert n > 300, f"{name}: nothing drawn ({n} coloured pixels)"
+        assert n > 300, f"{name}: nothing drawn ({n} {'dark' if kind == 'text' else 'coloured'} pixels)"
 
 
 def wait_drawn(b, shots, live):
@@ -89,15 +97,22 @@ def test_a_recording_from_a_file_is_drawn(tmp_path, shots):
         stop(server)
 
 
-def test_a_live_test_is_drawn(tmp_path, shots):
+def test_a_viewer_that_joins_after_the_live_test_sees_all_of_it(tmp_path, shots):
+    """The live view stays up after its test; a browser opened only then draws the whole test from t = 0."""
     scenario, engine, driver, setup, site, car = hybrid_case1()
-    opts = LiveOptions("127.0.0.1", free_port(), free_port())
+    opts = LiveOptions("127.0.0.1", free_port(), free_port(), hold=0.0)
     with recording(None, setup, live=opts, driver=driver, channel_names=list(engine.channel_names) +
                    list(driver.names), specimen_car=car, actuators=driver.acts) as rec:
-        with shots.Browser(rec.live.url, SIZE) as b:  # the viewer opens before the test starts
-            simulate(engine, tmp_path, Provenance.of(scenario), driver=driver, summary_setup=setup,
-                     on_step=rec.bind(engine, driver))
-            rec.status("complete")
+        simulate(engine, tmp_path, Provenance.of(scenario), driver=driver, summary_setup=setup,
+                 on_step=rec.bind(engine, driver))
+        rec.status("complete")
+    site.close()
+    try:  # the test is over (its live process finished sending); the view is still served
+        with shots.Browser(rec.live.url, SIZE) as b:
             im = wait_drawn(b, shots, live=True)
             im.save(tmp_path / "live.png")
-    site.close()
+            _, x0, x1, _ = shots.time_bar(im)
+            assert x1 - x0 > SIZE[0] // 2  # the time panel spans the whole test
+    finally:
+        rec.linger()  # hold 0: closes it
+    assert rec.live.closed
