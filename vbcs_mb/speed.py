@@ -205,7 +205,7 @@ def hybrid_realtime(folder, cases) -> None:
 
     for case in cases:
         for comp, live in (("none", False), ("inverse", False), ("inverse", True)):
-            opts = LiveOptions("127.0.0.1", free_port(), free_port()) if live else None
+            opts = LiveOptions("127.0.0.1", free_port(), free_port(), hold=0.0) if live else None  # closed at once
             # live: served, no viewer connected (drawing is its cost); the address is not printed
             r = hybrid(folder / f"{case}.toml", compensation=comp, realtime=True, reference=False, live=opts,
                        log=lambda line: None).summary
