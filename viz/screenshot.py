@@ -216,7 +216,7 @@ def seek(browser, target: float, t_end: float, tolerance=0.06, steps=60) -> floa
         if not playing(browser.image()):
             break
         browser.key(" ", "Space", 32)
-    now = None
+    now, last, toggles = None, None, 0
     for _ in range(steps):
         _, x0, x1, cur = time_bar(browser.image())
         if cur is None:
@@ -226,6 +226,10 @@ def seek(browser, target: float, t_end: float, tolerance=0.06, steps=60) -> floa
         print(f"seek: cursor at {now:.2f} s, target {target:g} s", file=sys.stderr, flush=True)
         if abs(gap) <= tolerance:
             break
+        if last is not None and abs(now - last) < 1e-3 and toggles < 3:
+            browser.key(" ", "Space", 32)  # the cursor did not move: the viewer still plays (or follows the data)
+            toggles += 1
+        last = now
         right = gap > 0
         big = abs(gap) >= 1.0
         browser.key("ArrowRight" if right else "ArrowLeft", "ArrowRight" if right else "ArrowLeft",
