@@ -213,16 +213,16 @@ class SideView:
         step = nice(b.length / 8)
         ticks = np.arange(0.0, b.length + step / 2, step)
         lines = [np.array([[0.0, low], [b.length, low]])] + [np.array([[x, low], [x, low + 0.2]]) for x in ticks]
-        pts = [[x, low + 0.45] for x in ticks]
+        pts = [[x, low + 0.55] for x in ticks]  # labels above their ticks, clear of them
         texts = [f"{x:g} m" for x in ticks]
         x0 = b.length + 2.0
         lines.append(np.array([[x0, 0.0], [x0, 1.0]]))
         lines += [np.array([[x0 - 0.3, y], [x0 + 0.3, y]]) for y in (0.0, 1.0)]
-        pts.append([x0 + 0.6, 0.5])
+        pts.append([x0, 1.45])  # above the bar
         texts.append(f"1 m: deck {1e3 / self.Ed:.3g} mm, vehicle {1e3 / self.E:.3g} mm")
-        pts.append([x0 + 2.6, 0.5])
-        texts.append(f"{self.fscale / 1e3:g} kN")
-        return {"lines": lines, "labels": (np.array(pts), texts), "arrow": ([x0 + 2.0, 1.0], [0.0, -1.0])}
+        pts.append([x0 + 1.5, -0.45])  # under the arrow
+        texts.append(f"arrow 1 m: {self.fscale / 1e3:g} kN")
+        return {"lines": lines, "labels": (np.array(pts), texts), "arrow": ([x0 + 1.5, 1.0], [0.0, -1.0])}
 
     def ground(self) -> list:
         b = self.setup.bridge
