@@ -48,7 +48,8 @@ def _shot(rrd, png, at):
 
     server, url = serve(rrd, free_port(), free_port())
     try:
-        shots.screenshot(url, png, wait=20.0, size=SIZE, at=at, t_end=shots.recording_end(rrd), timeout=300.0)
+        shots.screenshot(url, png, wait=20.0, size=SIZE, at=at, t_end=shots.recording_end(rrd), timeout=300.0,
+                         settle=1200.0)
     finally:
         stop(server)
 
@@ -107,7 +108,8 @@ def rerun_live(work, png):
 
     def log(line):  # called once the test is over and its results are written, before the view closes
         if line.startswith("live view: the test is over"):
-            shots.screenshot(opts.url(), png, wait=30.0, size=SIZE, at=2.5, t_end=end["t"], timeout=300.0)
+            shots.screenshot(opts.url(), png, wait=30.0, size=SIZE, at=2.5, t_end=end["t"], timeout=300.0,
+                             settle=1200.0)
 
     sc = _scenario("case2.toml")
     end["t"] = sc.to_setup().t_end

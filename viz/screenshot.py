@@ -250,10 +250,27 @@ def recording_end(rrd) -> float:
     return t
 
 
+def loaded(browser, timeout, every=8.0) -> bool:
+    """Wait until the viewer has ingested its data: two captures ``every`` s apart that differ nowhere above the
+    time panel (a viewer still loading redraws its plots as data arrives); False after ``timeout`` s."""
+    import numpy as np
+
+    end, last = time.monotonic() + timeout, None
+    while time.monotonic() < end:
+        im = np.asarray(browser.image(), dtype=np.int16)[:-60]
+        if last is not None and last.shape == im.shape and np.abs(im - last).max(-1).mean() < 0.05:
+            return True
+        last = im
+        time.sleep(every)
+    print(f"screenshot: the viewer was still drawing after {timeout:g} s", file=sys.stderr, flush=True)
+    return False
+
+
 def screenshot(url: str, out, wait=15.0, size=(1600, 1000), chromium="chromium", at=None, t_end=None,
-               timeout=60.0) -> Path:
+               timeout=60.0, settle=0.0) -> Path:
     """Open url in headless Chromium, wait ``wait`` s (real time), optionally seek to ``at`` s, save a PNG;
-    ``timeout``: s per DevTools call (a screenshot of a busy software-rendered viewer can take a minute)."""
+    ``timeout``: s per DevTools call (a screenshot of a busy software-rendered viewer can take a minute);
+    ``settle``: up to this many s more until the viewer has stopped drawing new data (:func:`loaded`)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with Browser(url, size, chromium, timeout=timeout) as b:
@@ -262,6 +279,8 @@ def screenshot(url: str, out, wait=15.0, size=(1600, 1000), chromium="chromium",
         end = time.monotonic() + 60.0
         while time_bar(b.image())[0] is None and time.monotonic() < end:  # still loading (a busy machine)
             time.sleep(2.0)
+        if settle:
+            loaded(b, settle)
         if at is not None:
             got = seek(b, at, t_end)
             print(f"time cursor at {got:.2f} s" if got is not None else "time cursor not found", file=sys.stderr)
