@@ -108,7 +108,7 @@ class LiveView:
     Raises :class:`~vbcs_mb.record.writer.RecordingError` if the viewer cannot be served.
     """
 
-    def __init__(self, options: LiveOptions, layout, limits=None, timeout=60.0):
+    def __init__(self, options: LiveOptions, layout, limits=None, timeout=120.0):
         import multiprocessing as mp
 
         import numpy as np
