@@ -297,6 +297,8 @@ def main(argv=None) -> int:
     ap.add_argument("--size", default="1600x1000", help="window size WxH (default 1600x1000)")
     ap.add_argument("--time", type=float, default=None, metavar="T",
                     help="show the recording at sim_time T s (paused; to 0.1 s)")
+    ap.add_argument("--settle", type=float, default=0.0, metavar="S",
+                    help="wait up to S s more until the viewer has stopped drawing new data (a loaded machine)")
     a = ap.parse_args(argv)
     import signal
 
@@ -307,7 +309,7 @@ def main(argv=None) -> int:
     try:
         w, h = (int(v) for v in a.size.split("x"))
         t_end = recording_end(a.rrd) if a.time is not None else None
-        print(screenshot(url, a.png, a.wait, (w, h), at=a.time, t_end=t_end))
+        print(screenshot(url, a.png, a.wait, (w, h), at=a.time, t_end=t_end, settle=a.settle))
     finally:
         stop(server)
     return 0
