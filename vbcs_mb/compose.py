@@ -83,6 +83,7 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
     from .hybrid.experiment import HybridStopped, assemble, run_test
     from .record import recording
 
+    started = False
     try:
         with folder(out) as tmp:
             with compiled_only(realtime):  # a cold cache: a paced test compiles first rather than step in Python
@@ -108,5 +109,7 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
                 exp.engine.close()
     except HybridStopped as e:  # everything up to the stop is in `out` now (the message names it)
         done(e.result, out, tmp)
+        if started:
+            rec.linger(log)  # the live view shows the stop to viewers that join late
         raise
     return done(result, out, tmp), rec
