@@ -156,31 +156,62 @@ def drift_cap(setup) -> float:
     return 100.0 * DRIFT * 2.0 * setup.speed / (2 * b.frequency(1) * b.span_length)
 
 
-def check_step(setup, engine: str, method: str) -> float:
-    """Refuse a dt too coarse for the engine's tolerance on this bridge or this roughness; returns the
-    roughness' limit (s)."""
+#: with verification on (``run.verify``), the rules only catch hopeless steps: a step above SLACK x the
+#: rules' limit (a predicted error SLACK^2 = 9x the tolerance; the rules are envelopes 3-10x above the
+#: measured errors) is not started; below it the verification measures the error (docs/verification.md)
+SLACK = 3.0
+
+
+def floor3(x: float) -> float:
+    """x rounded down to 3 significant digits (an advised step that holds, never one just above it).
+
+    >>> floor3(0.0009689), floor3(2.5e-4), floor3(1e-3)
+    (0.000968, 0.00025, 0.001)
+    """
+    if not 0 < x < np.inf:
+        return x
+    e = int(np.floor(np.log10(x))) - 2
+    m = np.floor(round(x / 10.0**e, 6))
+    return float(m * 10.0**e) if e < 0 else float(m) * 10.0**e
+
+
+def limits(setup, engine: str, method: str) -> dict:
+    """{rule: (largest dt in s, what it says)} of every a-priori rule for this set-up; inf where a rule
+    cannot refuse (a smooth track, a drift that can never exceed the tolerance)."""
     tol = setup.tolerance if setup.tolerance is not None else TOLERANCE[engine]
-    model = bridge_drift(setup)
-    drift = min(model, drift_cap(setup))
-    if drift > tol:
-        raise StabilityError(
-            f"{setup.dt:g} s is too coarse for a {tol:g} % accurate run on this bridge at this "
-            f"speed: the first mode's free vibration drifts in phase by a predicted {drift:.2g} % (docs/"
-            f"verification.md); use dt <= {setup.dt * np.sqrt(tol / model):.3g} s (or accept more: run.tolerance)")
+    model, cap = bridge_drift(setup), drift_cap(setup)
+    out = {"drift": (setup.dt * np.sqrt(tol / model) if cap > tol and model > 0 else np.inf,
+                     f"the first mode's free vibration drifts in phase by a predicted {min(model, cap):.2g} %")}
     K, w, body = coefficient(setup.vehicle, method)
     if w <= 0:  # moving forces: the roughness does not load the bridge
-        return np.inf
+        return out
     s, F = roughness_scale(setup.profile), rough_factor(setup, w)
     # never below the sprung-mass envelope: a stiff vehicle excites the bridge at least as much (found by
     # the input-space table: CR, a 3-car train at 38 km/h on 3.9 % damped spans, class C, 1.57 ms: 0.61 %)
     KF = max(K * F, COEFF[method])
-    limit = max_step(s, KF, tol)
-    if setup.dt > limit:
-        rule = f"{K:g} s (dt / 1 ms)^2 %" if F == 1.0 else \
-            f"{COEFF[method]:g} s (dt / 1 ms)^2 % (the sprung-mass floor)" if KF > K * F else \
-            f"{K:g} s (dt / 1 ms)^2 (ring / 1 s) (v / 420 km/h) % = {K * F:.3g} s (dt / 1 ms)^2 % here"
-        raise StabilityError(
-            f"{setup.dt:g} s is too coarse for a {tol:g} % accurate run on this roughness (RMS "
-            f"{s * CLASS_A_RMS * 1e3:.1f} mm, s = {s:.2f}): {method} needs dt <= {limit:.3g} s with this vehicle "
-            f"({body}: {w / (2 * np.pi):.0f} Hz; measured RMSD <= {rule}, docs/verification.md); reduce run.dt (or accept more: run.tolerance)")
-    return limit
+    rule = f"{K:g} s (dt / 1 ms)^2 %" if F == 1.0 else \
+        f"{COEFF[method]:g} s (dt / 1 ms)^2 % (the sprung-mass floor)" if KF > K * F else \
+        f"{K:g} s (dt / 1 ms)^2 (ring / 1 s) (v / 420 km/h) % = {K * F:.3g} s (dt / 1 ms)^2 % here"
+    out["roughness"] = (max_step(s, KF, tol), f"the roughness (RMS {s * CLASS_A_RMS * 1e3:.1f} mm, s = {s:.2f}) "
+                        f"with this vehicle ({body}: {w / (2 * np.pi):.0f} Hz; measured RMSD <= {rule})")
+    return out
+
+
+def check_step(setup, engine: str, method: str) -> float:
+    """Refuse a dt too coarse for the engine's tolerance by any rule (:func:`limits`); with verification
+    on (``setup.verify`` "on" or "refuse") only a dt above SLACK x the rules' limit. The error's
+    ``advised`` is the largest step that satisfies every rule at once, rounded down. Returns the
+    roughness rule's limit (s)."""
+    tol = setup.tolerance if setup.tolerance is not None else TOLERANCE[engine]
+    rules = limits(setup, engine, method)
+    slack = SLACK if getattr(setup, "verify", "off") != "off" else 1.0
+    name = min(rules, key=lambda k: rules[k][0])
+    limit, why = rules[name]
+    if setup.dt > slack * limit:
+        advised = floor3(slack * limit)
+        err = StabilityError(
+            f"{setup.dt:g} s is too coarse for a {tol:g} % accurate run: {why} (docs/verification.md); "
+            f"use dt <= {advised:.3g} s (every rule holds there; or accept more: run.tolerance)")
+        err.advised = advised
+        raise err
+    return rules.get("roughness", (np.inf, ""))[0]

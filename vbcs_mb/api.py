@@ -95,6 +95,7 @@ def _run(scenario, engine, out, rerun, realtime, allow_large, log, live, name=No
     from .estimate import check_resources
     from .record import recording
     from .run import simulate
+    from .verified import run as verified_run
 
     sc = _scenario(scenario)
     setup = sc.to_setup()
@@ -102,13 +103,25 @@ def _run(scenario, engine, out, rerun, realtime, allow_large, log, live, name=No
     named = {"name": name} if name else {}
     with _folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
         _announce(rec, log)
-        eng = make_engine(engine, setup)
-        try:
-            result = simulate(eng, tmp, sc, on_step=rec.bind(eng), realtime=realtime)
-        finally:
-            eng.close()
+        if setup.verify != "off" and not realtime:  # measured: the run at halved steps (vbcs_mb.verified)
+            result = verified_run(setup, engine, sc, on_first=rec.bind, allow_large=allow_large or
+                                  sc["run.allow_large"])
+            if tmp is not None:
+                result.write_into(tmp)
+        else:
+            eng = make_engine(engine, setup)
+            try:
+                result = simulate(eng, tmp, sc, on_step=rec.bind(eng), realtime=realtime,
+                                  extra_summary=_unverified(setup, realtime))
+            finally:
+                eng.close()
         rec.status(_end_state(result))
     return _done(result, out, tmp), rec
+
+
+def _unverified(setup, realtime) -> dict:
+    why = "run.verify = \"off\"" if setup.verify == "off" else "a paced (real-time) run"
+    return {"verification": {"mode": setup.verify, "status": "skipped", "reason": why}}
 
 
 def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, realtime: bool = False,

@@ -197,10 +197,11 @@ def _bridge_key(b) -> str:
 
 def _handcoded(setup, nv) -> list:
     from .engines import ENGINES, options
-    from .engines.handcoded import cutoff
+    from .engines.modes import estimate_modes, share
 
     b, opts = setup.bridge, options(ENGINES["handcoded"], setup.options.get("handcoded", {}))
-    cut = cutoff(opts["modal_cutoff_hz"], setup.dt)
+    auto = opts["modal_cutoff_hz"] == "auto"
+    cut = 1.0 if auto else float(opts["modal_cutoff_hz"])  # counted, never built (auto: the static rule's count)
     ne, spans = float(b.elements_per_span), float(b.spans)
     n_fe = 2 * spans * ne + (1 - spans if b.continuous else 0.0)
     block = n_fe if b.continuous else 2 * ne
@@ -209,7 +210,7 @@ def _handcoded(setup, nv) -> list:
     parts = [Part(f"{what} M and K", F8 * 2 * n_fe * n_fe + F8 * 2 * spans * n_fe, key, 1e-5 * spans)]
     if cut > 0:  # simply supported modes: f_k = k^2 f_1
         f1 = float(b.frequency(1))
-        per = min(block, math.sqrt(cut / f1) + 1.0 if f1 > 0 else math.inf)
+        per = min(block, estimate_modes(b, share(setup), None if auto else cut))
         modes = min(n_fe, per * spans)
         n = modes + nv
         blocks = 1.0 if b.continuous else spans

@@ -45,6 +45,16 @@ class Result:
     def status(self) -> str:
         return self.summary.get("status")
 
+    @property
+    def verification(self) -> dict | None:
+        """The run's measured error (``summary["verification"]``: docs/verification.md)."""
+        return self.summary.get("verification")
+
+    @property
+    def warnings(self) -> list:
+        """One-line warnings and notices of the run (``summary["warnings"]``)."""
+        return list(self.summary.get("warnings") or [])
+
     def to_dataframe(self):
         """The channels as a pandas DataFrame indexed by ``t`` (s)."""
         import pandas as pd
@@ -55,12 +65,18 @@ class Result:
     def write(self, folder) -> Path:
         """Write ``timeseries.csv`` and ``summary.json`` into ``folder`` (atomically, see
         :class:`vbcs_mb.output.ResultFolder`); returns the folder."""
-        from .output import ResultFolder, TimeseriesWriter, write_summary
+        from .output import ResultFolder
 
         with ResultFolder(folder) as tmp:
-            w = TimeseriesWriter(tmp / "timeseries.csv", list(self.channels))
-            w.write(np.column_stack(list(self.channels.values())))
-            w.close()
-            write_summary(tmp / "summary.json", self.summary)
+            self.write_into(tmp)
         self.path = Path(folder)
         return self.path
+
+    def write_into(self, folder) -> None:
+        """``timeseries.csv`` and ``summary.json`` into an existing (partial) folder, summary last."""
+        from .output import TimeseriesWriter, write_summary
+
+        w = TimeseriesWriter(Path(folder) / "timeseries.csv", list(self.channels))
+        w.write(np.column_stack(list(self.channels.values())))
+        w.close()
+        write_summary(Path(folder) / "summary.json", self.summary)

@@ -152,7 +152,7 @@ def roughness_bound(setup) -> float:
 
 
 def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=None, realtime=False,
-             summary_setup=None, signals=None) -> Result:
+             summary_setup=None, signals=None, analyse=True, extra_summary=None) -> Result:
     """Run ``engine`` to ``setup.t_end``; return the :class:`Result`; with ``out`` also write
     ``timeseries.csv`` (in blocks, as it goes) and ``summary.json`` there.
 
@@ -164,7 +164,9 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
     (exchange with the lab; it may raise :class:`StopRun`) and ``driver.sample(engine)``
     returns its channel values. ``realtime`` paces the loop to the wall clock (a row per
     step). ``signals``: a :class:`Signals` installed by the caller (the hybrid test keeps it
-    through its safe ramp); by default one is installed for the run.
+    through its safe ramp); by default one is installed for the run. ``analyse=False`` leaves the
+    engineering outputs out of the summary (a verification's runs: :mod:`vbcs_mb.verified`);
+    ``extra_summary``: fields added to the summary (before it is written).
     """
     setup = engine.setup
     extra = list(driver.names) if driver is not None else []
@@ -277,12 +279,13 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
     if pacer:
         summary["timing"]["realtime"] = pacer.report(steps)
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
-    if status in ("complete", "interrupted") and steps >= 2:
+    if status in ("complete", "interrupted") and steps >= 2 and analyse:
         from .analysis import summarize
 
         summary.update(summarize(summary_setup or setup, channels))
     elif status in ("diverged", "failed"):
         summary["undefined"] = {"engineering outputs": f"the run {status}"}
+    summary.update(extra_summary or {})
     result = Result(channels, summary, Path(out) if out is not None else None)
     if out is not None:
         write_summary(Path(out) / "summary.json", summary)

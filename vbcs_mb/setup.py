@@ -18,6 +18,8 @@ class Setup:
     ``[handcoded]`` and ``[exudyn]`` sections); missing keys take the engine's defaults.
     ``tolerance``: the midspan-displacement accuracy (RMSD, %) a step must be fine enough for
     (``run.tolerance``); None: the engine's own (:data:`vbcs_mb.accuracy.TOLERANCE`).
+    ``verify``: ``run.verify`` (:mod:`vbcs_mb.verified`); with "on" or "refuse" the a-priori rules
+    only refuse hopeless steps (:data:`vbcs_mb.accuracy.SLACK`), the run's measured error decides.
     """
 
     vehicle: Vehicle
@@ -29,6 +31,8 @@ class Setup:
     options: dict = field(default_factory=dict)
     source: str = "<setup>"
     tolerance: float | None = None
+    dt_auto: bool = False  # run.dt = "auto": dt is the verification's starting step (verified.py)
+    verify: str = "off"  # run.verify: "on" (measure the error, refine until it holds), "refuse", "off"
 
     @property
     def n_steps(self) -> int:

@@ -30,16 +30,35 @@ from ..bridge import geometry
 class RoughnessTable:
     """r(x), r'(x) of a profile on [x_min, x_max] at spacing dx, cubic Hermite in between.
 
-    With dx = 0.02 m and the shortest wavelength 1/2.83 m, the interpolation error is
-    about (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
+    ``travel`` (m, the contact's travel in one step, V dt): the table holds the profile
+    box-averaged over it (:func:`vbcs_mb.travel.averaged`), so a step never samples a slope
+    that varies within its own travel. The spacing is dx or the profile's own resolution
+    (half its point spacing for a table of points), whichever is finer. With dx = 0.02 m
+    and the shortest wavelength 1/2.83 m, the interpolation error is about
+    (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
     """
 
-    def __init__(self, profile, x_min, x_max, dx=0.02):
+    def __init__(self, profile, x_min, x_max, dx=0.02, travel=0.0):
+        from ..travel import averaged, resolution
+
+        dx = min(dx, resolution(profile))
+        profile = averaged(profile, travel)
         n = int(np.ceil((x_max - x_min) / dx)) + 2
         self.x0, self.dx = float(x_min), float(dx)
         x = self.x0 + dx * np.arange(n)
         self.r = np.ascontiguousarray(profile(x), dtype=float)  # contiguous: one compiled specialisation
         self.rx = np.ascontiguousarray(profile.slope(x), dtype=float)
+
+    def evaluate(self, x):
+        """(r, r') at positions x (numpy; the compiled loop uses :func:`table_at`)."""
+        s = (np.asarray(x, dtype=float) - self.x0) / self.dx
+        k = np.clip(np.floor(s).astype(np.int64), 0, self.r.size - 2)
+        t = np.clip(s - k, 0.0, 1.0)
+        t2, t3 = t * t, t * t * t
+        r0, r1, d0, d1 = self.r[k], self.r[k + 1], self.rx[k] * self.dx, self.rx[k + 1] * self.dx
+        r = (1 - 3 * t2 + 2 * t3) * r0 + (t - 2 * t2 + t3) * d0 + (3 * t2 - 2 * t3) * r1 + (t3 - t2) * d1
+        rx = ((-6 * t + 6 * t2) * (r0 - r1) + (1 - 4 * t + 3 * t2) * d0 + (3 * t2 - 2 * t) * d1) / self.dx
+        return r, rx
 
 
 @kernel(inline="always")

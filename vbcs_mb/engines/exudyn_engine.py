@@ -117,10 +117,15 @@ class ExudynEngine:
         self.k = 0
         self.t = 0.0
         prof = setup.profile
-        self._rough = prof is not None
-        self._r = prof
-        self._r_slope = prof.slope if prof is not None else None
         veh = setup.vehicle
+        self._rough = prof is not None
+        if self._rough:  # the profile as a step sees it: averaged over the contacts' travel in one step
+            from .coupling import RoughnessTable
+
+            margin = 1.0 + self.v * self.dt * 4
+            self._table = RoughnessTable(prof, -veh.length - margin, self.v * setup.t_end + margin,
+                                         travel=self.v * self.dt)
+            self._r = lambda x: self._table.evaluate(x)[0]
         with _Quiet(exu):
             self._build(veh)
         self._extra = np.zeros(len(veh.contacts))
@@ -194,8 +199,7 @@ class ExudynEngine:
         n, b = self.n_contacts, self._buf
         xc.positions(q, qd, qdd, self.t, self.v, self.dt, self._h, self._carx, self.x0, b["x"], b["Xd"])
         if self._rough:
-            b["r"][:] = self._r(b["x"])
-            b["rx"][:] = self._r_slope(b["x"])
+            b["r"][:], b["rx"][:] = self._table.evaluate(b["x"])
         big = xc.contacts(q, qd, qdd, self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs,
                           self._cs, self._body_y, self.load, self._extra, b["w"], b["wd"], b["on"], b["e"], b["S"],
                           b["F"])

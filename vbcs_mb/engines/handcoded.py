@@ -4,7 +4,7 @@ Unknowns ``x = [bridge, vehicle]``: the bridge's free FE DOFs (or, with a modal 
 the modal coordinates of its modes below it), then the vehicle DOFs of
 :mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving contacts
 enter as forces (:mod:`vbcs_mb.engines.coupling`). Settings (scenario section
-``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto" = 1 / (4 dt)).
+``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 import scipy.linalg as sl
 import scipy.sparse as sp
 
-from ..accuracy import check_step
+from ..accuracy import check_step, floor3
 from ..bridge.fe import assemble
 from ..errors import DivergedError, StabilityError, VbcsError
 from ..guard import Guard
@@ -26,6 +26,7 @@ from . import banded as bd
 from .base import channel_names
 from .coupling import RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
+from .modes import cutoff
 from .stability import critical_omega, modal_damping
 from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance, fill_row
 
@@ -98,20 +99,13 @@ class BridgeBasis:
         return np.ascontiguousarray(interp @ self.Phi) if self.modal else interp.toarray()
 
 
-def cutoff(modal_cutoff_hz, dt: float) -> float:
-    """The cut-off (Hz) for a ``modal_cutoff_hz`` setting: "auto" keeps the modes with w dt <= pi / 2
-    (f <= 1 / (4 dt), 250 Hz at 1 ms): a margin of 4 / pi to central differences' limit w dt < 2,
-    which holds at any damping (:mod:`.stability`), and the modes the step resolves."""
-    return 0.25 / dt if modal_cutoff_hz == "auto" else float(modal_cutoff_hz)
-
-
 class HandcodedEngine:
     name = "handcoded"
 
     def __init__(self, setup: Setup, integrator: str = "central_difference", modal_cutoff_hz="auto"):
         self.setup = setup
         self.integrator_name = integrator
-        self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup.dt), modal_cutoff_hz == "auto"
+        self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup), modal_cutoff_hz == "auto"
         self.beam = assemble(setup.bridge)
         self.basis = BridgeBasis(self.beam, self.cutoff_hz)
         self.vs = vehicle_system(setup.vehicle)
@@ -174,11 +168,13 @@ class HandcodedEngine:
         i = int(top[np.argmin(crits)])
         crit = float(crits.min())
         if not dt < crit:  # a NaN limit (a NaN mode) is no licence either
-            raise StabilityError(
+            err = StabilityError(
                 f"central difference is unstable at dt = {dt:g} s: the highest mode ({w[i] / (2 * np.pi):.0f} Hz, "
-                f"damping ratio {z[i]:.3g}) needs dt < {crit:.3g} s; use handcoded.integrator = \"cr\" or "
-                + (f"\"newmark\", or run.dt < {crit:.3g} s (the wheel contacts stiffen the kept modes)" if self._auto_cutoff
+                f"damping ratio {z[i]:.3g}) needs dt <= {floor3(crit * (1 - 1e-9)):.3g} s; use handcoded.integrator = \"cr\" or "
+                + (f"\"newmark\", or run.dt <= {floor3(crit * (1 - 1e-9)):.3g} s (the wheel contacts stiffen the kept modes)" if self._auto_cutoff
                    else "\"newmark\", or handcoded.modal_cutoff_hz = \"auto\""))
+            err.advised = floor3(crit * (1 - 1e-9))
+            raise err
         return crit
 
     def _contact_stiffening(self) -> float:
@@ -215,7 +211,8 @@ class HandcodedEngine:
         s, vs, b = self.setup, self.vs, self.beam
         sp_ = s.bridge
         margin = 1.0 + s.speed * s.dt * 4
-        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin)
+        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin,
+                                    travel=s.speed * s.dt)  # averaged over a step's travel
         nc = len(vs.static_loads)
         self.fext = np.zeros(nc)
         self.w, self.wd, self.R = np.zeros(nc), np.zeros(nc), np.zeros(nc)

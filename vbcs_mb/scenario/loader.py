@@ -45,9 +45,9 @@ class Scenario:
 
     def digest(self) -> str:
         """SHA-256 of the resolved values: the same scenario hashes the same. ``run.allow_large`` and
-        ``run.tolerance`` are left out: they let a run start, they do not change its result."""
+        ``run.tolerance`` (which, with verification, can change the step) stays in."""
         values = {**self.values, "run": {k: v for k, v in self.values["run"].items()
-                                         if k not in ("allow_large", "tolerance")}}
+                                         if k not in ("allow_large",)}}
         return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()
 
     def bridge(self) -> BridgeSpec:
@@ -68,9 +68,9 @@ class Scenario:
         vehicle = self.model.vehicle({k: v for k, v in self.values["vehicle"].items() if k != "model"}, self.path)
         v = self.speed()
         r = self.values["roughness"]
-        dt = self["run.dt"]
-        if dt == "auto":
-            dt = 1.0 / (10.0 * v * r["n_upper"])  # paper Eq. (13)
+        dt, auto = self["run.dt"], self["run.dt"] == "auto"
+        if auto:
+            dt = 1.0 / (10.0 * v * r["n_upper"])  # paper Eq. (13): the verification's starting step
             if not 0 < dt < math.inf:
                 raise ScenarioError(self.path, "run.dt", f'"auto" (1 / (10 v n_upper), paper Eq. 13) gives {dt:g} s '
                                                          f"at run.speed_kmh = {self['run.speed_kmh']:g}; expected a positive step")
@@ -78,8 +78,12 @@ class Scenario:
         profile = make_profile(r["class"], r["seed"], _file(self.path, r["file"]), r["n_lower"], r["n_upper"],
                                r["bands"], r["n0"], r["waviness"], scenario_file=str(self.path))
         tol = self["run.tolerance"]
+        if auto and self["run.verify"] != "off":
+            from ..accuracy import floor3
+
+            dt = floor3(dt)
         setup = Setup(vehicle, bridge, v, dt, self["run.t_end"], profile, self.engine_options(), str(self.path),
-                      None if tol == "auto" else float(tol))
+                      None if tol == "auto" else float(tol), auto, self["run.verify"])
         if setup.t_end == "auto":
             from ..analysis import free_vibration_tail
 

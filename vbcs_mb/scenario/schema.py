@@ -31,16 +31,21 @@ SECTIONS = {
     },
     "run": {
         "speed_kmh": Param(100.0, "km/h", "vehicle speed", "float", "positive"),
-        "dt": Param(0.001, "s", "time step, or \"auto\" for paper Eq. 13: dt = 1 / (10 v n_upper)", "float|auto",
-                    "positive"),
+        "dt": Param(0.001, "s", "time step (and the output grid), or \"auto\": the coarsest step whose measured "
+                                "error meets run.tolerance, searched from paper Eq. 13's 1 / (10 v n_upper) "
+                                "(with run.verify = \"off\": Eq. 13 itself)", "float|auto", "positive"),
         "t_end": Param("auto", "s", "duration, or \"auto\": until the last contact leaves the bridge, plus "
                                     "run.tail", "float|auto", "positive"),
         "tail": Param("auto", "s", "with t_end = \"auto\": free vibration after the last contact leaves the bridge; "
                                    "\"auto\" = one period of the first mode + the 30 Hz filter's settle time (0.1 s)",
                       "float|auto", "nonneg"),
-        "tolerance": Param("auto", "%", "the midspan-displacement accuracy (RMSD) the step must be fine enough "
-                                        "for, checked before the first step (docs/verification.md); \"auto\": "
-                                        "2 %", "float|auto", "positive"),
+        "tolerance": Param("auto", "%", "the accuracy every reported channel must have (paper Eq. 17 RMSD against "
+                                        "the converged solution, measured by step halving with run.verify; "
+                                        "docs/verification.md); \"auto\": 2 %", "float|auto", "positive"),
+        "verify": Param("on", "-", "solution verification: \"on\" repeats the run at dt/2 (dt/4, ...), "
+                                   "reports the finest run with its measured error and refines until "
+                                   "run.tolerance holds; \"refuse\" refuses instead of refining; \"off\": "
+                                   "the a-priori rules alone", "choice", "on|refuse|off"),
         "allow_large": Param(False, "-", "allow a run above 2 GB of timeseries.csv or 10 minutes of set-up "
                                          "work (runs that cannot fit in memory or on disk are refused anyway)",
                              "bool"),

@@ -41,10 +41,10 @@ def axle_forces(setup):
 
 def modal_cutoff(setup) -> float:
     """The hand-coded engine's modal cut-off (Hz) for this set-up: its ``[handcoded] modal_cutoff_hz``
-    ("auto" = 1 / (4 dt)), so the fast path keeps the modes the general engine keeps."""
-    from ..engines.handcoded import cutoff
+    ("auto": :func:`vbcs_mb.engines.modes.needed_hz`), so the fast path keeps the modes the general engine keeps."""
+    from ..engines.modes import cutoff
 
-    return cutoff(setup.options.get("handcoded", {}).get("modal_cutoff_hz", "auto"), setup.dt)
+    return cutoff(setup.options.get("handcoded", {}).get("modal_cutoff_hz", "auto"), setup)
 
 
 class Bridges:

@@ -1,0 +1,95 @@
+"""Which of the bridge's modes a run keeps: ``handcoded.modal_cutoff_hz = "auto"``.
+
+The cut-off depends on the set-up, never on the step (a step-dependent cut-off changes the
+model as the step is refined, and dropped the third mode of stiff spans at coarse steps):
+every mode is kept up to the highest of
+
+- the static rule: the modes above the cut-off together carry at most ``share`` of the
+  static midspan deflection, ``share = min(STATIC_SHARE, SHARE_OF_TOLERANCE run.tolerance)``
+  (1e-3 at the default 2 %). Mode n of a span contributes phi_n(mid) phi_n(x) / w_n^2 to the
+  midspan deflection under a unit load at x; its share is the largest over x and the spans'
+  midspans, against the largest static deflection (all FE modes summed);
+- the dynamic band: BAND x the highest frequency the run must carry, the EN 1990 deck
+  acceleration's 30 Hz or the vehicle's highest track-loading mode on rigid ground.
+
+A simply supported span keeps its first five modes (the seventh carries 4e-4, all above
+together 6.7e-4): 120 Hz for the 25 m spans of the paper. Central differences still need
+w dt < 2 on every kept mode: a step above that is refused with the step that holds
+(:meth:`~vbcs_mb.engines.handcoded.HandcodedEngine._check_central_difference`), and the
+verified run (:mod:`vbcs_mb.verified`) starts at a step that holds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+STATIC_SHARE = 1e-3
+SHARE_OF_TOLERANCE = 0.1 / 100.0  # a tenth of run.tolerance (%)
+BAND = 1.25
+FILTER_HZ = 30.0
+
+
+def share(setup) -> float:
+    from ..accuracy import DEFAULT_TOLERANCE
+
+    tol = setup.tolerance if setup.tolerance is not None else DEFAULT_TOLERANCE
+    return min(STATIC_SHARE, SHARE_OF_TOLERANCE * tol)
+
+
+def cutoff(modal_cutoff_hz, setup) -> float:
+    """The cut-off (Hz) for a ``modal_cutoff_hz`` setting: "auto" is :func:`needed_hz`."""
+    return needed_hz(setup) if modal_cutoff_hz == "auto" else float(modal_cutoff_hz)
+
+
+def needed_hz(setup) -> float:
+    """The "auto" cut-off (Hz): the static rule's highest kept mode or the dynamic band, whichever is higher."""
+    from ..accuracy import loading_mode
+
+    w, _ = loading_mode(setup.vehicle)
+    band = BAND * max(FILTER_HZ, w / (2 * np.pi))
+    return max(static_hz(setup.bridge, share(setup)), band) * (1 + 1e-9)
+
+
+def static_hz(bridge, tail: float) -> float:
+    """Frequency (Hz) of the highest mode the static rule keeps (the modes above carry <= ``tail``)."""
+    from ..bridge.fe import assemble
+    from .handcoded import BridgeBasis, _span_modes
+
+    beam = assemble(bridge)
+    M, K = beam.M.toarray(), beam.K.toarray()
+    xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
+                         for a in bridge.span_starts()])
+    I, Imid = beam.interpolation(xs).toarray()[:, :beam.n], beam.interpolation(bridge.midspans()).toarray()[:, :beam.n]
+    top = 0.0
+    for d in BridgeBasis._blocks(_Blocks(beam)):
+        Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
+        lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
+        psi, pm = I[:, d] @ phi, Imid[:, d] @ phi  # (positions, modes), (midspans, modes)
+        on = np.abs(Imid[:, d]).sum(axis=1) > 0  # the midspans in this block
+        pm = pm[on]
+        lam = np.maximum(lam, 1e-300)
+        c = np.abs(pm).max(axis=0) * np.abs(psi).max(axis=0) / lam  # each mode's largest contribution
+        G = np.abs((pm / lam) @ psi.T).max()  # the largest static midspan deflection under a unit load
+        tails = np.concatenate([np.cumsum(c[::-1])[::-1][1:], [0.0]])  # what the modes above n carry
+        n = int(np.argmax(tails <= tail * G))  # the first mode whose tail is small enough
+        top = max(top, math.sqrt(lam[n]) / (2 * np.pi))
+    return top
+
+
+class _Blocks:
+    """What :meth:`BridgeBasis._blocks` reads (the beam), without building a basis."""
+
+    def __init__(self, beam):
+        self.beam = beam
+
+
+def estimate_modes(bridge, tail: float, cut: float | None = None) -> float:
+    """Modes per span a cut-off keeps, counted without building (simply supported: f_n = n^2 f_1; the
+    static rule's tail ~ 1 / (3 N^3) of the odd modes), for the resource estimate."""
+    f1 = float(bridge.frequency(1))
+    if cut is not None:
+        return math.sqrt(cut / f1) + 1.0 if f1 > 0 else math.inf
+    n = (1.0 / (3.0 * max(tail, 1e-300))) ** (1 / 3) + 2.0
+    return max(n, math.sqrt(BAND * 40.0 / f1) + 1.0 if f1 > 0 else math.inf)

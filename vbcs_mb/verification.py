@@ -1,0 +1,178 @@
+"""Solution verification: a run's error measured by refining its step (Richardson, Roache's GCI).
+
+A run is repeated at dt/2 (and dt/4, ... where needed) with everything else the same
+(:mod:`vbcs_mb.verified` drives the runs); this module compares them. The channels compared
+(:func:`channels`) are every one the summary reports on:
+
+- ``span{j}.mid.disp`` of every span, ``span{j}.mid.acc_30hz``, the EN 1990 deck acceleration
+  (zero-phase 4th-order Butterworth at 30 Hz, from rest), and ``span{j}.mid.acc.peak``, the peak
+  of the unfiltered midspan acceleration (what the summary reports of it: the history above
+  30 Hz is the top kept modes ringing, dephased by any step's period error: Case 1 at 1 ms is
+  32 % RMSD off the converged history there, and converges to 2 % only at 0.125 ms);
+- ``{body}.disp`` of every vehicle body and ``{body}.acc_30hz``, its acceleration (the second
+  difference of its displacement, low-passed at 30 Hz: the 30 Hz filter takes away the
+  difference's noise, the band a ride-comfort or car-body check reads);
+- ``contact{c}.force`` of every contact (N, weight included).
+
+Every channel is compared on the coarsest run's time grid t_k = k h_0 (every run's grid holds
+it: the steps are h_0 / 2^i), the 30 Hz channels over the part no filter edge sets
+(:func:`vbcs_mb.analysis.settle_time` before the end). The error of a channel is the paper's
+Eq. 17, normalised by the finest run's channel:
+
+    d_i = ||x_{i+1} - x_i|| / ||x_m||   (percent, ||.|| the 2-norm over the common grid).
+
+Estimate of the finest run's error (x_m, step h_m), from the last two or three runs:
+
+- three or more runs: the observed order p = log2(d_{m-2} / d_{m-1}), used clipped to
+  [P_MIN, FORMAL_ORDER] (a larger p is taken as the formal 2, never as a licence; a smaller one
+  at P_MIN, where non-smooth channels - a wheel lifting off - converge slowly), and
+  E = 1.25 d_{m-1} / (2^p - 1) (Roache's grid convergence index, safety factor 1.25);
+- two runs: the order cannot be observed; E = 3 d / (2^2 - 1) = d (the GCI's factor 3 for two
+  grids with the formal order 2).
+
+A difference below ROUNDOFF (percent) is at round-off: E = d, no order. The estimate of an
+earlier run i is ||x_i - x_m|| / ||x_m|| + E (never below what the finest run differs by).
+
+>>> t = np.linspace(0.0, 1.0, 101)
+>>> exact = np.sin(2 * np.pi * t)
+>>> runs = [exact + 0.04 * h * h * np.cos(3 * t) for h in (1.0, 0.5, 0.25)]   # an error of order 2
+>>> E, p = estimate(runs)
+>>> true = 100 * float(np.linalg.norm(runs[2] - exact) / np.linalg.norm(runs[2]))
+>>> round(p, 3), round(E / true, 3)      # the order observed; the estimate 1.25 x the true error
+(2.0, 1.25)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+FORMAL_ORDER = 2.0  # every integrator here (central differences, Chen-Ricles, Newmark, generalized-alpha)
+P_MIN = 0.5
+FS_TWO, FS_THREE = 3.0, 1.25  # Roache's safety factors (two grids with the formal order; three, observed)
+ROUNDOFF = 1e-7  # percent: relative differences below this are round-off
+
+
+def channels(setup, data: dict, dt: float) -> dict:
+    """{name: array on the run's own grid} of every channel the verification compares."""
+    from .analysis import lowpass
+
+    out = {}
+    m = int(math.ceil(_settle() / dt))
+    pad = np.zeros(m)
+
+    def from_rest(x):
+        return lowpass(np.concatenate([pad, x]), dt)[m:]
+
+    for j in range(1, setup.bridge.spans + 1):
+        out[f"span{j}.mid.disp"] = data[f"span{j}.mid.disp"]
+        out[f"span{j}.mid.acc.peak"] = np.array([np.max(np.abs(data[f"span{j}.mid.acc"]))])
+        out[f"span{j}.mid.acc_30hz"] = from_rest(data[f"span{j}.mid.acc"])
+    for b in setup.vehicle.bodies:
+        y = data[f"{b.name}.disp"]
+        out[f"{b.name}.disp"] = y
+        out[f"{b.name}.acc_30hz"] = from_rest(second_difference(y, dt))
+    for c in setup.vehicle.contacts:
+        out[f"{c.name}.force"] = data[f"{c.name}.force"]
+    return out
+
+
+def _settle() -> float:
+    from .analysis import settle_time
+
+    return settle_time()
+
+
+def second_difference(y, dt: float) -> np.ndarray:
+    """(y[k+1] - 2 y[k] + y[k-1]) / dt^2 inside; 0 at the start (at rest), the last value repeated at the end."""
+    y = np.asarray(y, dtype=float)
+    a = np.zeros_like(y)
+    if y.size >= 3:
+        a[1:-1] = (y[2:] - 2 * y[1:-1] + y[:-2]) / (dt * dt)
+        a[-1] = a[-2]
+    return a
+
+
+def on_grid(chans: dict, stride: int, n: int, dt0: float) -> dict:
+    """Every ``stride``-th sample of each channel: the common grid of n + 1 points; the 30 Hz channels
+    without their last settle time."""
+    cut = n + 1 - int(math.ceil(_settle() / dt0))
+    return {k: v if k.endswith(".peak") else v[: stride * n + 1: stride][: (max(cut, 1) if k.endswith("_30hz") else n + 1)]
+            for k, v in chans.items()}
+
+
+def differences(levels: list) -> dict:
+    """{channel: [d_0, d_1, ...]} (percent) between consecutive runs (``levels``: on_grid dicts, coarse first)."""
+    fine = levels[-1]
+    out = {}
+    for name, ref in fine.items():
+        scale = float(np.linalg.norm(ref))
+        out[name] = [_rel(levels[i + 1][name] - levels[i][name], scale) for i in range(len(levels) - 1)]
+    return out
+
+
+def _rel(diff, scale: float) -> float:
+    d = float(np.linalg.norm(diff))
+    if d == 0.0:
+        return 0.0
+    return 100.0 * d / scale if scale > 0 and np.isfinite(d) else math.inf
+
+
+def estimate(runs: list) -> tuple:
+    """(E in percent, observed order or None) of the finest of ``runs`` (one channel, on a common grid,
+    coarse first, steps halving)."""
+    scale = float(np.linalg.norm(runs[-1]))
+    d = [_rel(runs[i + 1] - runs[i], scale) for i in range(len(runs) - 1)]
+    return from_differences(d)
+
+
+def from_differences(d: list) -> tuple:
+    """(E, p) from the differences d_i (percent) between consecutive runs of halving steps."""
+    last = d[-1]
+    if not np.isfinite(last):
+        return math.inf, None
+    if last <= ROUNDOFF:
+        return last, None
+    if len(d) < 2:
+        return FS_TWO * last / (2.0**FORMAL_ORDER - 1.0), None
+    prev = d[-2]
+    p = math.log2(prev / last) if prev > 0 else P_MIN
+    used = min(max(p, P_MIN), FORMAL_ORDER)
+    return FS_THREE * last / (2.0**used - 1.0), p
+
+
+def verify_levels(levels: list, steps: list) -> dict:
+    """Per channel {"error", "order", "steps"} (percent, -, s) of the finest run, and the earlier runs' errors.
+
+    ``levels``: :func:`on_grid` dicts of the runs at ``steps`` (coarse first, each half the one before)."""
+    diffs = differences(levels)
+    out, earlier = {}, {}
+    fine = levels[-1]
+    for name, d in diffs.items():
+        E, p = from_differences(d)
+        out[name] = {"error": _finite(E), "order": None if p is None else round(p, 3)}
+        scale = float(np.linalg.norm(fine[name]))
+        earlier[name] = [_rel(levels[i][name] - fine[name], scale) + E for i in range(len(levels) - 1)] + [E]
+    return {"channels": out, "level_errors": earlier}
+
+
+def _finite(x):
+    return float(x) if np.isfinite(x) else None
+
+
+def governing(block: dict):
+    """(channel, error) with the largest estimate (None errors: not finite, govern first)."""
+    ch = block["channels"]
+    name = max(ch, key=lambda k: math.inf if ch[k]["error"] is None else ch[k]["error"])
+    return name, ch[name]["error"]
+
+
+def step_for(h: float, error: float, order, tolerance: float) -> float:
+    """The step predicted to meet ``tolerance`` from a run at h with estimated ``error``: h (tol / E)^(1 / p),
+    p the observed order clipped as in :func:`from_differences` (the formal 2 when not observed), with a
+    margin of 0.8 on the tolerance."""
+    p = FORMAL_ORDER if order is None else min(max(order, P_MIN), FORMAL_ORDER)
+    if error is None or not error > 0:
+        return h
+    return h * (0.8 * tolerance / error) ** (1.0 / p)

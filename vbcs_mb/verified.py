@@ -1,0 +1,276 @@
+"""A verified run: the crossing at its step and at halved steps, its error measured, right or refused.
+
+``run.verify`` (default "on"): :func:`run` builds the engine at the run's step h and at h/2
+(the build's parts that do not depend on the step are cached: the FE model's modes, the
+vehicle, the compiled kernels), compares every channel the summary reports on
+(:mod:`vbcs_mb.verification`) and
+
+- accepts when the estimated error of the finest run is within ``run.tolerance`` on every
+  channel; two runs cannot observe the order, so a run at h/4 is added when the two-run
+  estimate (the GCI's factor 3) is above the tolerance;
+- otherwise, with "on", halves again (a one-line notice in the summary's ``warnings``)
+  while the resource estimate allows (:func:`vbcs_mb.estimate.check_resources` of the next
+  run) and at most MAX_HALVINGS times; with "refuse" (or beyond the budget) refuses in one
+  line naming the channel, its estimated error and the step that meets the tolerance.
+
+The reported result is the finest run, sampled on the run's own grid (t_k = k dt: the
+timeseries and every consumer keep the step they asked for); its summary is computed from
+those rows and gets the ``verification`` block. Not the extrapolated one: Richardson
+extrapolation of a phase error is not a better history (it averages two phases).
+
+The a-priori rules (:mod:`vbcs_mb.accuracy`, central differences' stability) are the
+pre-check: a step they refuse with "on" makes the first run start at the largest h / 2^k
+they accept (a notice); "refuse" refuses there, with their advice. ``run.dt = "auto"``: the
+run starts at paper Eq. 13's step (rounded down) and, once verified, doubles the coarsest
+step while its estimated error stays within the tolerance (at most MAX_DOUBLINGS times):
+``verified_dt`` is the coarsest step that meets ``run.tolerance``, and the output grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from . import verification as vf
+from .errors import DivergedError, ScenarioError, VbcsError
+from .result import Result
+
+MAX_HALVINGS = 6  # the finest run: the requested step / 64
+MAX_DOUBLINGS = 3  # dt = "auto": up to 8 x the starting step
+NORM = ("Eq. 17: ||x - x'|| / ||x_finest|| (percent) between runs at halving steps, on the coarsest run's grid; "
+        "30 Hz channels without the last 0.1 s")
+
+
+class VerificationRefused(ScenarioError):
+    """A run whose measured error is above ``run.tolerance`` (names the channel, the error and the step)."""
+
+
+def tolerance_of(setup, engine: str) -> float:
+    from .accuracy import TOLERANCE
+
+    return setup.tolerance if setup.tolerance is not None else TOLERANCE[engine]
+
+
+def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=False) -> Result:
+    """The verified run of ``setup`` on ``engine`` (in memory); see the module doc. ``on_first(eng)``:
+    the ``on_step`` hook of the first run (a recording); ``log(line)``: notices as they happen."""
+    from .run import simulate
+
+    mode, tol, h_out = setup.verify, tolerance_of(setup, engine), setup.dt
+    notices, levels = [], []  # levels: (h, Result)
+
+    def notice(line):
+        notices.append(line)
+        if log is not None:
+            log(line)
+
+    def level(h, first=False):
+        eng = _build(setup, engine, h)
+        try:
+            return simulate(eng, None, scenario, on_step=on_first(eng) if first and on_first else None,
+                            analyse=False, summary_setup=replace(setup, dt=h))
+        finally:
+            eng.close()
+
+    h = _start(setup, engine, mode, notice)
+    while True:  # the first pair of runs; a coarse run that diverges moves the pair down
+        try:
+            levels = [(h, level(h, first=True))]
+            if levels[0][1].status == "complete":
+                levels.append((h / 2, level(h / 2)))
+            break
+        except DivergedError as e:
+            if mode != "on" or _halvings(h_out, h / 2) > MAX_HALVINGS:
+                raise
+            notice(f"verification: the run at dt = {h:g} s diverged ({str(e).split(';')[0]}); starting at "
+                   f"dt = {h / 2:g} s")
+            h /= 2
+    if levels[-1][1].status != "complete":  # interrupted: what was computed, unverified
+        res = levels[-1][1]
+        res.summary["verification"] = {"mode": mode, "status": res.status, "tolerance": tol}
+        return _report(setup, levels[-1], [], h_out, res.summary["verification"], notices)
+    while True:
+        block = _block(setup, levels, tol)
+        name, err = vf.governing(block)
+        if err is not None and err <= tol:
+            break
+        h_m = levels[-1][0]
+        order_needed = len(levels) == 2
+        over = _halvings(h_out, h_m / 2) > MAX_HALVINGS or not _fits(setup, engine, h_m / 2, allow_large)
+        if over or (mode == "refuse" and not order_needed):
+            _refuse(setup, block, name, err, h_m, tol, mode, over)
+        if not order_needed:
+            notice(f"verification: {name} is {_pct(err)} off at dt = {h_m:g} s (run.tolerance {tol:g} %); "
+                   f"repeating at dt = {h_m / 2:g} s")
+        nxt = level(h_m / 2)
+        if nxt.status != "complete":
+            return _report(setup, (h_m / 2, nxt), [], h_out, {"mode": mode, "status": nxt.status}, notices)
+        levels.append((h_m / 2, nxt))
+    if setup.dt_auto:
+        levels, block = _coarsen(setup, engine, levels, block, tol, level)
+    verified = [lv for lv, e in zip(levels, _level_errors(block)) if e is not None and e <= tol]
+    out_dt = verified[0][0] if setup.dt_auto and verified else h_out
+    block.update(mode=mode, status="verified", verified_dt=verified[0][0] if verified else None)
+    return _report(setup, levels[-1], levels, out_dt, block, notices)
+
+
+def _build(setup, engine, h):
+    from .engines import make_engine
+
+    return make_engine(engine, replace(setup, dt=h))
+
+
+def _start(setup, engine, mode, notice) -> float:
+    """The first run's step: the requested one, or with "on" the largest h / 2^k the pre-check accepts."""
+    h = setup.dt
+    for _ in range(MAX_HALVINGS + 1):
+        try:
+            _build(setup, engine, h).close()
+            return h
+        except ScenarioError as e:
+            advised = _advised(e)
+            if mode != "on" or advised is None:
+                raise
+            k = max(1, math.ceil(math.log2(h / advised) - 1e-12))
+            if _halvings(setup.dt, h / 2**k) > MAX_HALVINGS:
+                raise
+            notice(f"verification: the pre-check refuses dt = {h:g} s ({e.message.split(';')[0]}); starting at "
+                   f"dt = {h / 2**k:g} s")
+            h /= 2**k
+    return h
+
+
+def _advised(e):
+    return getattr(e.__cause__ or e.__context__, "advised", None) or getattr(e, "advised", None)
+
+
+def _halvings(h_out, h) -> int:
+    return int(round(math.log2(h_out / h)))
+
+
+def _fits(setup, engine, h, allow_large) -> bool:
+    from .estimate import check_resources
+    from .errors import ResourceError
+
+    try:
+        check_resources(replace(setup, dt=h), engine, allow_large=allow_large)
+        return True
+    except ResourceError:
+        return False
+
+
+def _grids(setup, levels):
+    """Every run's verified channels on the coarsest of ``levels``' grid."""
+    h0 = levels[0][0]
+    n = int(round(setup.t_end / h0))
+    n = min(n, *(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels))
+    return [vf.on_grid(vf.channels(setup, r.channels, h), int(round(h0 / h)), n, h0) for h, r in levels]
+
+
+def _block(setup, levels, tol) -> dict:
+    """The verification block: the finest run's estimate from the last three runs (two if only two),
+    and every run's estimated error (its difference from the finest plus the finest's estimate)."""
+    use = levels[-3:]
+    v = vf.verify_levels(_grids(setup, use), [h for h, _ in use])
+    steps = [h for h, _ in use]
+    for d in v["channels"].values():
+        d["steps"] = steps
+    name, err = vf.governing(v)
+    return {"tolerance": tol, "norm": NORM, "reported": "the finest run, on the output grid",
+            "steps": [h for h, _ in levels], "dt_reported": levels[-1][0],
+            "governing": {"channel": name, "error": err, "order": v["channels"][name]["order"]},
+            "channels": v["channels"], "levels": _level_table(setup, levels, v["channels"]),
+            "cost": {"runs": len(levels), "wall_time": sum(r.summary["timing"]["wall_time_total"] for _, r in levels)}}
+
+
+def _level_table(setup, levels, chans) -> list:
+    grids = _grids(setup, levels)
+    fine = grids[-1]
+    rows = []
+    for (h, r), g in zip(levels, grids):
+        worst = 0.0
+        for name, x in fine.items():
+            E = chans[name]["error"]
+            e = math.inf if E is None else vf._rel(g[name] - x, float(np.linalg.norm(x))) + E
+            worst = max(worst, e)
+        rows.append({"dt": h, "error": vf._finite(worst), "wall_time": r.summary["timing"]["wall_time_total"]})
+    return rows
+
+
+def _level_errors(block):
+    return [lv["error"] for lv in block["levels"]]
+
+
+def _coarsen(setup, engine, levels, block, tol, level):
+    """dt = "auto": double the coarsest step while its estimated error stays within the tolerance."""
+    for _ in range(MAX_DOUBLINGS):
+        if block["levels"][0]["error"] is None or block["levels"][0]["error"] > tol:
+            break
+        h = 2 * levels[0][0]
+        try:
+            res = level(h)
+        except VbcsError:  # refused by the pre-check or diverged: the coarsest is the coarsest
+            break
+        if res.status != "complete":
+            break
+        table = _level_table(setup, [(h, res)] + levels, block["channels"])
+        if not (table[0]["error"] is not None and table[0]["error"] <= tol):
+            break
+        levels = [(h, res)] + levels
+        block.update(levels=table, steps=[x for x, _ in levels])
+        block["cost"] = {"runs": len(levels), "wall_time": sum(t["wall_time"] for t in table)}
+    return levels, block
+
+
+def _refuse(setup, block, name, err, h_m, tol, mode, over):
+    from .accuracy import floor3
+
+    ch = block["channels"][name]
+    step = floor3(vf.step_for(h_m, err, ch["order"], tol))
+    why = ("beyond the verification's budget (run.dt / 64, or the resource estimate)" if over else
+           "run.verify = \"refuse\"")
+    raise VerificationRefused(setup.source, "run.dt", f"the estimated error of {name} is {_pct(err)} at dt = "
+                              f"{h_m:g} s (measured by step halving), above run.tolerance = {tol:g} % ({why}); "
+                              f"use run.dt <= {step:.3g} s")
+
+
+def _pct(err) -> str:
+    return "not finite" if err is None else f"{err:.3g} %"
+
+
+def _report(setup, finest, levels, out_dt, block, notices) -> Result:
+    """The finest run on the output grid, its summary recomputed from those rows, with ``block``."""
+    from .analysis import summarize
+
+    h, res = finest
+    stride = max(1, int(round(out_dt / h)))
+    channels = {k: v[::stride].copy() for k, v in res.channels.items()}
+    summary = dict(res.summary)
+    summary["dt"] = out_dt
+    summary["steps"] = len(channels["t"]) - 1
+    if levels:
+        wall = sum(r.summary["timing"]["wall_time"] for _, r in levels)
+        total = sum(r.summary["timing"]["wall_time_total"] for _, r in levels)
+        summary["timing"] = {**summary["timing"], "wall_time": wall, "wall_time_total": total,
+                             "us_per_step": wall / max(summary["steps"], 1) * 1e6,
+                             "real_time_factor": float(channels["t"][-1]) / wall if wall > 0 else None}
+    if res.status in ("complete", "interrupted") and len(channels["t"]) >= 3:
+        summary.update(summarize(replace(setup, dt=out_dt), channels))
+    summary["verification"] = block
+    if notices:
+        summary["warnings"] = list(summary.get("warnings") or []) + notices
+    return Result(channels, summary)
+
+
+def skipped(summary: dict, why: str) -> None:
+    """Mark a summary as not verified (``run.verify = "off"``, a paced run)."""
+    summary["verification"] = {"mode": "off", "status": "skipped", "reason": why}
+
+
+def numbers(summary: dict) -> tuple:
+    """(governing estimated error in %, verified_dt in s) of a summary, or (None, None)."""
+    v = summary.get("verification") or {}
+    return (v.get("governing") or {}).get("error"), v.get("verified_dt")
+
