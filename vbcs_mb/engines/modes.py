@@ -4,16 +4,18 @@ The cut-off depends on the set-up, never on the step (a step-dependent cut-off c
 model as the step is refined, and dropped the third mode of stiff spans at coarse steps):
 every mode is kept up to the highest of
 
-- the static rule: the modes above the cut-off together carry at most ``share`` of the
-  static midspan deflection, ``share = min(STATIC_SHARE, SHARE_OF_TOLERANCE run.tolerance)``
-  (1e-3 at the default 2 %). Mode n of a span contributes phi_n(mid) phi_n(x) / w_n^2 to the
-  midspan deflection under a unit load at x; its share is the largest over x and the spans'
-  midspans, against the largest static deflection (all FE modes summed);
+- the static rule: every mode that carries more than ``share`` of the static midspan
+  deflection, ``share = SHARE_OF_TOLERANCE run.tolerance`` (a tenth of the tolerance: 2e-3 at
+  the default 2 %, 5e-4 at 0.5 %). Mode n of a span contributes phi_n(mid) phi_n(x) / w_n^2 to
+  the midspan deflection under a unit load at x; its share is the largest over x and the
+  spans' midspans, against the largest static deflection (all FE modes summed);
 - the dynamic band: BAND x the highest frequency the run must carry, the EN 1990 deck
   acceleration's 30 Hz or the vehicle's highest track-loading mode on rigid ground.
 
-A simply supported span keeps its first five modes (the seventh carries 4e-4, all above
-together 6.7e-4): 120 Hz for the 25 m spans of the paper. Central differences still need
+A simply supported span's odd mode n carries ~1 / n^4 (the even ones nothing at midspan): at
+2 % the first four modes are kept (the fifth carries 1.6e-3), 76 Hz for the paper's 25 m
+spans; at 0.5 % six (172 Hz). What the dropped modes carry is modelling error, which step
+refinement cannot see (docs/verification.md). Central differences still need
 w dt < 2 on every kept mode: a step above that is refused with the step that holds
 (:meth:`~vbcs_mb.engines.handcoded.HandcodedEngine._check_central_difference`), and the
 verified run (:mod:`vbcs_mb.verified`) starts at a step that holds.
@@ -25,7 +27,6 @@ import math
 
 import numpy as np
 
-STATIC_SHARE = 1e-3
 SHARE_OF_TOLERANCE = 0.1 / 100.0  # a tenth of run.tolerance (%)
 BAND = 1.25
 FILTER_HZ = 30.0
@@ -35,7 +36,7 @@ def share(setup) -> float:
     from ..accuracy import DEFAULT_TOLERANCE
 
     tol = setup.tolerance if setup.tolerance is not None else DEFAULT_TOLERANCE
-    return min(STATIC_SHARE, SHARE_OF_TOLERANCE * tol)
+    return SHARE_OF_TOLERANCE * tol
 
 
 def cutoff(modal_cutoff_hz, setup) -> float:
@@ -53,7 +54,7 @@ def needed_hz(setup) -> float:
 
 
 def static_hz(bridge, tail: float) -> float:
-    """Frequency (Hz) of the highest mode the static rule keeps (the modes above carry <= ``tail``)."""
+    """Frequency (Hz) of the highest mode that carries more than ``tail`` of the static midspan deflection."""
     from ..bridge.fe import assemble
     from .handcoded import BridgeBasis, _span_modes
 
@@ -72,8 +73,8 @@ def static_hz(bridge, tail: float) -> float:
         lam = np.maximum(lam, 1e-300)
         c = np.abs(pm).max(axis=0) * np.abs(psi).max(axis=0) / lam  # each mode's largest contribution
         G = np.abs((pm / lam) @ psi.T).max()  # the largest static midspan deflection under a unit load
-        tails = np.concatenate([np.cumsum(c[::-1])[::-1][1:], [0.0]])  # what the modes above n carry
-        n = int(np.argmax(tails <= tail * G))  # the first mode whose tail is small enough
+        big = np.flatnonzero(c > tail * G)
+        n = int(big[-1]) if big.size else 0  # the highest mode that carries more than the share
         top = max(top, math.sqrt(lam[n]) / (2 * np.pi))
     return top
 
@@ -87,9 +88,9 @@ class _Blocks:
 
 def estimate_modes(bridge, tail: float, cut: float | None = None) -> float:
     """Modes per span a cut-off keeps, counted without building (simply supported: f_n = n^2 f_1; the
-    static rule's tail ~ 1 / (3 N^3) of the odd modes), for the resource estimate."""
+    static rule keeps n^4 < 1 / tail), for the resource estimate."""
     f1 = float(bridge.frequency(1))
     if cut is not None:
         return math.sqrt(cut / f1) + 1.0 if f1 > 0 else math.inf
-    n = (1.0 / (3.0 * max(tail, 1e-300))) ** (1 / 3) + 2.0
+    n = (1.0 / max(tail, 1e-300)) ** 0.25 + 2.0
     return max(n, math.sqrt(BAND * 40.0 / f1) + 1.0 if f1 > 0 else math.inf)
