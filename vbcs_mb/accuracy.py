@@ -199,12 +199,12 @@ def limits(setup, engine: str, method: str) -> dict:
 
 def check_step(setup, engine: str, method: str) -> float:
     """Refuse a dt too coarse for the engine's tolerance by any rule (:func:`limits`); with verification
-    on (``setup.verify`` "on" or "refuse") only a dt above SLACK x the rules' limit. The error's
+    on (the runs of a verified run: ``setup.verify == "level"``) only a dt above SLACK x the rules' limit. The error's
     ``advised`` is the largest step that satisfies every rule at once, rounded down. Returns the
     roughness rule's limit (s)."""
     tol = setup.tolerance if setup.tolerance is not None else TOLERANCE[engine]
     rules = limits(setup, engine, method)
-    slack = SLACK if getattr(setup, "verify", "off") != "off" else 1.0
+    slack = SLACK if getattr(setup, "verify", "off") == "level" else 1.0  # a verified run's runs (verified.py)
     name = min(rules, key=lambda k: rules[k][0])
     limit, why = rules[name]
     if setup.dt > slack * limit:

@@ -104,8 +104,8 @@ def _run(scenario, engine, out, rerun, realtime, allow_large, log, live, name=No
     with _folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
         _announce(rec, log)
         if setup.verify != "off" and not realtime:  # measured: the run at halved steps (vbcs_mb.verified)
-            result = verified_run(setup, engine, sc, on_first=rec.bind, allow_large=allow_large or
-                                  sc["run.allow_large"])
+            result = verified_run(setup, engine, sc, on_first=rec.bind, stream=tmp,
+                                  allow_large=allow_large or sc["run.allow_large"])
             if tmp is not None:
                 result.write_into(tmp)
         else:

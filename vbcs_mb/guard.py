@@ -7,7 +7,10 @@ must stay within
 
 L the span length and max|r| a bound on the roughness (:meth:`Profile.bound`): a tenth of
 the span is ~100 times any elastic deflection a bridge survives, and a vehicle rides on
-the deck plus the roughness. Pitches must stay within 1 rad. Velocities, accelerations
+the deck plus the roughness. Midspan deflections must also stay within 300 times the
+vehicle's static midspan deflection (``static``, :func:`vbcs_mb.analysis.static_midspan_deflection`):
+the physical scale of the result, so a run whose DAF reads 300 is stopped as diverged
+whatever the span. Pitches must stay within 1 rad. Velocities, accelerations
 forces and the actuator channels (whose limits the hybrid loop's command gate enforces)
 are only checked for finiteness. A diverging explicit scheme grows
 geometrically (x1.3 a step in the case that prompted this guard), so a loose bound costs
@@ -26,6 +29,9 @@ from __future__ import annotations
 import numpy as np
 
 PITCH_LIMIT = 1.0  # rad
+#: a midspan deflection beyond STATIC_FACTOR x the vehicle's static midspan deflection is divergence, not a
+#: result (a DAF of 300: the dynamic amplification of any crossing is a few at most)
+STATIC_FACTOR = 300.0
 
 
 def displacement_bound(bridge, roughness_bound: float) -> float:
@@ -36,10 +42,11 @@ def displacement_bound(bridge, roughness_bound: float) -> float:
 class Guard:
     """Per-channel limits for the rows of ``names`` (the output channels, without ``t``)."""
 
-    def __init__(self, names, bridge, roughness_bound: float):
+    def __init__(self, names, bridge, roughness_bound: float, static: float = 0.0):
         self.names = list(names)
         B = displacement_bound(bridge, roughness_bound)
-        self.limits = np.array([_limit(n, B) for n in self.names])
+        mid = min(B, STATIC_FACTOR * static) if static > 0 else B
+        self.limits = np.array([mid if n.endswith(".mid.disp") else _limit(n, B) for n in self.names])
 
     def first_violation(self, rows: np.ndarray):
         """(row index, channel, value) of the first sample out of bounds in ``rows`` (m, k), or None."""

@@ -151,8 +151,18 @@ def roughness_bound(setup) -> float:
     return b if np.isfinite(b) else 0.0
 
 
+def static_scale(setup) -> float:
+    """The vehicle's largest static midspan deflection (m) on one span: the guard's physical scale."""
+    from .analysis import static_midspan_deflection
+
+    try:
+        return static_midspan_deflection(setup)
+    except (ValueError, IndexError):  # a vehicle without contacts
+        return 0.0
+
+
 def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=None, realtime=False,
-             summary_setup=None, signals=None, analyse=True, extra_summary=None) -> Result:
+             summary_setup=None, signals=None, analyse=True, extra_summary=None, summary_file=True) -> Result:
     """Run ``engine`` to ``setup.t_end``; return the :class:`Result`; with ``out`` also write
     ``timeseries.csv`` (in blocks, as it goes) and ``summary.json`` there.
 
@@ -166,7 +176,9 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
     step). ``signals``: a :class:`Signals` installed by the caller (the hybrid test keeps it
     through its safe ramp); by default one is installed for the run. ``analyse=False`` leaves the
     engineering outputs out of the summary (a verification's runs: :mod:`vbcs_mb.verified`);
-    ``extra_summary``: fields added to the summary (before it is written).
+    ``extra_summary``: fields added to the summary (before it is written); ``summary_file=False``
+    streams ``timeseries.csv`` into ``out`` but leaves ``summary.json`` to the caller (a verified run's
+    first run: its rows are on disk as they come, the folder does not look complete).
     """
     setup = engine.setup
     extra = list(driver.names) if driver is not None else []
@@ -174,7 +186,7 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
     n = setup.n_steps
     data = np.empty((n + 1, len(names)))
     ne = len(engine.channel_names) + 1
-    guard = Guard(names[1:], setup.bridge, roughness_bound(setup))
+    guard = Guard(names[1:], setup.bridge, roughness_bound(setup), static_scale(setup))
     writer = TimeseriesWriter(Path(out) / "timeseries.csv", names) if out is not None else None
 
     def record(k):
@@ -287,7 +299,7 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
         summary["undefined"] = {"engineering outputs": f"the run {status}"}
     summary.update(extra_summary or {})
     result = Result(channels, summary, Path(out) if out is not None else None)
-    if out is not None:
+    if out is not None and summary_file:
         write_summary(Path(out) / "summary.json", summary)
     if status == "diverged":
         err = DivergedError(reason)

@@ -53,9 +53,13 @@ def tolerance_of(setup, engine: str) -> float:
     return setup.tolerance if setup.tolerance is not None else TOLERANCE[engine]
 
 
-def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=False) -> Result:
+def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=False, signals=None,
+        stream=None) -> Result:
     """The verified run of ``setup`` on ``engine`` (in memory); see the module doc. ``on_first(eng)``:
-    the ``on_step`` hook of the first run (a recording); ``log(line)``: notices as they happen."""
+    the ``on_step`` hook of the first run (a recording); ``log(line)``: notices as they happen;
+    ``signals``: a :class:`~vbcs_mb.run.Signals` the caller installed (every run stops on it); ``stream``:
+    a (partial) folder the first run's ``timeseries.csv`` is written into as it goes (nothing computed is
+    lost if the process dies; the caller writes the reported result over it)."""
     from .run import simulate
 
     mode, tol, h_out = setup.verify, tolerance_of(setup, engine), setup.dt
@@ -69,8 +73,8 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
     def level(h, first=False):
         eng = _build(setup, engine, h)
         try:
-            return simulate(eng, None, scenario, on_step=on_first(eng) if first and on_first else None,
-                            analyse=False, summary_setup=replace(setup, dt=h))
+            return simulate(eng, stream if first else None, scenario, signals=signals, analyse=False,
+                            on_step=on_first(eng) if first and on_first else None, summary_file=False)
         finally:
             eng.close()
 
@@ -119,7 +123,7 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
 def _build(setup, engine, h):
     from .engines import make_engine
 
-    return make_engine(engine, replace(setup, dt=h))
+    return make_engine(engine, replace(setup, dt=h, verify="level"))  # "level": the pre-check's slack applies
 
 
 def _start(setup, engine, mode, notice) -> float:
@@ -181,8 +185,7 @@ def _block(setup, levels, tol) -> dict:
     return {"tolerance": tol, "norm": NORM, "reported": "the finest run, on the output grid",
             "steps": [h for h, _ in levels], "dt_reported": levels[-1][0],
             "governing": {"channel": name, "error": err, "order": v["channels"][name]["order"]},
-            "channels": v["channels"], "levels": _level_table(setup, levels, v["channels"]),
-            "cost": {"runs": len(levels), "wall_time": sum(r.summary["timing"]["wall_time_total"] for _, r in levels)}}
+            "channels": v["channels"], "levels": _level_table(setup, levels, v["channels"]), "runs": len(levels)}
 
 
 def _level_table(setup, levels, chans) -> list:
@@ -195,7 +198,7 @@ def _level_table(setup, levels, chans) -> list:
             E = chans[name]["error"]
             e = math.inf if E is None else vf._rel(g[name] - x, float(np.linalg.norm(x))) + E
             worst = max(worst, e)
-        rows.append({"dt": h, "error": vf._finite(worst), "wall_time": r.summary["timing"]["wall_time_total"]})
+        rows.append({"dt": h, "error": vf._finite(worst)})
     return rows
 
 
@@ -219,8 +222,7 @@ def _coarsen(setup, engine, levels, block, tol, level):
         if not (table[0]["error"] is not None and table[0]["error"] <= tol):
             break
         levels = [(h, res)] + levels
-        block.update(levels=table, steps=[x for x, _ in levels])
-        block["cost"] = {"runs": len(levels), "wall_time": sum(t["wall_time"] for t in table)}
+        block.update(levels=table, steps=[x for x, _ in levels], runs=len(levels))
     return levels, block
 
 
@@ -255,13 +257,33 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
         total = sum(r.summary["timing"]["wall_time_total"] for _, r in levels)
         summary["timing"] = {**summary["timing"], "wall_time": wall, "wall_time_total": total,
                              "us_per_step": wall / max(summary["steps"], 1) * 1e6,
-                             "real_time_factor": float(channels["t"][-1]) / wall if wall > 0 else None}
+                             "real_time_factor": float(channels["t"][-1]) / wall if wall > 0 else None,
+                             "runs": [{"dt": x, "wall_time": r.summary["timing"]["wall_time_total"]}
+                                      for x, r in levels]}
     if res.status in ("complete", "interrupted") and len(channels["t"]) >= 3:
         summary.update(summarize(replace(setup, dt=out_dt), channels))
     summary["verification"] = block
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices
     return Result(channels, summary)
+
+
+def reference_run(engine: str, setup, out, scenario, signals) -> Result:
+    """The hybrid test's fully numerical reference: verified unless ``run.verify = "off"``; written to ``out``."""
+    from .engines import make_engine
+    from .run import simulate
+
+    if setup.verify == "off":
+        return simulate(make_engine(engine, setup), out, scenario, signals=signals,
+                        extra_summary={"verification": {"mode": "off", "status": "skipped"}})
+    res = run(setup, engine, scenario, signals=signals)
+    if out is not None:
+        from pathlib import Path
+
+        Path(out).mkdir(parents=True, exist_ok=True)
+        res.write_into(out)
+        res.path = Path(out)
+    return res
 
 
 def skipped(summary: dict, why: str) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .common import common, out_dir, say, timing_line
 
 
@@ -42,6 +44,14 @@ def cmd_run(args) -> int:
     if s["status"] == "interrupted":
         line += f"; INTERRUPTED by {s['reason']} (data kept)"
     print(line)
+    for w in s.get("warnings") or []:  # one line each (the verification's notices, the contact's warnings)
+        print(f"vbcs: warning: {w}", file=sys.stderr)
+    v = s.get("verification") or {}
+    if v.get("status") == "verified":
+        g = v["governing"]
+        print(f"verified: estimated error <= {g['error']:.2g} % on every channel (largest: {g['channel']}; "
+              f"run.tolerance {v['tolerance']:g} %), reported run at dt = {v['dt_reported']:g} s, "
+              f"{v['runs']} runs")
     print(f"results in {out}/ (timeseries.csv, summary.json)")
     return 0 if s["status"] == "complete" else 130
 

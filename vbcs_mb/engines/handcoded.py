@@ -131,9 +131,9 @@ class HandcodedEngine:
         r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        from ..run import roughness_bound
+        from ..run import roughness_bound, static_scale
 
-        self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup))
+        self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()
 

@@ -21,6 +21,7 @@ from ..errors import DivergedError, RunFailed, ScenarioError, VbcsError
 from ..estimate import check_resources
 from ..output import write_summary
 from ..run import Signals, simulate
+from ..verified import VerificationRefused, reference_run
 from .control import LoopController
 from .gate import AuditLog, CommandGate, Limits, ramp_to_safe
 from .loop import HybridDriver
@@ -217,10 +218,24 @@ def _report(exp, result, out, reference, sig) -> None:
     s, ref, ref_disp = result.summary, None, None
     if reference:
         try:
-            ref = simulate(make_engine(exp.engine_name, exp.setup), out / "reference" if out else None, exp.scenario,
-                           signals=sig)
+            ref = reference_run(exp.engine_name, exp.setup, out / "reference" if out else None, exp.scenario, sig)
         except (DivergedError, RunFailed) as e:
             ref = e.result
+        except VerificationRefused as e:  # the lab's test is kept; only its comparison is undefined
+            s["reference"] = {"dir": None, "status": "refused"}
+            s.setdefault("undefined", {})["metrics"] = f"the reference run was refused: {e}"
+            reference, ref = False, None
+        if reference:
+            _compare(exp, result, out, ref, s)
+            ref = result.parts.get("reference")
+            ref_disp = coupling_displacements(ref, exp.exp_setup, exp.setup.vehicle) if ref is not None else None
+    s["criteria"] = criteria_table(result, exp.exp_setup.actuators, exp.setup.dt, ref, ref_disp)
+    s["tracking"] = tracking_table(s["criteria"])
+
+
+def _compare(exp, result, out, ref, s) -> None:
+    """The summary's reference fields and metrics (the reference run complete) or why they are undefined."""
+    if ref is not None:
         s["reference"] = {"dir": str(out / "reference") if out else None, "status": ref.summary["status"],
                           "real_time_factor": ref.summary["timing"]["real_time_factor"]}
         if ref.summary["status"] != "complete":
@@ -230,9 +245,6 @@ def _report(exp, result, out, reference, sig) -> None:
         else:
             result.parts["reference"] = ref
             s["metrics"] = reference_table(result, ref, exp.exp_setup, exp.setup.vehicle)
-            ref_disp = coupling_displacements(ref, exp.exp_setup, exp.setup.vehicle)
-    s["criteria"] = criteria_table(result, exp.exp_setup.actuators, exp.setup.dt, ref, ref_disp)
-    s["tracking"] = tracking_table(s["criteria"])
 
 
 def _safe_ramp(exp, sig, log, realtime) -> dict:

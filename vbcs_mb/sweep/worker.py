@@ -34,7 +34,7 @@ from pathlib import Path
 from ..threads import pin
 
 METRICS = ("daf", "peak_midspan_disp", "peak_midspan_acc", "max_deck_acceleration_30hz",
-           "min_contact_force_ratio", "wall_time")
+           "min_contact_force_ratio", "est_error", "verified_dt", "wall_time")
 # a hybrid point (``vbcs hybrid --perturb``): the RTHS benchmark's criteria, the worst actuator or span
 HYBRID_METRICS = ("J1_ms", "J2", "J3", "J4", "J5", "J6", "J8", "rmsd_midspan", "wall_time")
 KINDS = {"run": METRICS, "hybrid": HYBRID_METRICS}
@@ -83,7 +83,10 @@ def metrics(summary: dict, wall_time: float | None, kind: str = "run") -> dict:
         return max(vals) if vals else None
 
     timing = summary.get("timing") or summary
+    ver = summary.get("verification") or {}
     return {
+        "est_error": (ver.get("governing") or {}).get("error"),  # %: the governing channel's estimate
+        "verified_dt": ver.get("verified_dt"),
         "daf": summary.get("daf"),
         "peak_midspan_disp": span_max("disp"),
         "peak_midspan_acc": span_max("acc"),
