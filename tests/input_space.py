@@ -1,26 +1,29 @@
-"""Verification over the input space (issue 10): random set-ups, every engine against the
-independent modal solution (:mod:`modal_reference`), right or refused.
+"""Solution verification over the input space: random set-ups, every engine's verified run
+against the truth, right or refused.
 
 A set-up (:class:`Draw`) is a bridge of 1 to 5 spans of the Case 1 section (25 m, 2303 kg/m,
 8.323e9 N m^2), separate or continuous, damping 0 to 5 %, 10 to 100 elements per span; a
-vehicle (``moving_force``, ``sdof``, ``quarter_car`` or ``train`` with 1 to 5 cars, default
-parameters); a speed of 20 to 420 km/h, dt of 0.25 to 2 ms; roughness none, ISO classes A to
-D (seeded) or a file (a class B profile tabulated every 0.1 m). Each is run as a scenario
-through :func:`vbcs_mb.api.run` on every integrator of the hand-coded engine and on the
-Exudyn engine, and :func:`outcome` sorts the result:
+vehicle (``moving_force``, ``sdof``, ``quarter_car`` or ``train`` with 1 to 5 cars; the sdof's
+and the quarter car's suspension damped at zeta_v 0 to 0.30); a speed of 20 to 420 km/h, dt of
+0.25 to 5 ms; roughness none, ISO classes A to D (seeded) or a file (a class B or C profile
+tabulated every 25 to 100 mm); ``run.tolerance`` 0.5 or 2 %. Each is run as
+:func:`vbcs_mb.verified.run` does for ``vbcs run`` (``run.verify = "on"``) on every integrator
+of the hand-coded engine and on the Exudyn engine, and :func:`outcome` sorts the result:
 
-- ``refused``: a :class:`~vbcs_mb.errors.VbcsError` of one line before the first step
-  (the loader, ``to_setup`` or the engine's build);
-- ``complete``: the run finished; its midspan displacement RMSD against the reference
-  (largest over the spans that carry load, i.e. whose reference peak is at least a quarter
-  of the largest) is the accuracy, bounded by :data:`TOLERANCE`;
+- ``refused``: a :class:`~vbcs_mb.errors.VbcsError` of one line (the loader, the pre-check,
+  or the verification beyond its budget);
+- ``complete`` (accepted): the run's true error on every channel the verification reports
+  (:func:`vbcs_mb.verification.channels`) against a run of the same engine at a quarter of
+  the reported run's step (``true``), and its midspan displacement against the independent
+  modal solution (``rmsd``, :mod:`modal_reference`), both Eq. 17 in percent; each must be
+  within ``run.tolerance`` (the reference also sees the modelling error: the modal cut-off,
+  the FE mesh);
 - anything else (a divergence, a failure, a traceback, a non-finite or absurd summary) is a
-  defect, and :func:`check` raises AssertionError on it and on a complete run out of tolerance.
+  defect, and :func:`check` raises AssertionError on it and on an accepted run out of tolerance.
 
 The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
-when shorter), which bounds the cost of a draw (the Exudyn engine and the reference take
-~0.2-2 ms per step). The reference keeps the modes up to 1.25 times the highest frequency
-the excitation holds (:func:`reference_modes`), integrated by RK45 at rtol 1e-8.
+when shorter), which bounds the cost of a draw. The reference keeps the modes up to 1.25 times
+the highest frequency the excitation holds (:func:`reference_modes`), integrated by RK45 at rtol 1e-8.
 """
 
 from __future__ import annotations
@@ -35,8 +38,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "input_space.toml"  # never written: names the models/ folder and relative files
 T_CAP = 1.5  # s of simulated time per draw
-TOLERANCE = {"handcoded": 5e-3, "exudyn": 1e-2}  # midspan displacement RMSD (issue 10)
-RUN_TOLERANCE = 0.5  # %: run.tolerance, so the engines refuse what they cannot do within 0.5 % (1 % for Exudyn is looser)
+TOLERANCES = (0.5, 2.0)  # %: run.tolerance
+FINER = 4  # the truth of every channel: the same engine at a quarter of the reported run's step
 ENGINES = (("handcoded", "central_difference"), ("handcoded", "cr"), ("handcoded", "newmark"), ("exudyn", None))
 MODELS = ("moving_force", "sdof", "quarter_car", "train")
 ROUGHNESS = ("none", "A", "B", "C", "D", "file")
@@ -55,16 +58,22 @@ class Draw:
     dt: float
     roughness: str
     seed: int
+    zeta_v: float = 0.0  # the suspension's damping ratio (sdof, quarter car)
+    spacing: float = 0.1  # m, a file profile's point spacing
+    tolerance: float = 0.5  # %, run.tolerance
 
     def label(self) -> str:
         kind = "continuous" if self.continuous and self.spans > 1 else "separate"
         veh = f"train x{self.cars}" if self.model == "train" else self.model
+        if self.model in ("sdof", "quarter_car"):
+            veh += f" zeta_v {self.zeta_v:.2f}"
+        rough = f"file at {self.spacing * 1e3:.0f} mm" if self.roughness == "file" else self.roughness
         return (f"{self.spans} {kind} span(s), z {self.damping:.3f}, {self.elements} el/span, {veh}, "
-                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {self.roughness}")
+                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {rough}, tol {self.tolerance:g} %")
 
 
 RANGES = dict(spans=(1, 5), damping=(0.0, 0.05), elements=(10, 100), cars=(1, 5), speed_kmh=(20.0, 420.0),
-              dt=(2.5e-4, 2e-3), seed=(0, 2**16))
+              dt=(2.5e-4, 5e-3), seed=(0, 2**16), zeta_v=(0.0, 0.30), spacing=(0.025, 0.1))
 
 
 def draws():
@@ -77,7 +86,8 @@ def draws():
         spans=st.integers(*R["spans"]), continuous=st.booleans(), damping=st.floats(*R["damping"]),
         elements=st.integers(*R["elements"]), model=st.sampled_from(MODELS), cars=st.integers(*R["cars"]),
         speed_kmh=st.floats(*R["speed_kmh"]), dt=st.floats(*R["dt"]), roughness=st.sampled_from(ROUGHNESS),
-        seed=st.integers(*R["seed"]))
+        seed=st.integers(*R["seed"]), zeta_v=st.floats(*R["zeta_v"]), spacing=st.floats(*R["spacing"]),
+        tolerance=st.sampled_from(TOLERANCES))
 
 
 def uniform_draws(n: int, seed: int):
@@ -88,25 +98,35 @@ def uniform_draws(n: int, seed: int):
                    float(rng.uniform(*R["damping"])), int(rng.integers(R["elements"][0], R["elements"][1] + 1)),
                    str(rng.choice(MODELS)), int(rng.integers(R["cars"][0], R["cars"][1] + 1)),
                    float(rng.uniform(*R["speed_kmh"])), float(rng.uniform(*R["dt"])), str(rng.choice(ROUGHNESS)),
-                   int(rng.integers(*R["seed"])))
+                   int(rng.integers(*R["seed"])), float(rng.uniform(*R["zeta_v"])),
+                   float(rng.uniform(*R["spacing"])), float(rng.choice(TOLERANCES)))
 
 
-def roughness_file(folder: Path, seed: int) -> Path:
-    """A class B profile (seed) tabulated every 0.1 m over the whole track of any draw."""
+def roughness_file(folder: Path, seed: int, spacing: float = 0.1) -> Path:
+    """A class B (even seeds) or C (odd) profile tabulated every ``spacing`` m over the whole track of any draw."""
     from vbcs_mb.roughness import ISO_CLASSES, HarmonicProfile
 
-    path = Path(folder) / f"profile-{seed}.csv"
+    path = Path(folder) / f"profile-{seed}-{spacing:.4f}.csv"
     if not path.exists():
-        x = np.arange(-140.0, 420.0, 0.1)
-        r = HarmonicProfile.generate(ISO_CLASSES["B"], seed)(x)
+        x = np.arange(-140.0, 420.0, spacing)
+        r = HarmonicProfile.generate(ISO_CLASSES["C" if seed % 2 else "B"], seed)(x)
         np.savetxt(path, np.column_stack([x, r]), delimiter=",", header="x,r", comments="", fmt="%.9g")
     return path
 
 
+def suspension(d: Draw) -> str:
+    """The drawn suspension damping (zeta_v) as the model's damper: c = 2 zeta_v sqrt(k m)."""
+    if d.model == "sdof":
+        return f"\nc = {2 * d.zeta_v * math.sqrt(1.595e6 * 5750.0)!r}"
+    if d.model == "quarter_car":
+        return f"\nc_suspension = {2 * d.zeta_v * math.sqrt(1.6e6 * 5000.0)!r}"
+    return ""
+
+
 def scenario_text(d: Draw, folder: Path, integrator: str = "central_difference") -> str:
-    rough = {"none": 'class = "none"', "file": f'file = "{roughness_file(folder, d.seed).as_posix()}"'}.get(
+    rough = {"none": 'class = "none"', "file": f'file = "{roughness_file(folder, d.seed, d.spacing).as_posix()}"'}.get(
         d.roughness, f'class = "{d.roughness}"\nseed = {d.seed}')
-    vehicle = f'model = "{d.model}"' + (f"\ncars = {d.cars}" if d.model == "train" else "")
+    vehicle = f'model = "{d.model}"' + (f"\ncars = {d.cars}" if d.model == "train" else "") + suspension(d)
     return f"""[bridge]
 spans = {d.spans}
 span_length = {SPAN["span_length"]}
@@ -120,7 +140,7 @@ continuous = {"true" if d.continuous else "false"}
 [run]
 speed_kmh = {d.speed_kmh!r}
 dt = {d.dt!r}
-tolerance = {RUN_TOLERANCE!r}
+tolerance = {d.tolerance!r}
 [roughness]
 {rough}
 [handcoded]
@@ -191,12 +211,20 @@ def reference(setup, t):
 
 @dataclass
 class Row:
-    """One engine on one draw."""
+    """One engine on one draw (errors in percent, Eq. 17)."""
 
     engine: str
     integrator: str | None
     status: str  # complete | refused | defect
-    rmsd: float | None = None
+    rmsd: float | None = None  # midspan displacement against the modal reference (worst loaded span)
+    true: float | None = None  # the largest true error over the verified channels (against a finer run)
+    true_channel: str | None = None
+    estimate: float | None = None  # the run's own estimate of the governing channel
+    estimate_there: float | None = None  # the run's estimate of true_channel
+    runs: int = 0
+    dt_reported: float | None = None
+    cost: float | None = None  # wall time of all the runs / that of the first (the unverified run)
+    unnecessary: bool | None = None  # a refusal whose would-be result was within tolerance
     message: str | None = None
     wall: float = 0.0
 
@@ -210,28 +238,63 @@ def midspan_rmsd(result, ref, spans: int) -> float:
                for j in range(1, spans + 1) if peaks[j - 1] >= 0.25 * max(peaks))
 
 
+def true_errors(setup, engine: str, res, out_dt: float, h: float) -> dict:
+    """{channel: % error} of ``res`` (rows on out_dt) against the same engine at h / FINER (same model)."""
+    from dataclasses import replace
+
+    import vbcs_mb.verification as vf
+    from vbcs_mb.engines import make_engine
+    from vbcs_mb.run import simulate
+
+    eng = make_engine(engine, replace(setup, dt=h / FINER, verify="level"))
+    try:
+        fine = simulate(eng, None, analyse=False)
+    finally:
+        eng.close()
+    n = len(res.channels["t"]) - 1
+    rows = vf.on_grid(fine.channels, int(round(out_dt / (h / FINER))), n)
+    A, B = vf.compared(setup, res.channels, out_dt), vf.compared(setup, rows, out_dt)
+    return {k: vf._rel(A[k] - B[k], float(np.linalg.norm(B[k]))) for k in A}
+
+
 def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
-    """(Row, result or None) of one engine on one draw; never raises on a toolkit error."""
+    """(Row, result or None) of one engine on one draw, verified as ``vbcs run`` does; never raises on a
+    toolkit error."""
     import time
 
-    from vbcs_mb.engines import make_engine
+    from vbcs_mb import verified
     from vbcs_mb.errors import VbcsError
-    from vbcs_mb.run import simulate
 
     t0 = time.perf_counter()
     try:
         sc = load(d, folder, integrator or "central_difference")
         setup = sc.to_setup()
-        eng = make_engine(engine, setup)
     except VbcsError as e:
         return Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0), None
-    try:  # what vbcs_mb.api.run does, without files
-        res = simulate(eng, None, sc)
-    except VbcsError as e:  # after the first step: a divergence or a failure, never acceptable
-        return Row(engine, integrator, "defect", message=f"{type(e).__name__}: {e}", wall=time.perf_counter() - t0), None
-    finally:
-        eng.close()
-    return Row(engine, integrator, res.status, wall=time.perf_counter() - t0), res
+    try:
+        res = verified.run(setup, engine, sc)
+    except verified.VerificationRefused as e:
+        row = Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0)
+        h, fin = e.finest
+        tru = true_errors(setup, engine, fin, h, h)
+        row.unnecessary = max(tru.values()) <= d.tolerance
+        return row, None
+    except VbcsError as e:
+        from vbcs_mb.errors import DivergedError, RunFailed
+
+        if isinstance(e, (DivergedError, RunFailed)):  # after the first step: never acceptable
+            return Row(engine, integrator, "defect", message=f"{type(e).__name__}: {e}",
+                       wall=time.perf_counter() - t0), None
+        return Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0), None
+    v = res.summary["verification"]
+    row = Row(engine, integrator, res.status, estimate=v["governing"]["error"], runs=v["runs"],
+              dt_reported=v["dt_reported"], wall=time.perf_counter() - t0)
+    runs = res.summary["timing"]["runs"]
+    row.cost = sum(r["wall_time"] for r in runs) / max(runs[0]["wall_time"], 1e-9)
+    tru = true_errors(setup, engine, res, res.summary["dt"], v["dt_reported"])
+    row.true_channel = max(tru, key=tru.get)
+    row.true, row.estimate_there = tru[row.true_channel], v["channels"][row.true_channel]["error"]
+    return row, res
 
 
 def outcome(d: Draw, folder: Path, engines=ENGINES) -> list:
@@ -263,10 +326,15 @@ def _outcome(d: Draw, folder: Path, engines) -> list:
             if bad:
                 row.status, row.message = "defect", bad
             elif row.status == "complete":
-                row.rmsd = midspan_rmsd(res, ref, setup.bridge.spans)
+                row.rmsd = 100.0 * midspan_rmsd(res, ref, setup.bridge.spans)
             else:
                 row.status, row.message = "defect", f"status {row.status}: {res.summary.get('reason')}"
     return rows
+
+
+def outside(row, tolerance: float) -> bool:
+    """An accepted run whose true error (any channel) or midspan error against the reference is beyond tolerance."""
+    return row.status == "complete" and (row.true > tolerance or row.rmsd > tolerance)
 
 
 def _absurd(res) -> str | None:
@@ -282,7 +350,8 @@ def _absurd(res) -> str | None:
 
 
 def check(d: Draw, folder: Path, engines=ENGINES) -> list:
-    """:func:`outcome`, asserting the property: refused in one line, or complete within tolerance."""
+    """:func:`outcome`, asserting the property: refused in one line, or accepted and within run.tolerance on
+    every channel (the true error) and on the midspan displacement against the independent reference."""
     rows = outcome(d, folder, engines)
     for r in rows:
         what = f"{r.engine}/{r.integrator or '-'} on {d.label()}"
@@ -290,7 +359,9 @@ def check(d: Draw, folder: Path, engines=ENGINES) -> list:
         if r.status == "refused":
             assert "\n" not in r.message and r.message, f"{what}: refusal is not one line: {r.message!r}"
         else:
-            assert r.rmsd <= TOLERANCE[r.engine], f"{what}: midspan RMSD {r.rmsd:.3%} > {TOLERANCE[r.engine]:.1%}"
+            assert r.true <= d.tolerance, (f"{what}: accepted with {r.true_channel} {r.true:.3g} % off (estimated "
+                                           f"{r.estimate_there:.3g} %) > run.tolerance {d.tolerance:g} %")
+            assert r.rmsd <= d.tolerance, f"{what}: midspan RMSD {r.rmsd:.3g} % against the reference > {d.tolerance:g} %"
     return rows
 
 

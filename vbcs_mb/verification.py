@@ -12,11 +12,16 @@ A run is repeated at dt/2 (and dt/4, ... where needed) with everything else the 
 - ``{body}.disp`` of every vehicle body and ``{body}.acc_30hz``, its acceleration (the second
   difference of its displacement, low-passed at 30 Hz: the 30 Hz filter takes away the
   difference's noise, the band a ride-comfort or car-body check reads);
-- ``contact{c}.force`` of every contact (N, weight included).
+- of every contact's force (N, weight included) ``contact{c}.force.peak``, its extremes (min, max:
+  what the summary reports of it), and ``contact{c}.force_30hz``, its history low-passed at 30 Hz
+  (from its static value). The raw history is not compared: on a tabulated profile the damper
+  force c V r' jumps at every point, and a sampled history of jumps converges only as dt^(1/2)
+  in any norm over time, whatever the integrator (a heavily damped sprung mass at 389 km/h over
+  a 50 mm table: 9 % at 15 us); its extremes and its 30 Hz band converge as the state does.
 
-Every channel is compared on the coarsest run's time grid t_k = k h_0 (every run's grid holds
-it: the steps are h_0 / 2^i), the 30 Hz channels over the part no filter edge sets
-(:func:`vbcs_mb.analysis.settle_time` before the end). The error of a channel is the paper's
+Every channel is computed from the rows on the coarsest run's time grid t_k = k h_0 (every run's
+grid holds it: the steps are h_0 / 2^i), as the summary computes it from the rows it reports; the
+30 Hz channels over the part no filter edge sets (:func:`vbcs_mb.analysis.settle_time` before the end). The error of a channel is the paper's
 Eq. 17, normalised by the finest run's channel:
 
     d_i = ||x_{i+1} - x_i|| / ||x_m||   (percent, ||.|| the 2-norm over the common grid).
@@ -74,7 +79,9 @@ def channels(setup, data: dict, dt: float) -> dict:
         out[f"{b.name}.disp"] = y
         out[f"{b.name}.acc_30hz"] = from_rest(second_difference(y, dt))
     for c in setup.vehicle.contacts:
-        out[f"{c.name}.force"] = data[f"{c.name}.force"]
+        f = data[f"{c.name}.force"]
+        out[f"{c.name}.force.peak"] = np.array([np.min(f), np.max(f)])
+        out[f"{c.name}.force_30hz"] = lowpass(np.concatenate([np.full(m, f[0]), f]), dt)[m:]
     return out
 
 
@@ -94,12 +101,17 @@ def second_difference(y, dt: float) -> np.ndarray:
     return a
 
 
-def on_grid(chans: dict, stride: int, n: int, dt0: float) -> dict:
-    """Every ``stride``-th sample of each channel: the common grid of n + 1 points; the 30 Hz channels
-    without their last settle time."""
-    cut = n + 1 - int(math.ceil(_settle() / dt0))
-    return {k: v if k.endswith(".peak") else v[: stride * n + 1: stride][: (max(cut, 1) if k.endswith("_30hz") else n + 1)]
-            for k, v in chans.items()}
+def on_grid(rows: dict, stride: int, n: int) -> dict:
+    """Every ``stride``-th row of a run's channels: the common grid of n + 1 points."""
+    return {k: v[: stride * n + 1: stride] for k, v in rows.items()}
+
+
+def compared(setup, rows: dict, dt: float) -> dict:
+    """:func:`channels` of rows on the common grid (step dt), the 30 Hz channels without their last settle time
+    (where the zero-phase filter's backward pass starts from the record's cut)."""
+    n = len(rows["t"])
+    cut = max(1, n - int(math.ceil(_settle() / dt)))
+    return {k: (v[:cut] if k.endswith("_30hz") else v) for k, v in channels(setup, rows, dt).items()}
 
 
 def differences(levels: list) -> dict:

@@ -104,7 +104,7 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
         order_needed = len(levels) == 2
         over = _halvings(h_out, h_m / 2) > MAX_HALVINGS or not _fits(setup, engine, h_m / 2, allow_large)
         if over or (mode == "refuse" and not order_needed):
-            _refuse(setup, block, name, err, h_m, tol, mode, over)
+            _refuse(setup, block, name, err, h_m, tol, mode, over, levels[-1])
         if not order_needed:
             notice(f"verification: {name} is {_pct(err)} off at dt = {h_m:g} s (run.tolerance {tol:g} %); "
                    f"repeating at dt = {h_m / 2:g} s")
@@ -170,7 +170,7 @@ def _grids(setup, levels):
     h0 = levels[0][0]
     n = int(round(setup.t_end / h0))
     n = min(n, *(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels))
-    return [vf.on_grid(vf.channels(setup, r.channels, h), int(round(h0 / h)), n, h0) for h, r in levels]
+    return [vf.compared(setup, vf.on_grid(r.channels, int(round(h0 / h)), n), h0) for h, r in levels]
 
 
 def _block(setup, levels, tol) -> dict:
@@ -226,16 +226,18 @@ def _coarsen(setup, engine, levels, block, tol, level):
     return levels, block
 
 
-def _refuse(setup, block, name, err, h_m, tol, mode, over):
+def _refuse(setup, block, name, err, h_m, tol, mode, over, finest):
     from .accuracy import floor3
 
     ch = block["channels"][name]
     step = floor3(vf.step_for(h_m, err, ch["order"], tol))
     why = ("beyond the verification's budget (run.dt / 64, or the resource estimate)" if over else
            "run.verify = \"refuse\"")
-    raise VerificationRefused(setup.source, "run.dt", f"the estimated error of {name} is {_pct(err)} at dt = "
-                              f"{h_m:g} s (measured by step halving), above run.tolerance = {tol:g} % ({why}); "
-                              f"use run.dt <= {step:.3g} s")
+    e = VerificationRefused(setup.source, "run.dt", f"the estimated error of {name} is {_pct(err)} at dt = "
+                            f"{h_m:g} s (measured by step halving), above run.tolerance = {tol:g} % ({why}); "
+                            f"use run.dt <= {step:.3g} s")
+    e.finest, e.advised = finest, step  # (step, Result) of the finest run; the step advised
+    raise e
 
 
 def _pct(err) -> str:

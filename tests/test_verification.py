@@ -1,0 +1,178 @@
+"""Solution verification (vbcs_mb.verification, vbcs_mb.verified): every run measures its own error by
+step halving, reports the finest run with that error, refines until run.tolerance holds or refuses in
+one line with the step that holds; the causes the input-space draws found are fixed (a profile
+coarser than a step's travel, a step-dependent modal cut-off); Exudyn's guard on the physical scale."""
+
+import json
+import subprocess
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+import vbcs_mb.api as vb
+import vbcs_mb.verification as vf
+from vbcs_mb import verified
+from vbcs_mb.engines import make_engine
+from vbcs_mb.run import simulate
+
+CASE1 = ROOT / "scenarios/case1.toml"
+SHORT = {"bridge": {"elements_per_span": 20}, "run": {"t_end": 0.5}}
+EL = {"elements_per_span": 20}
+
+
+def test_observed_order_and_estimate_of_a_second_order_sequence():
+    # three runs with an error c h^2 exactly: order 2 observed, estimate 1.25 x the true error (the GCI's factor);
+    # two runs: the estimate is the difference itself (factor 3 on d / 3)
+    t = np.linspace(0, 1, 201)
+    x = np.sin(2 * np.pi * t)
+    runs = [x + 1e-3 * h * h * np.cos(5 * t) for h in (4.0, 2.0, 1.0)]
+    E, p = vf.estimate(runs)
+    true = 100 * np.linalg.norm(runs[-1] - x) / np.linalg.norm(runs[-1])
+    assert p == pytest.approx(2.0, abs=1e-9) and E == pytest.approx(1.25 * true, rel=1e-9)
+    E2, p2 = vf.estimate(runs[1:])
+    assert p2 is None and E2 == pytest.approx(100 * np.linalg.norm(runs[2] - runs[1]) / np.linalg.norm(runs[2]))
+
+
+def test_a_slow_or_diverging_sequence_is_estimated_at_the_lowest_order():
+    # d stays the same (order 0): p is clipped to 0.5 and E = 1.25 d / (sqrt 2 - 1) = 3.02 d, never below d
+    E, p = vf.from_differences([1.0, 1.0])
+    assert p == 0.0 and E == pytest.approx(1.25 / (2**0.5 - 1))
+    assert vf.from_differences([1.0, 0.01])[1] > 2 and vf.from_differences([1.0, 0.01])[0] == pytest.approx(1.25 * 0.01 / 3)
+
+
+def test_case1_reports_the_finest_run_with_its_error_and_the_error_is_right():
+    sc = vb.load(CASE1, **SHORT)
+    r = vb.run(sc)
+    v = r.verification
+    assert v["status"] == "verified" and v["mode"] == "on" and v["steps"] == [1e-3, 5e-4] and v["dt_reported"] == 5e-4
+    assert r.summary["dt"] == 1e-3 and len(r.t) == 501  # the output grid is the step asked for
+    g = v["governing"]
+    assert g["error"] <= v["tolerance"] and g["channel"] in v["channels"]
+    assert set(v["channels"]) >= {"span1.mid.disp", "span1.mid.acc.peak", "span1.mid.acc_30hz", "car1.body.disp",
+                                  "car1.body.acc_30hz", "contact1.force.peak", "contact1.force_30hz"}
+    # the truth: the same model at a sixteenth of the reported step; every channel within its estimate
+    setup = sc.to_setup()
+    eng = make_engine("handcoded", replace(setup, dt=5e-4 / 16))
+    fine = simulate(eng, None, analyse=False)
+    A = vf.compared(setup, r.channels, 1e-3)
+    B = vf.compared(setup, vf.on_grid(fine.channels, 32, 500), 1e-3)
+    for name, d in v["channels"].items():
+        true = vf._rel(A[name] - B[name], float(np.linalg.norm(B[name])))
+        assert true <= d["error"] * 1.01 + 1e-9, (name, true, d)
+
+
+def test_a_run_beyond_its_tolerance_is_refined_with_a_notice_or_refused_in_one_line(tmp_path):
+    # 0.5 %: the 30 Hz deck acceleration at 1 ms is ~1 % off; "on" halves until it holds, "refuse" refuses
+    sc = vb.load(CASE1, bridge=EL, run={"tolerance": 0.5, "t_end": 0.5})
+    r = vb.run(sc)
+    v = r.verification
+    assert v["status"] == "verified" and v["runs"] >= 3 and v["governing"]["error"] <= 0.5
+    assert any("repeating at dt" in w for w in r.warnings)
+    args = [sys.executable, "-m", "vbcs_mb.cli", "run", str(CASE1), "--out", str(tmp_path / "o"), "--set",
+            "run.tolerance=0.5", "--set", 'run.verify="refuse"', "--set", "run.t_end=0.5", "--set",
+            "bridge.elements_per_span=20"]
+    p = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
+    assert "run.dt: the estimated error of" in p.stderr and "use run.dt <= " in p.stderr
+    assert not (tmp_path / "o").exists()  # a refused run leaves no result behind
+    advised = float(p.stderr.rsplit("use run.dt <= ", 1)[1].split(" s")[0])
+    # following the advice: accepted (refuse mode), and right against the finer run
+    ok = vb.run(vb.load(CASE1, bridge=EL, run={"tolerance": 0.5, "t_end": 0.5, "dt": advised, "verify": "refuse"}))
+    assert ok.verification["status"] == "verified" and ok.verification["governing"]["error"] <= 0.5
+
+
+def test_dt_auto_finds_the_coarsest_step_that_meets_the_tolerance():
+    r = vb.run(vb.load(CASE1, bridge=EL, run={"dt": "auto", "t_end": 0.5}))
+    v = r.verification
+    assert v["verified_dt"] == r.summary["dt"] and len(r.t) == round(0.5 / v["verified_dt"]) + 1
+    for lv in v["levels"]:  # every step tried: within the tolerance exactly when not coarser than verified_dt
+        assert (lv["error"] <= v["tolerance"]) == (lv["dt"] <= v["verified_dt"])
+    assert len(v["steps"]) <= 2 + verified.MAX_DOUBLINGS + verified.MAX_HALVINGS
+
+
+def test_summary_json_holds_the_verification_block(tmp_path):
+    r = vb.run(vb.load(CASE1, **SHORT), out=tmp_path / "o")
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    v = s["verification"]
+    assert set(v) >= {"mode", "status", "tolerance", "norm", "steps", "dt_reported", "verified_dt", "governing",
+                      "channels", "levels", "runs"}
+    assert v == json.loads(json.dumps(r.verification))
+    assert [x["dt"] for x in s["timing"]["runs"]] == v["steps"]
+    off = vb.run(vb.load(CASE1, bridge=EL, run={"verify": "off"}))
+    assert off.verification["status"] == "skipped" and off.summary["timing"].get("runs") is None
+
+
+def test_a_coarse_start_the_pre_check_refuses_starts_finer_with_a_notice():
+    # 10 ms with central differences: unstable for the kept modes; "on" starts at a stable dt / 2^k
+    r = vb.run(vb.load(CASE1, bridge=EL, run={"dt": 0.01, "t_end": 0.5}))
+    assert r.summary["dt"] == 0.01 and r.verification["steps"][0] < 0.01
+    assert any("starting at dt" in w for w in r.warnings)
+    with pytest.raises(vb_errors().ScenarioError, match=r"run\.dt: central difference is unstable"):
+        vb.run(vb.load(CASE1, bridge=EL, run={"dt": 0.01, "verify": "refuse"}))
+
+
+def vb_errors():
+    import vbcs_mb.errors as e
+
+    return e
+
+
+def test_the_issue_example_is_right_now():
+    # 4 spans of 33.2 m, 389 km/h, sprung mass zeta_v 0.27 on a class C profile tabulated every 50 mm,
+    # Newmark at 0.969 ms: 14.9 % off and accepted before (the damper sampled the table's slope jumps);
+    # with the profile averaged over each step's travel the midspan is right at the asked step itself
+    sys.path.insert(0, str(ROOT / "tests"))
+    import input_space as space
+
+    d = space.Draw(4, False, 0.0022, 30, "sdof", 1, 389.0, 0.000969, "file", 3, zeta_v=0.27, spacing=0.05,
+                   tolerance=2.0)
+    folder = Path(tempfile.mkdtemp())
+    sc = space.load(d, folder, "cr")
+    setup = replace(sc.to_setup(), t_end=0.6)
+    res = simulate(make_engine("handcoded", replace(setup, verify="level")), None)
+    ref = space.reference(setup, res.t)
+    assert 100 * space.midspan_rmsd(res, ref, 4) < 2.0
+
+
+def test_the_auto_cut_off_does_not_depend_on_the_step_and_keeps_the_third_mode():
+    # f1 = 12-20 Hz (short spans): 1 / (4 dt) dropped the third mode at dt 1.6-3.7 ms; now it is kept at any dt
+    from vbcs_mb.engines.modes import needed_hz
+
+    sc = vb.load(CASE1, bridge={"span_length": 14.0}, run={"dt": 3.5e-3})
+    s = sc.to_setup()
+    f3 = s.bridge.frequency(3)
+    assert needed_hz(s) >= f3 and needed_hz(replace(s, dt=1e-4)) == needed_hz(s)
+
+
+def test_guard_stops_a_midspan_300_times_its_static_deflection():
+    from vbcs_mb.analysis import static_midspan_deflection
+    from vbcs_mb.guard import Guard
+    from vbcs_mb.run import static_scale
+
+    s = vb.load(CASE1).to_setup()
+    g = Guard(["span1.mid.disp"], s.bridge, 0.0, static_scale(s))
+    d = static_midspan_deflection(s)
+    assert g.first_violation(np.array([[299 * d]])) is None
+    assert g.first_violation(np.array([[-301 * d]])) is not None
+
+
+def test_averaged_profile_keeps_a_steps_impulse():
+    # the damper's impulse over a step, c int V r' dt, is c (r(x1) - r(x0)): the averaged slope at the step's
+    # centre times its travel gives exactly that on a table whose slope jumps inside the step
+    from vbcs_mb.roughness import TabulatedProfile
+    from vbcs_mb.travel import averaged
+
+    x = np.arange(0.0, 2.0, 0.05)
+    p = TabulatedProfile(x, np.random.default_rng(1).normal(0, 1e-3, x.size))
+    a = 0.13
+    q = averaged(p, a)
+    c = np.linspace(0.3, 1.5, 50)
+    np.testing.assert_allclose(q.slope(c) * a, p(c + a / 2) - p(c - a / 2), rtol=1e-12, atol=1e-18)
+    # and r_a is the mean of r over the window (a fine midpoint rule)
+    u = (np.arange(4000) + 0.5) / 4000 - 0.5
+    np.testing.assert_allclose(q(c), np.mean([p(c + a * ui) for ui in u], axis=0), atol=1e-9)
