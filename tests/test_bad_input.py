@@ -59,11 +59,11 @@ HUGE = [
     (["bridge.elements_per_span=1e7"], "bridge.elements_per_span: needs about 28.8 PB of memory (bridge: 2e+07 FE "
                                        f"DOFs, dense eigenproblems of 2e+07: 22.4 PB), {AVAILABLE}; expected fewer "
                                        "elements per span"),
-    (["bridge.spans=100000"], "bridge.spans: needs about 2.07 PB of memory (bridge: 1e+07 FE DOFs, dense M and K: "
+    (["bridge.spans=100000"], "bridge.spans: needs about 2.03 PB of memory (bridge: 1e+07 FE DOFs, dense M and K: "
                               f"1.62 PB), {AVAILABLE}; expected fewer spans"),
     (["run.t_end=1e12"], "run.t_end: needs about 311 PB of memory (roughness table: 1.39e+15 points over 2.78e+13 m: "
                          f"167 PB), {AVAILABLE}; expected a shorter run.t_end"),
-    (["bridge.spans=99999999999999999999"], "bridge.spans: needs about 2.1e+45 B of memory (bridge: 1e+22 FE DOFs, "
+    (["bridge.spans=99999999999999999999"], "bridge.spans: needs about 2e+45 B of memory (bridge: 1e+22 FE DOFs, "
                                             f"dense M and K: 1.6e+45 B), {AVAILABLE}; expected fewer spans"),
     (["run.t_end=1e6"], "run.t_end: needs about 311 GB of memory (roughness table: 1.39e+09 points over 2.78e+07 m: "
                         f"167 GB), {AVAILABLE}; expected a shorter run.t_end"),
@@ -324,30 +324,30 @@ def test_the_estimate_bounds_what_the_engines_take(tmp_path):
 def test_an_unstable_step_names_run_dt(capsys, tmp_path):
     # the full FE model (no modal truncation) under central differences at 1 ms
     refused(capsys, tmp_path, f"{CASE1}: run.dt: central difference is unstable at dt = 0.001 s: the highest mode "
-                              "(60754 Hz, damping ratio 0) needs dt < 5.24e-06 s; use handcoded.integrator = \"cr\" or "
+                              "(60754 Hz, damping ratio 0) needs dt <= 5.23e-06 s; use handcoded.integrator = \"cr\" or "
                               "\"newmark\", or handcoded.modal_cutoff_hz = \"auto\"", "--set", "handcoded.modal_cutoff_hz=0")
 
 
 def test_stiff_wheels_on_a_light_bridge_are_refused_before_they_diverge(capsys, tmp_path):
-    # a 1e9 N/m suspension on a 10 kg/m bridge: the contact spring against the bridge's first mode makes a
-    # 461 Hz coupled mode (sampled over the crossing); the bound in the stability check says 488 Hz. Without
-    # the contacts' term the highest mode would be the bridge's 250 Hz (the "auto" cut-off) and the run
-    # would start, and diverge
+    # a 1e9 N/m suspension on a 10 kg/m bridge (f1 = 72 Hz): the "auto" cut-off keeps the first four modes (to
+    # 1160 Hz); the contact spring stiffens them, the bound in the stability check says 952 Hz for the highest
+    # coupled mode the step must hold. Without the contacts' term the run would start, and diverge
     refused(capsys, tmp_path, f"{CASE1}: run.dt: central difference is unstable at dt = 0.001 s: the highest mode "
-                              "(488 Hz, damping ratio 0) needs dt < 0.000653 s; use handcoded.integrator = \"cr\" or "
-                              "\"newmark\", or run.dt < 0.000653 s (the wheel contacts stiffen the kept modes)", "--set",
+                              "(952 Hz, damping ratio 0) needs dt <= 0.000334 s; use handcoded.integrator = \"cr\" or "
+                              "\"newmark\", or run.dt <= 0.000334 s (the wheel contacts stiffen the kept modes)", "--set",
             "vehicle.k=1e9", "--set",
-            "bridge.mass_per_length=10")
+            "bridge.mass_per_length=10", "--set", 'run.verify="refuse"')  # "on" would start at a step that holds
 
 
 def test_a_diverging_run_stops_with_one_line(capsys, tmp_path):
     # the same with Chen-Ricles: its explicit contact forces blow up; the divergence guard (vbcs_mb.guard)
-    # stops the run at the first displacement beyond 0.1 L + 2 max|r| + 1 m (or a NaN) and says it is no result
+    # stops the run at the first midspan beyond 300 x its static deflection (or a NaN) and says it is no result
     out = tmp_path / "out"
     # (run.tolerance = 100 %: the accuracy check, which refuses this step first, is told to let it run)
     rc, stdout, err = vbcs(capsys, "run", CASE1, "--set", "vehicle.k=1e9", "--set", "bridge.mass_per_length=10",
-                           "--set", 'handcoded.integrator="cr"', "--set", "run.tolerance=100", "--out", out)
-    reason = ("the solution diverged at t = 0.2560 s: span1.mid.disp = 4.15e+06, beyond 3.6; likely cause: a step "
+                           "--set", 'handcoded.integrator="cr"', "--set", "run.tolerance=100", "--set", 'run.verify="off"',
+                           "--out", out)
+    reason = ("the solution diverged at t = 0.2560 s: span1.mid.disp = 4.18e+06, beyond 0.662; likely cause: a step "
               "of dt = 0.001 s too large for the model (cr); reduce run.dt or check the vehicle's stiffnesses")
     assert rc == 2 and err == f"vbcs: error: {reason}\n"
     summary = json.loads((out / "summary.json").read_text())
@@ -358,15 +358,16 @@ def test_the_accuracy_refusal_names_its_key_and_the_tolerance_loosens_it(capsys,
     """A step too coarse for 2 % (the default) is refused before the first step with the step that holds; a user who
     accepts more says so with run.tolerance, which also moves the step the refusal asks for."""
     args = ["run", CASE1, "--set", "vehicle.k=1e9", "--set", "bridge.mass_per_length=10", "--set",
-            'handcoded.integrator="cr"', "--out", tmp_path / "a"]
+            'handcoded.integrator="cr"', "--set", 'run.verify="off"', "--out", tmp_path / "a"]  # the a-priori rules
     rc, _, err = vbcs(capsys, *args)
     assert rc == 2 and err.count("\n") == 1 and err.startswith(f"vbcs: error: {CASE1}: run.dt: 0.001 s is too coarse "
                                                                  "for a 2 % accurate run")
-    assert err.endswith("(or accept more: run.tolerance)\n") and not (tmp_path / "a").exists()
+    assert err.endswith("(every rule holds there; or accept more: run.tolerance)\n") and not (tmp_path / "a").exists()
     need = float(err.split("use dt <= ")[1].split(" s")[0])
     rc, _, err2 = vbcs(capsys, *args[:-2], "--set", "run.tolerance=0.5", "--out", tmp_path / "b")
     assert rc == 2 and "for a 0.5 % accurate run" in err2
-    assert float(err2.split("use dt <= ")[1].split(" s")[0]) == pytest.approx(need / 2, rel=2e-3)  # dt ~ sqrt(tol)
+    # dt ~ sqrt(tol); both advised steps rounded down to 3 digits (at most 1 % each)
+    assert float(err2.split("use dt <= ")[1].split(" s")[0]) == pytest.approx(need / 2, rel=1e-2)
 
 
 @pytest.mark.parametrize("key,value,cap", [("hybrid.stroke_limit", "1e30", "2 m"), ("hybrid.velocity_limit", "11", "10 m/s"),

@@ -10,8 +10,11 @@ from vbcs_mb.crosscheck import TOLERANCES, table
 
 
 def test_case2_crosscheck_passes_with_report(tmp_path):
+    # the engines compared at the same step (each one's own verification is tested elsewhere: its runs at
+    # halved steps would cost Exudyn's 0.4 ms a step three to seven times over)
     r = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "crosscheck", str(ROOT / "scenarios/case2.toml"),
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+                        "--out", str(tmp_path), "--set", 'run.verify="off"'], capture_output=True, text=True,
+                       timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     report = (tmp_path / "report.md").read_text()
     assert "**Verdict: PASS**" in report and "![overlay](overlay.png)" in report

@@ -5,10 +5,11 @@ Five figures (the rows of issue 15's table), each best and median of ``--repeat`
 1. **stepping**, hand-coded Case 2: the time loop alone (a fresh engine each repeat, its
    build timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by
    step (``step()`` + ``sample()``, the hybrid loop's way); us/step and real-time factor;
-2. and 3. **whole command**: ``vbcs run scenarios/case2.toml`` and ``case1.toml`` in a fresh
-   process (start-up, imports, build, stepping, summary, files), wall time and the CPU time
-   of the process (user + system: on a shared machine the wall time also holds the waits
-   for a core);
+2. and 3. **whole command**: ``vbcs run scenarios/case2.toml`` (with its verification, the
+   default, and with ``run.verify = "off"``, interleaved: the verification's cost is their
+   ratio) and ``case1.toml`` in a fresh process (start-up, imports, build, stepping, summary,
+   files), wall time and the CPU time of the process (user + system: on a shared machine the
+   wall time also holds the waits for a core);
 4. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
    ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second;
 5. **the Exudyn reference**, Case 2, stepping: us/step and real-time factor.
@@ -118,6 +119,25 @@ def whole_run(scenario: Path, repeat: int) -> dict:
         return time_command(argv, repeat)
 
 
+def verification_cost(scenario: Path, repeat: int) -> dict:
+    """``vbcs run SCENARIO`` with verification (the default) and with ``run.verify = "off"``, the two
+    interleaved (so a change of the machine's load falls on both), warmed once each: wall, CPU, ratio."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        on = ["run", str(scenario), "--out", str(Path(tmp) / "on")]
+        off = ["run", str(scenario), "--out", str(Path(tmp) / "off"), "--set", 'run.verify="off"']
+        time_command(on, 1)
+        time_command(off, 1)
+        runs = {"on": [], "off": []}
+        for _ in range(repeat):
+            runs["on"].append(time_command(on, 1))
+            runs["off"].append(time_command(off, 1))
+    out = {k: {"wall": min(r["wall"] for r in v), "wall_median": statistics.median(r["wall"] for r in v),
+               "cpu": min(r["cpu"] for r in v)} for k, v in runs.items()}
+    out["ratio"] = out["on"]["wall_median"] / out["off"]["wall_median"]
+    out["cpu_ratio"] = out["on"]["cpu"] / out["off"]["cpu"]
+    return out
+
+
 def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, repeat: int = 1) -> dict:
     """``vbcs sweep SCENARIO --param vehicle.train --values TRAINS --param run.speed_kmh --values
     SPEEDS --no-timeseries`` on ``workers`` processes, in fresh folders: runs per second."""
@@ -177,7 +197,16 @@ def table(folder: Path, args, step: dict) -> str:
     rows.append(f"| Case 2 stepping, hand-coded, step by step (the hybrid loop's) | {s['us_per_step']:.1f} us/step "
                 f"({s['real_time_factor']:.0f}x) | {s['us_per_step_median']:.1f} us/step | "
                 f"{s['cpu_us_per_step']:.1f} us/step |")
-    for case in ("case2", "case1"):
+    v = verification_cost(folder / "case2.toml", args.command_repeat)
+    for mode in ("on", "off"):
+        w = v[mode]
+        rows.append(f"| `vbcs run scenarios/case2.toml`, whole command, run.verify = \"{mode}\" | {w['wall']:.2f} s | "
+                    f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s |")
+    rows.append(f"| the verification's cost on Case 2 (on / off, interleaved runs) | - | {v['ratio']:.2f}x | "
+                f"{v['cpu_ratio']:.2f}x |")
+    print(f"measured: case2 whole command {v['on']['wall']:.2f} s verified, {v['off']['wall']:.2f} s not",
+          file=sys.stderr, flush=True)  # progress
+    for case in ("case1",):
         w = whole_run(folder / f"{case}.toml", args.command_repeat)
         rows.append(f"| `vbcs run scenarios/{case}.toml`, whole command | {w['wall']:.2f} s | "
                     f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s |")
