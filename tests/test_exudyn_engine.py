@@ -6,6 +6,8 @@ Coarse settings where a claim allows; each tolerance says why it is what it is.
 from __future__ import annotations
 
 import numpy as np
+
+from vbcs_mb.travel import averaged
 import pytest
 from conftest import Smooth
 
@@ -306,7 +308,7 @@ def test_start_is_static_equilibrium_on_the_roughness_under_the_wheels():
     s = setup(veh, spans=1, ne=4, t_end=0.01, profile=Sine(3e-3, 7.0))
     e = ExudynEngine(s)
     vs = vehicle_system(veh)
-    r0 = s.profile(vs.contact_x)
+    r0 = averaged(s.profile, s.speed * s.dt)(vs.contact_x)  # the profile as a step sees it (vbcs_mb/travel.py)
     q0 = np.linalg.lstsq(vs.K, vs.B.T @ (vs.spring_k * r0[vs.spring_contact]), rcond=None)[0]
     body = [n for n in e.channel_names if n.startswith("car") and n.endswith((".disp", ".pitch"))]
     got = e.sample()[[e.channel_names.index(n) for n in body]]
@@ -331,7 +333,8 @@ def test_contact_forces_match_exudyns_connector_forces():
     u = e.mbs.GetObjectOutputBody(e.bridge.elements[elem[0]], exu.OutputVariableType.Displacement,
                                   localPosition=[xi[0] * e.bridge.le, 0.0, 0.0])
     assert on[0] and x[0] == pytest.approx(s.speed * e.t)
-    assert w[0] == pytest.approx(s.profile(x)[0] + u[1], rel=1e-9, abs=1e-15)
+    r = averaged(s.profile, s.speed * s.dt)(x)[0]  # the profile averaged over a step's travel
+    assert w[0] == pytest.approx(r + u[1], rel=1e-9, abs=1e-15)
 
 
 def test_injected_contact_forces_act_from_the_next_step():

@@ -1,11 +1,13 @@
-"""Right or refused over the input space (issue 10): hypothesis draws set-ups nobody wrote
+"""Right or refused over the input space: hypothesis draws set-ups nobody wrote
 (tests/input_space.py: 1-5 spans, separate or continuous, 0-5 % damping, 10-100 elements per
-span, moving_force / sdof / quarter_car / train of 1-5 cars, 20-420 km/h, dt 0.25-2 ms,
-roughness none, A-D or a file) and every engine must either refuse in one line before the
-first step or finish with a midspan displacement within 0.5 % RMSD (1 % for Exudyn) of the
-independent modal solution; never a divergence, a failure or a non-finite result.
+span, moving_force / sdof / quarter_car (suspension zeta_v 0-0.30) / train of 1-5 cars,
+20-420 km/h, dt 0.25-5 ms, roughness none, A-D or a table at 25-100 mm, run.tolerance 0.5 or
+2 %) and every engine's verified run must either refuse in one line or be accepted with every
+verified channel within run.tolerance of the same engine at a quarter of its step and its
+midspan displacement within run.tolerance of the independent modal solution; never a
+divergence, a failure or a non-finite result.
 
-CI's share is a fixed seed and a few examples (about a minute each on a quiet 2-core machine);
+CI's share is a fixed seed and a few examples (a few minutes on a quiet 2-core machine);
 ``VBCS_HYPOTHESIS_EXAMPLES=N`` draws N (the README's table: ``python tests/accuracy_table.py``).
 """
 
@@ -21,14 +23,14 @@ COMMON = dict(deadline=None, database=None, suppress_health_check=list(HealthChe
 
 
 @seed(20261216)
-@settings(max_examples=N or 24, **COMMON)
+@settings(max_examples=N or 6, **COMMON)
 @given(space.draws())
 def test_handcoded_integrators_are_right_or_refused(tmp_path_factory, d):
     space.check(d, tmp_path_factory.getbasetemp(), space.ENGINES[:3])
 
 
 @seed(20261217)
-@settings(max_examples=max(N // 3, 8) if N else 8, **COMMON)
+@settings(max_examples=max(N // 3, 3) if N else 3, **COMMON)
 @given(space.draws())
 def test_exudyn_is_right_or_refused(tmp_path_factory, d):
     space.check(d, tmp_path_factory.getbasetemp(), space.ENGINES[3:])

@@ -72,10 +72,10 @@ def full_fe(integrator, **bridge):
 def test_central_difference_refuses_unstable_step():
     with pytest.raises(StabilityError) as e:
         full_fe("central_difference")
-    # the scheme's limit w dt < 2 (any damping): 2 / (2 pi 60754 Hz) = 5.24 us
+    # the scheme's limit w dt < 2 (any damping): 2 / (2 pi 60754 Hz) = 5.24 us, advised rounded down
     assert str(e.value) == (
         "central difference is unstable at dt = 0.001 s: the highest mode (60754 Hz, damping ratio 0) needs "
-        'dt < 5.24e-06 s; use handcoded.integrator = "cr" or "newmark", or handcoded.modal_cutoff_hz = "auto"'
+        'dt <= 5.23e-06 s; use handcoded.integrator = "cr" or "newmark", or handcoded.modal_cutoff_hz = "auto"'
     )
 
 

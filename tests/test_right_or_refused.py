@@ -66,8 +66,10 @@ def test_single_span_damped_at_1_ms_is_right(damping):
     res = api.run(sc)
     assert res.status == "complete"
     eng = make_engine("handcoded", sc.to_setup())
-    # the scheme's own limit w dt < 2 at the highest kept mode (7th, 234.1 Hz: modes to 1 / (4 dt) = 250 Hz)
-    assert eng.describe()["critical_dt"] == pytest.approx(2 / (2 * np.pi * 234.1), rel=1e-3)
+    # the scheme's own limit w dt < 2 at the highest kept mode (the 3rd, 43.0 Hz: the "auto" cut-off keeps the
+    # modes carrying more than 0.2 % of the static midspan deflection, the 5th carries 0.16 %); the wheel's
+    # contact spring stiffens it by 0.2 %
+    assert eng.describe()["critical_dt"] == pytest.approx(2 / (2 * np.pi * sc.bridge().frequency(3)), rel=5e-3)
     assert midspan_rmsd(res, sc.to_setup()) < 5e-3
 
 
@@ -137,15 +139,14 @@ def test_a_start_that_is_not_physical_is_diverged_at_t_0(tmp_path, engine):
 def test_a_step_too_coarse_for_the_roughness_is_refused_in_one_line(capsys):
     # Case 1 at 140 km/h over ISO class C (RMS 15.9 mm, s = 3.98): the measured envelope 0.15 s (dt / 1 ms)^2 % of
     # central differences with a sprung mass allows dt <= 1 ms sqrt(0.5 / (0.15 s)) = 0.915 ms (vbcs_mb/accuracy.py)
-    # (run.tolerance = 0.5: issue 10's bound; the default, 2 %, lets this step run)
+    # (run.tolerance = 0.5: issue 10's bound; the default, 2 %, lets this step run; run.verify = "off": the a-priori
+    # rules alone, as before verification)
     rc = cli.main(["run", str(CASE1), "--set", "run.speed_kmh=140", "--set", 'roughness.class="C"', "--set",
-                   "run.tolerance=0.5", "--out",
-                   "/nonexistent/never-written"])
+                   "run.tolerance=0.5", "--set", 'run.verify="off"', "--out", "/nonexistent/never-written"])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1
-    assert err.startswith(f"vbcs: error: {CASE1}: run.dt: 0.001 s is too coarse for a 0.5 % accurate run on this "
-                          "roughness (RMS 15.9 mm, s = 3.98): central_difference needs dt <= 0.000915 s with this vehicle (car1.body: "
-                          "3 Hz;")
-    assert err.endswith("; reduce run.dt (or accept more: run.tolerance)\n")
+    assert err.startswith(f"vbcs: error: {CASE1}: run.dt: 0.001 s is too coarse for a 0.5 % accurate run: the "
+                          "roughness (RMS 15.9 mm, s = 3.98) with this vehicle (car1.body: 3 Hz;")
+    assert err.endswith("; use dt <= 0.000915 s (every rule holds there; or accept more: run.tolerance)\n")
     sc = api.load(CASE1, ["run.speed_kmh=140", 'roughness.class="C"', "run.dt=0.0009", "run.tolerance=0.5"])
     assert make_engine("handcoded", sc.to_setup()).describe()["accuracy_dt"] == pytest.approx(9.15e-4, rel=2e-3)

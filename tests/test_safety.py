@@ -190,12 +190,12 @@ def ramp_profile(tmp_path, height, length):
 @pytest.mark.parametrize("row", ["velocity", "stroke", "overflow"])
 def test_safe_stop_ramps_from_the_last_accepted_command_through_the_gate(tmp_path, row, monkeypatch):
     sets, reason = {
-        "velocity": ([step_profile(tmp_path, 0.05)], r"act1 command rate (29.15) m/s exceeds the velocity limit"),
+        "velocity": ([step_profile(tmp_path, 0.05)], r"act1 command rate (24.1) m/s exceeds the velocity limit"),
         # (the 25 cm step under velocity_limit = 1000 is refused when read now: limits are capped at
         # 10 m/s; a 25 cm rise over 10 m moves the target at 0.69 m/s and takes it through the stroke)
         "stroke": ([ramp_profile(tmp_path, 0.25, 10.0), "hybrid.acceleration_limit=10000"],
                    r"act1 command (0\.1\d*) m \(0\.1\d* m from its start\) exceeds the stroke limit 0.1 m"),
-        "overflow": ([], r"act1 command (2.443e\+303) is not finite or beyond 1e\+30"),
+        "overflow": ([], r"act1 command (2.358e\+303) is not finite or beyond 1e\+30"),
     }[row]
     if row == "overflow":  # a controller that overflows: a PID gain of 1e308, injected (a scenario cannot hold
         from vbcs_mb.hybrid.control import PID  # it: numbers beyond 1e30 are refused when it is read)

@@ -176,3 +176,23 @@ def test_averaged_profile_keeps_a_steps_impulse():
     # and r_a is the mean of r over the window (a fine midpoint rule)
     u = (np.arange(4000) + 0.5) / 4000 - 0.5
     np.testing.assert_allclose(q(c), np.mean([p(c + a * ui) for ui in u], axis=0), atol=1e-9)
+
+
+def test_exudyn_is_verified_and_its_files_are_bit_identical(tmp_path):
+    # the same scenario and seed twice, in this process and in another: the same timeseries.csv, byte for byte,
+    # and the same summary but for its timing
+    sc = vb.load(CASE1, bridge={"elements_per_span": 10}, run={"t_end": 0.25}, roughness={"class": "C", "seed": 4})
+    a = vb.run(sc, "exudyn", out=tmp_path / "a")
+    vb.run(sc, "exudyn", out=tmp_path / "b")
+    cmd = [sys.executable, "-m", "vbcs_mb.cli", "run", str(CASE1), "--engine", "exudyn", "--out", str(tmp_path / "c"),
+           "--set", "bridge.elements_per_span=10", "--set", "run.t_end=0.25", "--set", 'roughness.class="C"', "--set",
+           "roughness.seed=4"]
+    assert subprocess.run(cmd, capture_output=True, timeout=600).returncode == 0
+    v = a.verification
+    assert v["status"] == "verified" and v["governing"]["error"] <= v["tolerance"]
+    files = [(tmp_path / k / "timeseries.csv").read_bytes() for k in "abc"]
+    assert files[0] == files[1] == files[2]
+    sums = [json.loads((tmp_path / k / "summary.json").read_text()) for k in "abc"]
+    for s in sums:
+        s.pop("timing")
+    assert sums[0] == sums[1] == sums[2]

@@ -40,7 +40,9 @@ register("handcoded", "vbcs_mb.engines.handcoded:HandcodedEngine", "beam FE + li
     "integrator": Param("central_difference", "-", "central_difference (the paper's), cr (Chen-Ricles) or newmark "
                                                    "(average acceleration)", "choice", "central_difference|cr|newmark"),
     "modal_cutoff_hz": Param("auto", "Hz", "keep the bridge's FE modes up to this frequency; 0 = every FE DOF; "
-                                           "\"auto\" = 1 / (4 dt), the modes the step resolves", "float|auto",
+                                           "\"auto\": every mode carrying more than a tenth of run.tolerance of the "
+                                           "static midspan deflection, and every mode up to 1.25 x max(30 Hz, the "
+                                           "vehicle's highest mode), whatever dt", "float|auto",
                              "nonneg"),
 })
 register("exudyn", "vbcs_mb.engines.exudyn_engine:ExudynEngine", "Exudyn multibody reference (rigid bodies on ANCF "

@@ -13,7 +13,7 @@ every mode is kept up to the highest of
   acceleration's 30 Hz or the vehicle's highest track-loading mode on rigid ground.
 
 A simply supported span's odd mode n carries ~1 / n^4 (the even ones nothing at midspan): at
-2 % the first four modes are kept (the fifth carries 1.6e-3), 76 Hz for the paper's 25 m
+2 % the first three modes are kept (the fifth carries 1.6e-3), 43 Hz for the paper's 25 m
 spans; at 0.5 % six (172 Hz). What the dropped modes carry is modelling error, which step
 refinement cannot see (docs/verification.md). Central differences still need
 w dt < 2 on every kept mode: a step above that is refused with the step that holds
