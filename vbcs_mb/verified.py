@@ -55,8 +55,9 @@ def tolerance_of(setup, engine: str) -> float:
 
 def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=False, signals=None,
         stream=None) -> Result:
-    """The verified run of ``setup`` on ``engine`` (in memory); see the module doc. ``on_first(eng)``:
-    the ``on_step`` hook of the first run (a recording); ``log(line)``: notices as they happen;
+    """The verified run of ``setup`` on ``engine`` (in memory); see the module doc. ``on_first(eng)``: the
+    ``on_step`` hook of a recording (rerun, the live view), given the reported run once it is known: that run
+    is repeated with the recorder, which sees its output grid; ``log(line)``: notices as they happen;
     ``signals``: a :class:`~vbcs_mb.run.Signals` the caller installed (every run stops on it); ``stream``:
     a (partial) folder the first run's ``timeseries.csv`` is written into as it goes (nothing computed is
     lost if the process dies; the caller writes the reported result over it)."""
@@ -70,11 +71,11 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
         if log is not None:
             log(line)
 
-    def level(h, first=False):
+    def level(h, first=False, hook=None):
         eng = _build(setup, engine, h)
         try:
             return simulate(eng, stream if first else None, scenario, signals=signals, analyse=False,
-                            on_step=on_first(eng) if first and on_first else None, summary_file=False)
+                            on_step=hook(eng) if hook else None, summary_file=False)
         finally:
             eng.close()
 
@@ -116,8 +117,18 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
         levels, block = _coarsen(setup, engine, levels, block, tol, level)
     verified = [lv for lv, e in zip(levels, _level_errors(block)) if e is not None and e <= tol]
     out_dt = verified[0][0] if setup.dt_auto and verified else h_out
+    if on_first is not None:  # a recording or a live view: the reported run again, the recorder on its output grid
+        h_m, stride = levels[-1][0], int(round(out_dt / levels[-1][0]))
+        levels[-1] = (h_m, level(h_m, hook=lambda eng: _every(on_first(eng), stride)))
     block.update(mode=mode, status="verified", verified_dt=verified[0][0] if verified else None)
     return _report(setup, levels[-1], levels, out_dt, block, notices)
+
+
+def _every(hook, stride):
+    """``hook`` called at every ``stride``-th step only (step k -> k / stride), or None."""
+    if hook is None:
+        return None
+    return lambda eng, k: hook(eng, k // stride) if k % stride == 0 else None
 
 
 def _build(setup, engine, h):
