@@ -368,7 +368,7 @@ def test_first_row_has_the_static_contact_forces(tmp_path, case, engine):
     from vbcs_mb import api
     from vbcs_mb.scenario.loader import load
 
-    sc = load(case, ["run.t_end=0.005"])
+    sc = load(case, ["run.t_end=0.005", 'run.verify="off"'])  # the plain run at the test's own step
     plain, test = api.run(sc, engine), api.hybrid(sc, engine, reference=False)
     forces = [c for c in plain.names if c.startswith("contact") and c.endswith(".force")]
     # the same first row as a plain run (the static equilibrium, to 1e-7: the engines' own statics)

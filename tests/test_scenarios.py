@@ -42,7 +42,7 @@ def test_run_outputs_contract(tmp_path):
     for key in ("status", "reason", "peaks", "dynamic_amplification", "daf", "max_deck_acceleration_30hz",
                 "contact_force_min", "contact_force_max", "steps", "timing", "versions", "scenario_sha256"):
         assert key in s
-    assert set(s["timing"]) == {"wall_time", "wall_time_total", "us_per_step", "real_time_factor"}
+    assert set(s["timing"]) == {"wall_time", "wall_time_total", "us_per_step", "real_time_factor", "runs"}
     data = read_timeseries(tmp_path / "timeseries.csv")
     assert set(data) == {"t", "span1.mid.disp", "span1.mid.vel", "span1.mid.acc", "car1.body.disp", "car1.x",
                          "contact1.disp", "contact1.force"}
@@ -57,7 +57,10 @@ def test_set_overrides_and_auto_dt():
     s = load(ROOT / "scenarios/case1.toml", ["run.speed_kmh=120", "run.dt=\"auto\"", "roughness.class=b"])
     assert s["run.speed_kmh"] == 120.0 and s["roughness.class"] == "B"
     setup = s.to_setup()
-    assert setup.dt == pytest.approx(1 / (10 * 120 / 3.6 * 2.83))  # paper Eq. (13)
+    # the verification's first step: paper Eq. (13) rounded down to 3 digits; with run.verify = "off" Eq. 13 itself
+    assert setup.dt == 1.06e-3 and setup.dt_auto and setup.dt <= 1 / (10 * 120 / 3.6 * 2.83)
+    off = load(ROOT / "scenarios/case1.toml", ["run.speed_kmh=120", "run.dt=\"auto\"", "run.verify=\"off\""])
+    assert off.to_setup().dt == pytest.approx(1 / (10 * 120 / 3.6 * 2.83))
     # the crossing plus the free-vibration tail (1 / f1 + 3 / 30 Hz)
     assert setup.t_end == pytest.approx(25.0 / (120 / 3.6) + 1 / 4.7779 + 0.1, rel=1e-4)
 

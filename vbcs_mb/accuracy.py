@@ -172,7 +172,7 @@ def floor3(x: float) -> float:
         return x
     e = int(np.floor(np.log10(x))) - 2
     m = np.floor(round(x / 10.0**e, 6))
-    return float(m * 10.0**e) if e < 0 else float(m) * 10.0**e
+    return float(f"{m:.0f}e{e}")  # the decimal number itself (1.06e-3, not 0.0010600000000000002)
 
 
 def limits(setup, engine: str, method: str) -> dict:

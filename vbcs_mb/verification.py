@@ -110,8 +110,9 @@ def compared(setup, rows: dict, dt: float) -> dict:
     """:func:`channels` of rows on the common grid (step dt), the 30 Hz channels without their last settle time
     (where the zero-phase filter's backward pass starts from the record's cut)."""
     n = len(rows["t"])
-    cut = max(1, n - int(math.ceil(_settle() / dt)))
-    return {k: (v[:cut] if k.endswith("_30hz") else v) for k, v in channels(setup, rows, dt).items()}
+    cut = n - int(math.ceil(_settle() / dt))  # a record shorter than that has no 30 Hz channels (as the summary)
+    return {k: (v[:cut] if k.endswith("_30hz") else v) for k, v in channels(setup, rows, dt).items()
+            if cut > 0 or not k.endswith("_30hz")}
 
 
 def differences(levels: list) -> dict:

@@ -71,18 +71,18 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
         if log is not None:
             log(line)
 
-    def level(h, first=False, hook=None):
-        eng = _build(setup, engine, h)
+    def level(h, first=False, hook=None, built=None):
+        eng = built or _build(setup, engine, h)
         try:
             return simulate(eng, stream if first else None, scenario, signals=signals, analyse=False,
                             on_step=hook(eng) if hook else None, summary_file=False)
         finally:
             eng.close()
 
-    h = _start(setup, engine, mode, notice)
+    h, built = _start(setup, engine, mode, notice)
     while True:  # the first pair of runs; a coarse run that diverges moves the pair down
         try:
-            levels = [(h, level(h, first=True))]
+            levels = [(h, level(h, first=True, built=built))]
             if levels[0][1].status == "complete":
                 levels.append((h / 2, level(h / 2)))
             break
@@ -91,7 +91,7 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
                 raise
             notice(f"verification: the run at dt = {h:g} s diverged ({str(e).split(';')[0]}); starting at "
                    f"dt = {h / 2:g} s")
-            h /= 2
+            h, built = h / 2, None
     if levels[-1][1].status != "complete":  # interrupted: what was computed, unverified
         res = levels[-1][1]
         res.summary["verification"] = {"mode": mode, "status": res.status, "tolerance": tol}
@@ -137,13 +137,13 @@ def _build(setup, engine, h):
     return make_engine(engine, replace(setup, dt=h, verify="level"))  # "level": the pre-check's slack applies
 
 
-def _start(setup, engine, mode, notice) -> float:
-    """The first run's step: the requested one, or with "on" the largest h / 2^k the pre-check accepts."""
+def _start(setup, engine, mode, notice) -> tuple:
+    """(step, engine built at it) of the first run: the requested step, or with "on" the largest h / 2^k the
+    pre-check accepts."""
     h = setup.dt
     for _ in range(MAX_HALVINGS + 1):
         try:
-            _build(setup, engine, h).close()
-            return h
+            return h, _build(setup, engine, h)
         except ScenarioError as e:
             advised = _advised(e)
             if mode != "on" or advised is None:
@@ -154,7 +154,7 @@ def _start(setup, engine, mode, notice) -> float:
             notice(f"verification: the pre-check refuses dt = {h:g} s ({e.message.split(';')[0]}); starting at "
                    f"dt = {h / 2**k:g} s")
             h /= 2**k
-    return h
+    return h, _build(setup, engine, h)
 
 
 def _advised(e):

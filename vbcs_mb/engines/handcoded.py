@@ -128,7 +128,7 @@ class HandcodedEngine:
         self.t = 0.0
         self.k = 0
         u0 = np.zeros(self.n)
-        r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
+        r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
         from ..run import roughness_bound, static_scale
