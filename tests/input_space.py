@@ -251,9 +251,10 @@ def true_errors(setup, engine: str, res, out_dt: float, h: float) -> dict:
         fine = simulate(eng, None, analyse=False)
     finally:
         eng.close()
-    n = len(res.channels["t"]) - 1
-    rows = vf.on_grid(fine.channels, int(round(out_dt / (h / FINER))), n)
-    A, B = vf.compared(setup, res.channels, out_dt), vf.compared(setup, rows, out_dt)
+    stride = int(round(out_dt / (h / FINER)))
+    n = min(len(res.channels["t"]) - 1, (len(fine.channels["t"]) - 1) // stride)  # rounding of t_end / dt
+    rows = vf.on_grid(fine.channels, stride, n)
+    A, B = vf.compared(setup, vf.on_grid(res.channels, 1, n), out_dt), vf.compared(setup, rows, out_dt)
     return {k: vf._rel(A[k] - B[k], float(np.linalg.norm(B[k]))) for k in A}
 
 

@@ -134,7 +134,9 @@ def _every(hook, stride):
 def _build(setup, engine, h):
     from .engines import make_engine
 
-    return make_engine(engine, replace(setup, dt=h, verify="level"))  # "level": the pre-check's slack applies
+    # t_end on the asked grid: every run ends on its last point (round(t_end / h) would drop it for some t_end);
+    # "level": the pre-check's slack applies
+    return make_engine(engine, replace(setup, dt=h, t_end=setup.n_steps * setup.dt, verify="level"))
 
 
 def _start(setup, engine, mode, notice) -> tuple:
