@@ -196,3 +196,21 @@ def test_exudyn_is_verified_and_its_files_are_bit_identical(tmp_path):
     for s in sums:
         s.pop("timing")
     assert sums[0] == sums[1] == sums[2]
+
+
+@pytest.mark.parametrize("sets", [["run.speed_kmh=140", 'roughness.class="C"'],
+                                  ["run.speed_kmh=393", "bridge.spans=5", 'roughness.class="D"'],
+                                  ["run.speed_kmh=300", 'roughness.class="B"', "bridge.damping_ratio=0.0"]])
+def test_the_pre_checks_advice_is_rounded_down_and_holds_for_every_rule(sets):
+    # run.verify = "off": the a-priori rules alone; the step they advise passes all of them (the issue: rounded to
+    # 3 digits upwards as often as down, and naming only the first rule that failed, so the next refused it)
+    from vbcs_mb.errors import ScenarioError
+
+    over = sets + ["run.tolerance=0.5", 'run.verify="off"', "run.dt=0.004", "bridge.elements_per_span=10",
+                   'handcoded.integrator="cr"']
+    with pytest.raises(ScenarioError, match="run.dt: ") as e:
+        make_engine("handcoded", vb.load(CASE1, over).to_setup())
+    advised = float(str(e.value).split("use dt <= ")[1].split(" s")[0])
+    assert f"{advised:.3g}" == f"{advised:g}"  # three digits at most
+    make_engine("handcoded", vb.load(CASE1, over[:-2] + [f"run.dt={advised}", 'handcoded.integrator="cr"',
+                                                          "bridge.elements_per_span=10"]).to_setup()).close()
