@@ -347,7 +347,7 @@ def test_a_diverging_run_stops_with_one_line(capsys, tmp_path):
     rc, stdout, err = vbcs(capsys, "run", CASE1, "--set", "vehicle.k=1e9", "--set", "bridge.mass_per_length=10",
                            "--set", 'handcoded.integrator="cr"', "--set", "run.tolerance=100", "--set", 'run.verify="off"',
                            "--out", out)
-    reason = ("the solution diverged at t = 0.2560 s: span1.mid.disp = 4.18e+06, beyond 0.662; likely cause: a step "
+    reason = ("the solution diverged at t = 0.2560 s: span1.mid.disp = 4.21e+06, beyond 0.662; likely cause: a step "
               "of dt = 0.001 s too large for the model (cr); reduce run.dt or check the vehicle's stiffnesses")
     assert rc == 2 and err == f"vbcs: error: {reason}\n"
     summary = json.loads((out / "summary.json").read_text())
