@@ -265,6 +265,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
 
     from vbcs_mb import verified
     from vbcs_mb.errors import VbcsError
+    from vbcs_mb.provenance import Provenance
 
     t0 = time.perf_counter()
     try:
@@ -273,7 +274,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
     except VbcsError as e:
         return Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0), None
     try:
-        res = verified.run(setup, engine, sc)
+        res = verified.run(setup, engine, Provenance.of(sc))
     except verified.VerificationRefused as e:
         row = Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0)
         h, fin = e.finest

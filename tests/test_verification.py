@@ -89,7 +89,7 @@ def test_a_run_beyond_its_tolerance_is_refined_with_a_notice_or_refused_in_one_l
 def test_dt_auto_finds_the_coarsest_step_that_meets_the_tolerance():
     r = vb.run(vb.load(CASE1, bridge=EL, run={"dt": "auto", "t_end": 0.5}))
     v = r.verification
-    assert v["verified_dt"] == r.summary["dt"] and len(r.t) == round(0.5 / v["verified_dt"]) + 1
+    assert v["verified_dt"] == r.summary["dt"] and np.allclose(np.diff(r.t), v["verified_dt"]) and r.t[-1] >= 0.5
     for lv in v["levels"]:  # every step tried: within the tolerance exactly when not coarser than verified_dt
         assert (lv["error"] <= v["tolerance"]) == (lv["dt"] <= v["verified_dt"])
     assert len(v["steps"]) <= 2 + verified.MAX_DOUBLINGS + verified.MAX_HALVINGS
@@ -152,7 +152,7 @@ def test_the_auto_cut_off_does_not_depend_on_the_step_and_keeps_the_third_mode()
 def test_guard_stops_a_midspan_300_times_its_static_deflection():
     from vbcs_mb.analysis import static_midspan_deflection
     from vbcs_mb.guard import Guard
-    from vbcs_mb.run import static_scale
+    from vbcs_mb.guard import static_scale
 
     s = vb.load(CASE1).to_setup()
     g = Guard(["span1.mid.disp"], s.bridge, 0.0, static_scale(s))

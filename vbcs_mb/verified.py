@@ -53,7 +53,7 @@ def tolerance_of(setup, engine: str) -> float:
     return setup.tolerance if setup.tolerance is not None else TOLERANCE[engine]
 
 
-def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=False, signals=None,
+def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_large=False, signals=None,
         stream=None) -> Result:
     """The verified run of ``setup`` on ``engine`` (in memory); see the module doc. ``on_first(eng)``: the
     ``on_step`` hook of a recording (rerun, the live view), given the reported run once it is known: that run
@@ -74,7 +74,7 @@ def run(setup, engine: str, scenario=None, log=None, on_first=None, allow_large=
     def level(h, first=False, hook=None, built=None):
         eng = built or _build(setup, engine, h)
         try:
-            return simulate(eng, stream if first else None, scenario, signals=signals, analyse=False,
+            return simulate(eng, stream if first else None, provenance, signals=signals, analyse=False,
                             on_step=hook(eng) if hook else None, summary_file=False)
         finally:
             eng.close()
@@ -283,15 +283,15 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
     return Result(channels, summary)
 
 
-def reference_run(engine: str, setup, out, scenario, signals) -> Result:
+def reference_run(engine: str, setup, out, provenance, signals) -> Result:
     """The hybrid test's fully numerical reference: verified unless ``run.verify = "off"``; written to ``out``."""
     from .engines import make_engine
     from .run import simulate
 
     if setup.verify == "off":
-        return simulate(make_engine(engine, setup), out, scenario, signals=signals,
+        return simulate(make_engine(engine, setup), out, provenance, signals=signals,
                         extra_summary={"verification": {"mode": "off", "status": "skipped"}})
-    res = run(setup, engine, scenario, signals=signals)
+    res = run(setup, engine, provenance, signals=signals)
     if out is not None:
         from pathlib import Path
 

@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from ..accuracy import check_step, floor3
 from ..bridge.fe import assemble
 from ..errors import DivergedError, StabilityError, VbcsError
-from ..guard import Guard
+from ..guard import Guard, roughness_bound, static_scale
 from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
@@ -26,7 +26,7 @@ from . import banded as bd
 from .base import channel_names
 from .coupling import RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
-from .modes import cutoff
+from .modes import _span_modes, blocks, cutoff
 from .stability import critical_omega, modal_damping
 from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance, fill_row
 
@@ -34,15 +34,6 @@ COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # inte
 
 GUARD_EVERY = 32  # steps between the engine's own divergence checks
 _critical_omega = functools.lru_cache(maxsize=1024)(critical_omega)  # a bisection, 3 ms: once per damping ratio
-
-
-@functools.lru_cache(maxsize=64)
-def _span_modes(K: bytes, M: bytes, n: int):
-    """eigh(K, M) of one block of the bridge, by its matrices' bytes: the same span is solved once
-    per process (Case 2's five spans are one; a sweep's runs share them), exactly as without it."""
-    lam, phi = sl.eigh(np.frombuffer(K).reshape(n, n), np.frombuffer(M).reshape(n, n))
-    lam.flags.writeable = phi.flags.writeable = False
-    return lam, phi
 
 
 class BridgeBasis:
@@ -84,11 +75,7 @@ class BridgeBasis:
         self.n = self.M.shape[0]
 
     def _blocks(self):
-        s, ed = self.beam.spec, self.beam.elem_dofs
-        if s.continuous:
-            return [np.arange(self.beam.n)]
-        ne = s.elements_per_span
-        return [np.unique(ed[j * ne : (j + 1) * ne][ed[j * ne : (j + 1) * ne] < self.beam.n]) for j in range(s.spans)]
+        return blocks(self.beam)
 
     def physical(self, q):
         return self.Phi @ q if self.modal else q
@@ -131,8 +118,6 @@ class HandcodedEngine:
         r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        from ..run import roughness_bound, static_scale
-
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()

@@ -23,9 +23,11 @@ verified run (:mod:`vbcs_mb.verified`) starts at a step that holds.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
+import scipy.linalg as sl
 
 SHARE_OF_TOLERANCE = 0.1 / 100.0  # a tenth of run.tolerance (%)
 BAND = 1.25
@@ -56,7 +58,6 @@ def needed_hz(setup) -> float:
 def static_hz(bridge, tail: float) -> float:
     """Frequency (Hz) of the highest mode that carries more than ``tail`` of the static midspan deflection."""
     from ..bridge.fe import assemble
-    from .handcoded import BridgeBasis, _span_modes
 
     beam = assemble(bridge)
     M, K = beam.M.toarray(), beam.K.toarray()
@@ -64,7 +65,7 @@ def static_hz(bridge, tail: float) -> float:
                          for a in bridge.span_starts()])
     I, Imid = beam.interpolation(xs).toarray()[:, :beam.n], beam.interpolation(bridge.midspans()).toarray()[:, :beam.n]
     top = 0.0
-    for d in BridgeBasis._blocks(_Blocks(beam)):
+    for d in blocks(beam):
         Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
         lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
         psi, pm = I[:, d] @ phi, Imid[:, d] @ phi  # (positions, modes), (midspans, modes)
@@ -79,11 +80,23 @@ def static_hz(bridge, tail: float) -> float:
     return top
 
 
-class _Blocks:
-    """What :meth:`BridgeBasis._blocks` reads (the beam), without building a basis."""
+def blocks(beam) -> list:
+    """The bridge's independent blocks of free FE DOFs: each separate span, or the whole continuous beam."""
+    s, ed = beam.spec, beam.elem_dofs
+    if s.continuous:
+        return [np.arange(beam.n)]
+    ne = s.elements_per_span
+    return [np.unique(ed[j * ne: (j + 1) * ne][ed[j * ne: (j + 1) * ne] < beam.n]) for j in range(s.spans)]
 
-    def __init__(self, beam):
-        self.beam = beam
+
+@functools.lru_cache(maxsize=64)
+def _span_modes(K: bytes, M: bytes, n: int):
+    """eigh(K, M) of one block of the bridge, by its matrices' bytes: the same span is solved once
+    per process (Case 2's five spans are one; a sweep's runs share them), exactly as without it."""
+    lam, phi = sl.eigh(np.frombuffer(K).reshape(n, n), np.frombuffer(M).reshape(n, n))
+    lam.flags.writeable = phi.flags.writeable = False
+    return lam, phi
+
 
 
 def estimate_modes(bridge, tail: float, cut: float | None = None) -> float:

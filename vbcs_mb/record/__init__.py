@@ -7,7 +7,7 @@ Wiring into a run (``vbcs run ... --rerun FILE.rrd``)::
     engine = make_engine("handcoded", setup)
     rec.start(engine)                                    # binds, logs the t = 0 row
     try:
-        summary = simulate(engine, out, scenario, on_step=rec.on_step)
+        summary = simulate(engine, out, Provenance.of(scenario), on_step=rec.on_step)
     finally:
         rec.close()                                      # sends the rest, writes the footer
 
@@ -28,7 +28,7 @@ drawing), :mod:`.layout` (which channel goes where), :mod:`.blueprint` (the view
 
 _EXPORTS = {
     "GEOMETRY_RATE": "layout", "Layout": "layout", "Series": "layout", "actuator_channels": "layout",
-    "actuator_names": "layout", "series_layout": "layout", "FLUSH_ROWS": "recorder", "Recorder": "recorder",
+    "actuator_names": "channels", "series_layout": "layout", "FLUSH_ROWS": "recorder", "Recorder": "recorder",
     "recording": "recorder", "SideView": "sideview", "default_exaggeration": "sideview",
     "default_force_scale": "sideview", "nice": "style", "nice_floor": "style", "RecordingError": "writer",
     "RrdWriter": "writer", "LiveView": "live", "LiveOptions": "live",
