@@ -10,6 +10,12 @@
 >>> hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
 >>> vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
 
+A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.verify = "off"``:
+repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),
+the finest run reported on the grid asked for, notices in ``res.warnings`` (:mod:`vbcs_mb.verified`;
+docs/verification.md). A run whose error cannot be brought within ``run.tolerance`` raises
+:class:`~vbcs_mb.verified.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
+
 Every function takes a :class:`~vbcs_mb.scenario.loader.Scenario` or a path, and pins the
 numerical libraries to one thread (:func:`vbcs_mb.threads.pin`), so a script gets the
 numbers of the command line and of a sweep bit for bit. Files are
