@@ -320,10 +320,14 @@ def _outcome(d: Draw, folder: Path, engines) -> list:
     done = [r for r in results if r is not None]
     if done:
         setup = load(d, folder).to_setup()
-        ref = reference(setup, done[0].t)
+        refs = {}  # by time grid (an engine's pre-check can start it on a finer one)
         for row, res in zip(rows, results):
             if res is None:
                 continue
+            key = (len(res.t), float(res.t[-1]))
+            if key not in refs:
+                refs[key] = reference(setup, res.t)
+            ref = refs[key]
             bad = _absurd(res)
             if bad:
                 row.status, row.message = "defect", bad
