@@ -55,8 +55,8 @@ def _done(path: Path) -> int:
 def table(path: Path) -> str:
     records = [json.loads(line) for line in open(path)]
     lines = ["| engine | integrator | set-ups | accepted | accepted outside tolerance | refused | unnecessary "
-             "refusals | defects | max true error | estimate >= true | cost (median / max) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "refusals | defects | max true error | max midspan vs reference | estimate >= true | cost (median / max) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for engine, integrator in space.ENGINES:
         rows = [(r, rec["draw"]["tolerance"]) for rec in records for r in rec["rows"]
                 if r["engine"] == engine and r["integrator"] == integrator]
@@ -71,8 +71,8 @@ def table(path: Path) -> str:
         lines.append(f"| {engine} | {integrator or 'generalized-alpha'} | {len(rows)} | {len(done)} | {out} | "
                      f"{len(refused)} | {sum(bool(r['unnecessary']) for r in refused)} | "
                      f"{sum(r['status'] == 'defect' for r, _ in rows)} | "
-                     + (f"{max(true):.3g} % | {honest}/{len(done)} | {np.median(cost):.1f}x / {max(cost):.0f}x |"
-                        if done else "- | - | - |"))
+                     + (f"{max(true):.3g} % | {max(r['rmsd'] for r, _ in done):.3g} % | {honest}/{len(done)} | "
+                        f"{np.median(cost):.1f}x / {max(cost):.0f}x |" if done else "- | - | - | - |"))
     return "\n".join(lines)
 
 
