@@ -6,8 +6,8 @@ vehicle, the compiled kernels), compares every channel the summary reports on
 (:mod:`vbcs_mb.verification`) and
 
 - accepts when the estimated error of the finest run is within ``run.tolerance`` on every
-  channel; two runs cannot observe the order, so a run at h/4 is added when the two-run
-  estimate (the GCI's factor 3) is above the tolerance;
+  channel; two runs cannot observe the order, so a run at h/4 is added unless the two-run
+  estimate (the GCI's factor 3) is within a quarter of the tolerance (TWO_RUNS);
 - otherwise, with "on", halves again (a one-line notice in the summary's ``warnings``)
   while the resource estimate allows (:func:`vbcs_mb.estimate.check_resources` of the next
   run) and at most MAX_HALVINGS times; with "refuse" (or beyond the budget) refuses in one
@@ -39,6 +39,10 @@ from .result import Result
 
 MAX_HALVINGS = 6  # the finest run: the requested step / 64
 MAX_DOUBLINGS = 3  # dt = "auto": up to 8 x the starting step
+#: two runs are enough only for an estimate within TWO_RUNS x the tolerance; above it a third run observes the
+#: order (found by the input-space table: a moving force at 199 km/h, Chen-Ricles at 3.34 / 1.67 ms, whose
+#: acceleration peaks agreed to 0.56 % while the finer run was 3.3 % off: convergence not yet asymptotic)
+TWO_RUNS = 0.25
 NORM = ("Eq. 17: ||x - x'|| / ||x_finest|| (percent) between runs at halving steps, on the coarsest run's grid; "
         "30 Hz channels without the last 0.1 s")
 
@@ -99,7 +103,7 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
     while True:
         block = _block(setup, levels, tol)
         name, err = vf.governing(block)
-        if err is not None and err <= tol:
+        if err is not None and err <= tol and (len(levels) >= 3 or err <= TWO_RUNS * tol):
             break
         h_m = levels[-1][0]
         order_needed = len(levels) == 2
