@@ -49,7 +49,10 @@ def test_case1_reports_the_finest_run_with_its_error_and_the_error_is_right():
     sc = vb.load(CASE1, **SHORT)
     r = vb.run(sc)
     v = r.verification
-    assert v["status"] == "verified" and v["mode"] == "on" and v["steps"] == [1e-3, 5e-4] and v["dt_reported"] == 5e-4
+    # 1, 0.5 ms: the two runs' estimate (1.2 %, the 30 Hz deck acceleration) is above a quarter of 2 %, so a third
+    # run at 0.25 ms observes the order
+    assert v["status"] == "verified" and v["mode"] == "on" and v["steps"] == [1e-3, 5e-4, 2.5e-4]
+    assert v["dt_reported"] == 2.5e-4 and v["channels"]["span1.mid.disp"]["order"] is not None
     assert r.summary["dt"] == 1e-3 and len(r.t) == 501  # the output grid is the step asked for
     g = v["governing"]
     assert g["error"] <= v["tolerance"] and g["channel"] in v["channels"]
@@ -57,10 +60,10 @@ def test_case1_reports_the_finest_run_with_its_error_and_the_error_is_right():
                                   "car1.body.acc_30hz", "contact1.force.peak", "contact1.force_30hz"}
     # the truth: the same model at a sixteenth of the reported step; every channel within its estimate
     setup = sc.to_setup()
-    eng = make_engine("handcoded", replace(setup, dt=5e-4 / 16))
+    eng = make_engine("handcoded", replace(setup, dt=v["dt_reported"] / 16))
     fine = simulate(eng, None, analyse=False)
     A = vf.compared(setup, r.channels, 1e-3)
-    B = vf.compared(setup, vf.on_grid(fine.channels, 32, 500), 1e-3)
+    B = vf.compared(setup, vf.on_grid(fine.channels, round(1e-3 / (v["dt_reported"] / 16)), 500), 1e-3)
     for name, d in v["channels"].items():
         true = vf._rel(A[name] - B[name], float(np.linalg.norm(B[name])))
         assert true <= d["error"] * 1.01 + 1e-9, (name, true, d)
