@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DivergedError, RunFailed, VbcsError
-from .guard import Guard, roughness_bound
+from .guard import Guard, roughness_bound, static_scale
 from .output import TimeseriesWriter, write_summary
 from .pacing import Pacer, Signals, StopRun
 from .provenance import Provenance
@@ -31,7 +31,8 @@ from .result import Result
 
 
 def simulate(engine, out=None, provenance: Provenance | None = None, block=500, on_step=None, driver=None,
-             realtime=False, summary_setup=None, signals=None) -> Result:
+             realtime=False, summary_setup=None, signals=None, analyse=True, extra_summary=None,
+             summary_file=True) -> Result:
     """Run ``engine`` to ``setup.t_end``; return the :class:`Result`; with ``out`` also write
     ``timeseries.csv`` (in blocks, as it goes) and ``summary.json`` there.
 
@@ -47,7 +48,11 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     (exchange with the lab; it may raise :class:`StopRun`) and ``driver.sample(engine)``
     returns its channel values. ``realtime`` paces the loop to the wall clock (a row per
     step). ``signals``: a :class:`Signals` installed by the caller (the hybrid test keeps it
-    through its safe ramp); by default one is installed for the run.
+    through its safe ramp); by default one is installed for the run. ``analyse=False`` leaves the
+    engineering outputs out of the summary (a verification's runs: :mod:`vbcs_mb.verified`);
+    ``extra_summary``: fields added to the summary (before it is written); ``summary_file=False``
+    streams ``timeseries.csv`` into ``out`` but leaves ``summary.json`` to the caller (a verified run's
+    first run: its rows are on disk as they come, the folder does not look complete).
     """
     setup = engine.setup
     extra = list(driver.names) if driver is not None else []
@@ -55,7 +60,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     n = setup.n_steps
     data = np.empty((n + 1, len(names)))
     ne = len(engine.channel_names) + 1
-    guard = Guard(names[1:], setup.bridge, roughness_bound(setup))
+    guard = Guard(names[1:], setup.bridge, roughness_bound(setup), static_scale(setup))
     writer = TimeseriesWriter(Path(out) / "timeseries.csv", names) if out is not None else None
 
     def record(k):
@@ -161,14 +166,15 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     if pacer:
         summary["timing"]["realtime"] = pacer.report(steps)
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
-    if status in ("complete", "interrupted") and steps >= 2:
+    if status in ("complete", "interrupted") and steps >= 2 and analyse:
         from .analysis import summarize
 
         summary.update(summarize(summary_setup or setup, channels))
     elif status in ("diverged", "failed"):
         summary["undefined"] = {"engineering outputs": f"the run {status}"}
+    summary.update(extra_summary or {})
     result = Result(channels, summary, Path(out) if out is not None else None)
-    if out is not None:
+    if out is not None and summary_file:
         write_summary(Path(out) / "summary.json", summary)
     if status == "diverged":
         err = DivergedError(reason)

@@ -14,7 +14,8 @@ target (:data:`TARGETS`), each best and median of ``--repeat`` (stepping) or
    timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by step
    (``step()`` + ``sample()``, the hybrid loop's way): us/step and real-time factor;
 4. **the Exudyn reference**, Case 2, stepping, the same way;
-5. **verification cost**: ``run.verify`` on against off (skipped while no such key exists);
+5. **verification cost**: ``vbcs run scenarios/case2.toml`` with its verification (the default)
+   and with ``run.verify = "off"``, interleaved: the ratio is what measuring a run's own error costs;
 6. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
    ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second.
 
@@ -167,6 +168,25 @@ def first_run(scenario: Path, timeout: float = 600.0) -> dict:
         return r
 
 
+def verification_cost(scenario: Path, repeat: int) -> dict:
+    """``vbcs run SCENARIO`` with verification (the default) and with ``run.verify = "off"``, the two
+    interleaved (so a change of the machine's load falls on both), warmed once each: wall, CPU, ratio."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        on = ["run", str(scenario), "--out", str(Path(tmp) / "on")]
+        off = ["run", str(scenario), "--out", str(Path(tmp) / "off"), "--set", 'run.verify="off"']
+        time_command(on, 1)
+        time_command(off, 1)
+        runs = {"on": [], "off": []}
+        for _ in range(repeat):
+            runs["on"].append(time_command(on, 1))
+            runs["off"].append(time_command(off, 1))
+    out = {k: {"wall": min(r["wall"] for r in v), "wall_median": statistics.median(r["wall"] for r in v),
+               "cpu": min(r["cpu"] for r in v)} for k, v in runs.items()}
+    out["ratio"] = out["on"]["wall_median"] / out["off"]["wall_median"]
+    out["cpu_ratio"] = out["on"]["cpu"] / out["off"]["cpu"]
+    return out
+
+
 def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, repeat: int = 1) -> dict:
     """``vbcs sweep SCENARIO --param vehicle.train --values TRAINS --param run.speed_kmh --values
     SPEEDS --no-timeseries`` on ``workers`` processes, in fresh folders: runs per second."""
@@ -214,7 +234,7 @@ def bench(args) -> int:
     return 0
 
 
-TARGETS = {"ratio": 1.3, "first": 5.0, "blocks": 200.0, "step": 100.0, "exudyn": 3.0}
+TARGETS = {"ratio": 1.3, "first": 5.0, "blocks": 200.0, "step": 100.0, "exudyn": 3.0, "verify": 2.0}
 
 
 def _met(ok: bool) -> str:
@@ -255,29 +275,21 @@ def table(folder: Path, args, step: dict) -> str:
                     f"real time) | {x['us_per_step_median']:.0f} us/step | {x['cpu_us_per_step']:.0f} us/step "
                     f"({x['steps'] * x['dt'] / x['cpu']:.1f}x) | >= {T['exudyn']:g}x "
                     f"({_met(x['real_time_factor'] >= T['exudyn'])}) |")
-    rows.append(verification_cost(folder, args.command_repeat))
+    v = verification_cost(folder / "case2.toml", args.command_repeat)
+    for mode in ("on", "off"):
+        w = v[mode]
+        rows.append(f"| `vbcs run scenarios/case2.toml`, whole command, run.verify = \"{mode}\" | {w['wall']:.2f} s | "
+                    f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s | - |")
+    rows.append(f"| the verification's cost on Case 2 (on / off, interleaved runs) | - | **{v['ratio']:.2f}x** | "
+                f"{v['cpu_ratio']:.2f}x | <= {T['verify']:g}x ({_met(v['ratio'] <= T['verify'])}) |")
+    print(f"measured: case2 whole command {v['on']['wall']:.2f} s verified, {v['off']['wall']:.2f} s not",
+          file=sys.stderr, flush=True)  # progress
     if args.workers > 0:
         sw = sweep_throughput(folder / "hslm_a1.toml", args.sweep_speeds, args.sweep_trains, args.workers)
         rows.append(f"| HSLM {args.sweep_trains.split(',')[0]}-{args.sweep_trains.split(',')[-1]}, "
                     f"{args.sweep_speeds} km/h ({sw['runs']} runs, `--no-timeseries`, {sw['workers']} workers) | "
                     f"{sw['wall']:.1f} s ({sw['runs_per_s']:.1f} runs/s) | - | {sw['cpu']:.1f} s | - |")
     return "\n".join(rows)
-
-
-def verification_cost(folder: Path, repeat: int) -> str:
-    """The row of ``vbcs run scenarios/case1.toml`` with ``run.verify`` on against off (the reruns at
-    dt/2, dt/4 that measure a run's own error), or why it is skipped."""
-    from .scenario.schema import SECTIONS
-
-    if "verify" not in SECTIONS["run"]:
-        return ("| verification cost (`run.verify` on / off) | skipped: this version has no `run.verify` key | - | - "
-                "| - |")
-    off = whole_run(folder / "case1.toml", repeat, ["run.verify=false"])
-    on = whole_run(folder / "case1.toml", repeat, ["run.verify=true"])
-    return (f"| verification cost, `vbcs run scenarios/case1.toml`, `run.verify` on / off | "
-            f"{on['wall']:.2f} s / {off['wall']:.2f} s = **{on['wall'] / off['wall']:.2f}** | "
-            f"{on['wall_median'] / off['wall_median']:.2f} | {on['cpu']:.2f} s / {off['cpu']:.2f} s = "
-            f"{on['cpu'] / off['cpu']:.2f} | - |")
 
 
 def hybrid_realtime(folder, cases) -> None:
