@@ -30,9 +30,11 @@ def test_a_run_imports_nothing_beyond_the_floor(tmp_path):
     floor = _modules(f"import {', '.join(FLOOR)}; " + MODULES, ROOT)
     extra = _third_party(run) - _third_party(floor)
     assert not extra, f"`vbcs run` imports {sorted(extra)} beyond the floor {FLOOR}: import them where they are used"
-    # the recording's modules (rerun's side, the drawing) only with --rerun or a live view
-    assert not {m for m in run if m.startswith("vbcs_mb.record.") and m != "vbcs_mb.record.recorder"
-                and m not in ("vbcs_mb.record.live", "vbcs_mb.record.style")}
+    # the recording's modules (rerun's side, the drawing) only with --rerun or a live view; the live
+    # view's options, its hold time and its shared-memory ring are standard library only (--help needs them)
+    light = ("vbcs_mb.record.recorder", "vbcs_mb.record.live", "vbcs_mb.record.style", "vbcs_mb.record.hold",
+             "vbcs_mb.record.ring")
+    assert not {m for m in run if m.startswith("vbcs_mb.record.") and m not in light}
 
 
 LOADS = """
