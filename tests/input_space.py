@@ -258,9 +258,10 @@ def true_errors(setup, engine: str, res, out_dt: float, h: float) -> dict:
     return {k: vf._rel(A[k] - B[k], float(np.linalg.norm(B[k]))) for k in A}
 
 
-def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
+def run_one(d: Draw, folder: Path, engine: str, integrator: str | None, judge_refusals: bool = True):
     """(Row, result or None) of one engine on one draw, verified as ``vbcs run`` does; never raises on a
-    toolkit error."""
+    toolkit error. ``judge_refusals``: measure whether a verification's refusal was unnecessary (its finest
+    run against one at a quarter of its step: the costliest run of a draw, for the table only)."""
     import time
 
     from vbcs_mb import verified
@@ -277,9 +278,10 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
         res = verified.run(setup, engine, Provenance.of(sc))
     except verified.VerificationRefused as e:
         row = Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0)
-        h, fin = e.finest
-        tru = true_errors(setup, engine, fin, h, h)
-        row.unnecessary = max(tru.values()) <= d.tolerance
+        if judge_refusals:
+            h, fin = e.finest
+            tru = true_errors(setup, engine, fin, h, h)
+            row.unnecessary = max(tru.values()) <= d.tolerance
         return row, None
     except VbcsError as e:
         from vbcs_mb.errors import DivergedError, RunFailed
@@ -299,7 +301,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
     return row, res
 
 
-def outcome(d: Draw, folder: Path, engines=ENGINES) -> list:
+def outcome(d: Draw, folder: Path, engines=ENGINES, judge_refusals: bool = True) -> list:
     """Rows for every engine on one draw (the reference computed once, if any engine completed),
     with one BLAS thread: on this loaded 2-core machine OpenBLAS' threads make the small products
     of a step (a harmonic profile at the contacts) 10-300x slower."""
@@ -308,13 +310,13 @@ def outcome(d: Draw, folder: Path, engines=ENGINES) -> list:
     except ImportError:  # not a dependency: only slower without it
         from contextlib import nullcontext as threadpool_limits
     with threadpool_limits(1):
-        return _outcome(d, folder, engines)
+        return _outcome(d, folder, engines, judge_refusals)
 
 
-def _outcome(d: Draw, folder: Path, engines) -> list:
+def _outcome(d: Draw, folder: Path, engines, judge_refusals: bool) -> list:
     rows, results = [], []
     for engine, integrator in engines:
-        row, res = run_one(d, folder, engine, integrator)
+        row, res = run_one(d, folder, engine, integrator, judge_refusals)
         rows.append(row)
         results.append(res)
     done = [r for r in results if r is not None]
@@ -357,8 +359,9 @@ def _absurd(res) -> str | None:
 
 def check(d: Draw, folder: Path, engines=ENGINES) -> list:
     """:func:`outcome`, asserting the property: refused in one line, or accepted and within run.tolerance on
-    every channel (the true error) and on the midspan displacement against the independent reference."""
-    rows = outcome(d, folder, engines)
+    every channel (the true error) and on the midspan displacement against the independent reference
+    (refusals are not judged: whether one was necessary is the table's figure, not the property)."""
+    rows = outcome(d, folder, engines, judge_refusals=False)
     for r in rows:
         what = f"{r.engine}/{r.integrator or '-'} on {d.label()}"
         assert r.status in ("complete", "refused"), f"{what}: {r.message}"

@@ -33,7 +33,14 @@ Estimate of the finest run's error (x_m, step h_m), from the last two or three r
   at P_MIN, where non-smooth channels - a wheel lifting off - converge slowly), and
   E = 1.25 d_{m-1} / (2^p - 1) (Roache's grid convergence index, safety factor 1.25);
 - two runs: the order cannot be observed; E = 3 d / (2^2 - 1) = d (the GCI's factor 3 for two
-  grids with the formal order 2).
+  grids with the formal order 2);
+- oscillatory convergence (the last two differences point opposite ways: their inner product
+  (x_{m-1} - x_{m-2}) . (x_m - x_{m-1}) <= 0, for a peak a change of sign): Richardson assumes
+  x_h = x + C h^p and does not hold, the order is not observed (None) and E = FS_THREE x the
+  larger of the two differences, no extrapolation. A peak of a ringing history jumps between
+  its local maxima as the step changes (Exudyn's undamped top FE modes at 20 km/h: 0.0813,
+  0.0853, 0.0843 m/s^2 at 0.25, 0.125, 0.0625 ms, an "order" of 2.03 and a Richardson estimate
+  of 0.49 % where the run at a quarter of the finest step differed by 1.99 %).
 
 A difference below ROUNDOFF (percent) is at round-off: E = d, no order. The estimate of an
 earlier run i is ||x_i - x_m|| / ||x_m|| + E (never below what the finest run differs by).
@@ -137,11 +144,24 @@ def estimate(runs: list) -> tuple:
     coarse first, steps halving)."""
     scale = float(np.linalg.norm(runs[-1]))
     d = [_rel(runs[i + 1] - runs[i], scale) for i in range(len(runs) - 1)]
-    return from_differences(d)
+    return from_differences(d, oscillates(runs))
 
 
-def from_differences(d: list) -> tuple:
-    """(E, p) from the differences d_i (percent) between consecutive runs of halving steps."""
+def oscillates(runs: list) -> bool:
+    """Whether the last two differences of ``runs`` (one channel, coarse first) point opposite ways.
+
+    >>> oscillates([np.array([0.0813]), np.array([0.0853]), np.array([0.0843])])
+    True
+    """
+    if len(runs) < 3:
+        return False
+    a, b = np.ravel(runs[-2] - runs[-3]), np.ravel(runs[-1] - runs[-2])
+    return bool(np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and float(a @ b) <= 0.0)
+
+
+def from_differences(d: list, oscillating: bool = False) -> tuple:
+    """(E, p) from the differences d_i (percent) between consecutive runs of halving steps; ``oscillating``:
+    the last two differences point opposite ways (:func:`oscillates`)."""
     last = d[-1]
     if not np.isfinite(last):
         return math.inf, None
@@ -150,6 +170,8 @@ def from_differences(d: list) -> tuple:
     if len(d) < 2:
         return FS_TWO * last / (2.0**FORMAL_ORDER - 1.0), None
     prev = d[-2]
+    if oscillating:
+        return FS_THREE * max(prev, last), None
     p = math.log2(prev / last) if prev > 0 else P_MIN
     used = min(max(p, P_MIN), FORMAL_ORDER)
     return FS_THREE * last / (2.0**used - 1.0), p
@@ -163,8 +185,11 @@ def verify_levels(levels: list, steps: list) -> dict:
     out, earlier = {}, {}
     fine = levels[-1]
     for name, d in diffs.items():
-        E, p = from_differences(d)
+        wave = oscillates([lv[name] for lv in levels])
+        E, p = from_differences(d, wave)
         out[name] = {"error": _finite(E), "order": None if p is None else round(p, 3)}
+        if wave:
+            out[name]["oscillating"] = True
         scale = float(np.linalg.norm(fine[name]))
         earlier[name] = [_rel(levels[i][name] - fine[name], scale) + E for i in range(len(levels) - 1)] + [E]
     return {"channels": out, "level_errors": earlier}
@@ -181,11 +206,12 @@ def governing(block: dict):
     return name, ch[name]["error"]
 
 
-def step_for(h: float, error: float, order, tolerance: float) -> float:
+def step_for(h: float, error: float, order, tolerance: float, oscillating: bool = False) -> float:
     """The step predicted to meet ``tolerance`` from a run at h with estimated ``error``: h (tol / E)^(1 / p),
-    p the observed order clipped as in :func:`from_differences` (the formal 2 when not observed), with a
-    margin of 0.8 on the tolerance."""
-    p = FORMAL_ORDER if order is None else min(max(order, P_MIN), FORMAL_ORDER)
+    p the observed order clipped as in :func:`from_differences` (the formal 2 when not observed; P_MIN when
+    the runs oscillate: no order is known, the prediction is the cautious one), with a margin of 0.8 on the
+    tolerance."""
+    p = P_MIN if oscillating else FORMAL_ORDER if order is None else min(max(order, P_MIN), FORMAL_ORDER)
     if error is None or not error > 0:
         return h
     return h * (0.8 * tolerance / error) ** (1.0 / p)

@@ -11,7 +11,10 @@ vehicle, the compiled kernels), compares every channel the summary reports on
 - otherwise, with "on", halves again (a one-line notice in the summary's ``warnings``)
   while the resource estimate allows (:func:`vbcs_mb.estimate.check_resources` of the next
   run) and at most MAX_HALVINGS times; with "refuse" (or beyond the budget) refuses in one
-  line naming the channel, its estimated error and the step that meets the tolerance.
+  line naming the channel, its estimated error and the step that meets the tolerance. From
+  three runs on, an error that even the formal order 2 cannot bring within the tolerance by
+  the budget's step (:func:`vbcs_mb.verification.step_for`) is refused at once: the halvings
+  on the way would only be spent on a refusal.
 
 The reported result is the finest run, sampled on the run's own grid (t_k = k dt: the
 timeseries and every consumer keep the step they asked for); its summary is computed from
@@ -107,7 +110,8 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
             break
         h_m = levels[-1][0]
         order_needed = len(levels) == 2
-        over = _halvings(h_out, h_m / 2) > MAX_HALVINGS or not _fits(setup, engine, h_m / 2, allow_large)
+        over = (_halvings(h_out, h_m / 2) > MAX_HALVINGS or not _fits(setup, engine, h_m / 2, allow_large)
+                or not order_needed and _hopeless(err, h_m, h_out, tol))
         if over or (mode == "refuse" and not order_needed):
             _refuse(setup, block, name, err, h_m, tol, mode, over, levels[-1])
         if not order_needed:
@@ -126,6 +130,17 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
         levels[-1] = (h_m, level(h_m, hook=lambda eng: _every(on_first(eng), stride)))
     block.update(mode=mode, status="verified", verified_dt=verified[0][0] if verified else None)
     return _report(setup, levels[-1], levels, out_dt, block, notices)
+
+
+def _hopeless(err, h_m, h_out, tol) -> bool:
+    """Whether even the formal order (2, the most any integrator here converges at) predicts a step finer than
+    the budget's run.dt / 2^MAX_HALVINGS for ``err``: the runs on the way there would be spent on a refusal.
+    (Not the observed order: a pre-asymptotic one is low, Case 1's peak at 0.25 ms observes 0.49 and
+    then converges at 2 by 62.5 us.)"""
+    if err is None:
+        return False
+    step = vf.step_for(h_m, err, vf.FORMAL_ORDER, tol)
+    return math.log2(h_out / step) > MAX_HALVINGS + 1e-9
 
 
 def _every(hook, stride):
@@ -247,7 +262,7 @@ def _refuse(setup, block, name, err, h_m, tol, mode, over, finest):
     from .accuracy import floor3
 
     ch = block["channels"][name]
-    step = floor3(vf.step_for(h_m, err, ch["order"], tol))
+    step = floor3(vf.step_for(h_m, err, ch["order"], tol, ch.get("oscillating", False)))
     why = ("beyond the verification's budget (run.dt / 64, or the resource estimate)" if over else
            "run.verify = \"refuse\"")
     e = VerificationRefused(setup.source, "run.dt", f"the estimated error of {name} is {_pct(err)} at dt = "
