@@ -45,6 +45,33 @@ def test_a_slow_or_diverging_sequence_is_estimated_at_the_lowest_order():
     assert vf.from_differences([1.0, 0.01])[1] > 2 and vf.from_differences([1.0, 0.01])[0] == pytest.approx(1.25 * 0.01 / 3)
 
 
+
+def test_an_oscillating_sequence_observes_no_order_and_is_not_extrapolated():
+    # Exudyn's undamped moving force at 20 km/h: the acceleration peak at 0.25, 0.125, 0.0625 ms; the sizes of the
+    # differences alone read as order 2.03 (E 0.49 %) while the run at 15.6 us is 1.99 % away from the last
+    peaks = [np.array([0.08129721566838621]), np.array([0.08533566923939245]), np.array([0.08434618274850321])]
+    assert vf.oscillates(peaks)
+    E, p = vf.estimate(peaks)
+    d = [100 * abs(float(peaks[i + 1][0] - peaks[i][0])) / float(peaks[2][0]) for i in range(2)]
+    assert p is None and E == pytest.approx(1.25 * max(d)) and E > 1.99
+    assert vf.from_differences(d)[1] == pytest.approx(2.03, abs=0.01)  # what the sizes alone would claim
+    # histories: differences that point the same way are not oscillating, opposite ways are
+    t = np.linspace(0, 1, 201)
+    x = np.sin(2 * np.pi * t)
+    assert not vf.oscillates([x + 1e-3 * h * h * np.cos(5 * t) for h in (4.0, 2.0, 1.0)])
+    assert vf.oscillates([x + 1e-3 * (-2.0) ** k * np.cos(5 * t) for k in (2, 1, 0)])
+    # the cautious advice where the runs oscillate: the lowest order, not the formal one
+    assert vf.step_for(1.0, 4.0, None, 0.5, oscillating=True) == pytest.approx((0.4 / 4.0) ** 2)
+
+
+def test_an_error_the_formal_order_cannot_bring_within_the_budget_is_refused_at_once():
+    # 6 % at h / 4 with a tolerance of 0.5 %: even order 2 needs h / 4 x (0.4 / 6)^(1/2) = h / 15.5, within h / 64;
+    # 100 % needs h / 63: within; 200 %: h / 89: beyond
+    assert not verified._hopeless(6.0, 0.25, 1.0, 0.5)
+    assert not verified._hopeless(100.0, 0.25, 1.0, 0.5)
+    assert verified._hopeless(200.0, 0.25, 1.0, 0.5)
+    assert not verified._hopeless(None, 0.25, 1.0, 0.5)  # not finite: refined (or refused by the budget)
+
 def test_case1_reports_the_finest_run_with_its_error_and_the_error_is_right():
     sc = vb.load(CASE1, **SHORT)
     r = vb.run(sc)

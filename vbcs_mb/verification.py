@@ -37,7 +37,8 @@ Estimate of the finest run's error (x_m, step h_m), from the last two or three r
 - oscillatory convergence (the last two differences point opposite ways: their inner product
   (x_{m-1} - x_{m-2}) . (x_m - x_{m-1}) <= 0, for a peak a change of sign): Richardson assumes
   x_h = x + C h^p and does not hold, the order is not observed (None) and E = FS_THREE x the
-  larger of the two differences, no extrapolation. A peak of a ringing history jumps between
+  larger of the two differences, no extrapolation (or the estimate above, if larger: the guard
+  only adds caution). A peak of a ringing history jumps between
   its local maxima as the step changes (Exudyn's undamped top FE modes at 20 km/h: 0.0813,
   0.0853, 0.0843 m/s^2 at 0.25, 0.125, 0.0625 ms, an "order" of 2.03 and a Richardson estimate
   of 0.49 % where the run at a quarter of the finest step differed by 1.99 %).
@@ -170,11 +171,12 @@ def from_differences(d: list, oscillating: bool = False) -> tuple:
     if len(d) < 2:
         return FS_TWO * last / (2.0**FORMAL_ORDER - 1.0), None
     prev = d[-2]
-    if oscillating:
-        return FS_THREE * max(prev, last), None
     p = math.log2(prev / last) if prev > 0 else P_MIN
     used = min(max(p, P_MIN), FORMAL_ORDER)
-    return FS_THREE * last / (2.0**used - 1.0), p
+    E = FS_THREE * last / (2.0**used - 1.0)
+    if oscillating:  # never below what the sizes alone give (a non-contracting oscillation: at P_MIN)
+        return max(E, FS_THREE * max(prev, last)), None
+    return E, p
 
 
 def verify_levels(levels: list, steps: list) -> dict:
