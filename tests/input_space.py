@@ -74,13 +74,18 @@ class Draw:
 
 RANGES = dict(spans=(1, 5), damping=(0.0, 0.05), elements=(10, 100), cars=(1, 5), speed_kmh=(20.0, 420.0),
               dt=(2.5e-4, 5e-3), seed=(0, 2**16), zeta_v=(0.0, 0.30), spacing=(0.025, 0.1))
+#: CI's share: the same space with the sizes that set a draw's cost narrowed (1-2 spans of 10-30 elements, trains
+#: of 1-2 cars, a first step of 1-5 ms: the verification still refines to 0.25 ms and below where it must);
+#: every model, speed, damping, roughness and tolerance as in RANGES
+CI_RANGES = {**RANGES, "spans": (1, 2), "elements": (10, 30), "cars": (1, 2), "dt": (1e-3, 5e-3)}
 
 
-def draws():
-    """The hypothesis strategy of set-ups (the property test: hypothesis favours edges and small values)."""
+def draws(ranges=None):
+    """The hypothesis strategy of set-ups over ``ranges`` (default RANGES; the property test: hypothesis
+    favours edges and small values)."""
     from hypothesis import strategies as st
 
-    R = RANGES
+    R = ranges or RANGES
     return st.builds(
         Draw,
         spans=st.integers(*R["spans"]), continuous=st.booleans(), damping=st.floats(*R["damping"]),

@@ -7,8 +7,11 @@ verified channel within run.tolerance of the same engine at a quarter of its ste
 midspan displacement within run.tolerance of the independent modal solution; never a
 divergence, a failure or a non-finite result.
 
-CI's share is a fixed seed and a few examples (a few minutes on a quiet 2-core machine);
-``VBCS_HYPOTHESIS_EXAMPLES=N`` draws N (the README's table: ``python tests/accuracy_table.py``).
+CI's share is a fixed seed and a few examples from the space with its cost-setting sizes narrowed
+(``input_space.CI_RANGES``: 1-2 spans of 10-30 elements, 1-2 cars, a first step of 1-5 ms; a few
+minutes on a quiet 2-core machine); ``VBCS_HYPOTHESIS_EXAMPLES=N`` draws N from the whole space
+(the README's table: ``python tests/accuracy_table.py``); ``VBCS_HYPOTHESIS_SEED=S`` draws with
+seed S (S + 1 for Exudyn) instead of the fixed ones.
 """
 
 import os
@@ -18,20 +21,22 @@ from hypothesis import HealthCheck, Phase, given, seed, settings
 import input_space as space
 
 N = int(os.environ.get("VBCS_HYPOTHESIS_EXAMPLES", "0"))
+SEED = int(os.environ.get("VBCS_HYPOTHESIS_SEED", "20261216"))
+SPACE = space.RANGES if N else space.CI_RANGES
 COMMON = dict(deadline=None, database=None, suppress_health_check=list(HealthCheck),
               phases=[Phase.explicit, Phase.generate])  # no shrinking: one failing draw is reported as drawn
 
 
-@seed(20261216)
+@seed(SEED)
 @settings(max_examples=N or 6, **COMMON)
-@given(space.draws())
+@given(space.draws(SPACE))
 def test_handcoded_integrators_are_right_or_refused(tmp_path_factory, d):
     space.check(d, tmp_path_factory.getbasetemp(), space.ENGINES[:3])
 
 
-@seed(20261217)
+@seed(SEED + 1)
 @settings(max_examples=max(N // 3, 3) if N else 3, **COMMON)
-@given(space.draws())
+@given(space.draws(SPACE))
 def test_exudyn_is_right_or_refused(tmp_path_factory, d):
     space.check(d, tmp_path_factory.getbasetemp(), space.ENGINES[3:])
 
