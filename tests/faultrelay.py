@@ -36,7 +36,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from vbcs_mb.hybrid.link.protocol import LabLinkError
+from vbcs_mb.errors import LabLinkError
 from vbcs_mb.hybrid.link.remote import SiteUrl, parse_site_url, resolve
 
 __all__ = ["Faults", "FaultRelay"]

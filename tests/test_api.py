@@ -156,3 +156,24 @@ def test_hybrid_result_holds_its_reference(tmp_path):
     assert r.summary["metrics"]["span1.mid.disp"]["rmsd"] < 0.01
     assert (tmp_path / "h" / "commands.csv").exists() and not (tmp_path / "h.partial").exists()
     assert math.isfinite(r.summary["tracking"]["act1"]["J2"])
+
+
+def test_a_sweep_of_a_loaded_scenario_runs_its_values_not_only_its_file(monkeypatch, tmp_path):
+    # values set on a loaded scenario (load's keywords) go into every point; a swept key wins over them
+    from vbcs_mb.scenario.loader import load
+    from vbcs_mb.sweep import core
+
+    plans = []
+    monkeypatch.setattr(core, "run_sweep", lambda pl, **kw: plans.append(pl) or pl)
+    case1 = ROOT / "scenarios" / "case1.toml"
+    sc = vb.load(case1, run={"speed_kmh": 140}, roughness={"class": "C"})
+    vb.sweep(sc, [("vehicle.mass", [5000.0, 6000.0])], out=tmp_path)
+    vb.sweep(sc, [("run.speed_kmh", [90, 110])], out=tmp_path)
+    by_mass, by_speed = plans
+    for p, mc in zip(by_mass.points, (5000.0, 6000.0)):
+        want = load(case1, values={"run.speed_kmh": 140, "roughness.class": "C", "vehicle.mass": mc})
+        assert p.digest == want.digest()
+    for p, v in zip(by_speed.points, (90, 110)):
+        assert p.digest == load(case1, values={"run.speed_kmh": v, "roughness.class": "C"}).digest()
+    assert vb.sweep(case1, [("run.speed_kmh", [90])], out=tmp_path).points[0].digest == \
+        load(case1, values={"run.speed_kmh": 90}).digest()  # a path: its file as it is

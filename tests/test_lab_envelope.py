@@ -14,7 +14,7 @@ from labkit import ACTS, DT, KEY, LINK, Lag, Recording, Spring
 from vbcs_mb.hybrid.link.labcli import envelope_from
 from vbcs_mb.hybrid.link.labserver import LabServer
 from vbcs_mb.hybrid.link.limits import Envelope
-from vbcs_mb.hybrid.link.protocol import LabLinkError
+from vbcs_mb.errors import LabLinkError
 from vbcs_mb.hybrid.link.remote import UdpSite
 from vbcs_mb.hybrid.site import ActuatorSpec
 from vbcs_mb.scenario.loader import load

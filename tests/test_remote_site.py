@@ -17,11 +17,11 @@ from faultrelay import FaultRelay, Faults
 from labkit import (ACTS, DT, KEY, LINK, STRICT, T, commands, free_port, lab_address, make_local, reference, run, silent,
                     wait_for)
 
-from vbcs_mb.errors import VbcsError
+from vbcs_mb.errors import LabLinkError, VbcsError
 from vbcs_mb.hybrid.lab.local import LocalSite
 from vbcs_mb.hybrid.link.auth import Key
 from vbcs_mb.hybrid.link.labserver import LabServer, run_lab
-from vbcs_mb.hybrid.link.protocol import Code, LabLinkError, MsgType, pack_trial
+from vbcs_mb.hybrid.link.protocol import Code, MsgType, pack_trial
 from vbcs_mb.hybrid.link.remote import MAX_RESENDS, SiteUrl, UdpSite, open_site, parse_site_url
 from vbcs_mb.hybrid.site import ActuatorSpec
 

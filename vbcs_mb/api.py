@@ -14,7 +14,7 @@ A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.ve
 repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),
 the finest run reported on the grid asked for, notices in ``res.warnings`` (:mod:`vbcs_mb.verified`;
 docs/verification.md). A run whose error cannot be brought within ``run.tolerance`` raises
-:class:`~vbcs_mb.verified.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
+:class:`~vbcs_mb.errors.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
 
 Every function takes a :class:`~vbcs_mb.scenario.loader.Scenario` or a path, and pins the
 numerical libraries to one thread (:func:`vbcs_mb.threads.pin`), so a script gets the
@@ -23,7 +23,7 @@ written only with ``out`` (a folder, replaced atomically: :class:`~vbcs_mb.outpu
 a ``rerun`` path also records the run for the rerun viewer, and ``live``
 (:class:`~vbcs_mb.record.live.LiveOptions`) serves it to rerun's web viewer as it runs
 (:class:`vbcs_mb.record.recording`; its address goes to ``log``). A recording that failed
-raises :class:`~vbcs_mb.record.writer.RecordingError` after the results are written.
+raises :class:`~vbcs_mb.errors.RecordingError` after the results are written.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     summary adds ``hybrid``, ``tracking`` and ``metrics`` (against the fully numerical reference,
     ``result.parts["reference"]``). ``site``: "local" (the virtual lab) or "udp://HOST:PORT" with
     ``key_file`` (default: the scenario's ``hybrid.key_file``). A test that stops early raises
-    :class:`~vbcs_mb.hybrid.experiment.HybridStopped` with the result attached. ``allow_large``,
+    :class:`~vbcs_mb.errors.HybridStopped` with the result attached. ``allow_large``,
     ``log``, ``rerun``, ``live``: as for :func:`run` (the test and its reference are estimated
     together; the live view shows the state of the test and the safe ramp)."""
     from .compose import hybrid_scenario
@@ -123,9 +123,22 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
           scheduler=None, progress=False, drop_timeseries=False):
     """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
     point; runs on ``workers`` local processes (0: here) or a Dask ``scheduler``. Returns the
-    sweep's result (rows per point; ``.csv`` is the table)."""
+    sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
+    set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
     from .sweep.core import plan, run_sweep
 
-    path = scenario.path if hasattr(scenario, "to_setup") else scenario
-    pl = plan(path, axes, seeds, overrides, engine, out, drop_timeseries)
+    path, given = (scenario.path, _given(scenario, axes, seeds)) if hasattr(scenario, "to_setup") else (scenario, [])
+    pl = plan(path, axes, seeds, [*given, *overrides], engine, out, drop_timeseries)
     return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _given(scenario, axes, seeds) -> list:
+    """The ``section.key=value`` overrides that turn the scenario's file into ``scenario`` (what was set on
+    it after loading), leaving out the keys the sweep sets itself."""
+    from .scenario.loader import load as _load
+    from .sweep.grid import toml_literal
+
+    base, swept = _load(scenario.path).values, {k for k, _ in axes} | ({"roughness.seed"} if seeds else set())
+    return [f"{section}.{key}={toml_literal(value)}" for section, table in scenario.values.items()
+            for key, value in table.items()
+            if f"{section}.{key}" not in swept and base.get(section, {}).get(key, object()) != value]

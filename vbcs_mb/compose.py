@@ -90,7 +90,7 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
                     reference: bool = True, out=None, rerun=None, key_file=None, site_options=None,
                     allow_large: bool = False, log=None, live=None):
     """:func:`vbcs_mb.api.hybrid` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its
-    recording). A test that stops early raises :class:`~vbcs_mb.hybrid.experiment.HybridStopped`
+    recording). A test that stops early raises :class:`~vbcs_mb.errors.HybridStopped`
     (its result pointed at ``out``)."""
     from .engines.jit import compiled_only
     from .hybrid.experiment import HybridStopped, assemble, run_test

@@ -44,3 +44,49 @@ class RunFailed(VbcsError):
 
 class VbcsWarning(UserWarning):
     """A description that works but probably not as meant (the CLI prints each once, as ``vbcs: warning: ...``)."""
+
+
+# ---- the errors of the hybrid test, the lab link, sweeps, recordings, verification and metrics: every
+# user-facing exception lives here (the modules that raise them import them from here)
+
+
+class HybridStopped(VbcsError):
+    """The test stopped before its end (an interlock, the lab link, a signal); ``result`` holds
+    everything up to there and the summary says why."""
+
+    def __init__(self, message, result):
+        super().__init__(message)
+        self.result = result
+
+
+class SweepError(VbcsError):
+    """A sweep that cannot be set up: bad ``--values``, ``--param`` or options. One line."""
+
+
+class RecordingError(VbcsError):
+    """A recording could not be written (its writer failed); the run's own results are not affected."""
+
+
+class ProtocolError(VbcsError):
+    """A datagram that is not a valid message of the link protocol (docs/protocol.md). ``reason``: "short", "magic", "version", "type",
+    "length" or "auth"; ``version``: the datagram's version byte (when it could be read)."""
+
+    def __init__(self, reason: str, message: str, version: int | None = None):
+        self.reason, self.version = reason, version
+        super().__init__(message)
+
+
+class LabLinkError(VbcsError):
+    """The remote lab cannot be reached, refused the session, or stopped answering."""
+
+
+class KeyFileError(VbcsError):
+    """A key file that is missing, too short, not hex or readable by others."""
+
+
+class MetricError(VbcsError, ValueError):
+    """A metric that cannot be computed from the given signals."""
+
+
+class VerificationRefused(ScenarioError):
+    """A run whose measured error is above ``run.tolerance`` (names the channel, the error and the step)."""

@@ -39,14 +39,10 @@ identically zero reference) raises :class:`MetricError`, which is a
 
 import numpy as np
 
-from vbcs_mb.errors import VbcsError
+from vbcs_mb.errors import MetricError, VbcsError
 
 __all__ = ["MetricError", "pve", "rmsd", "cc", "compare", "tracking", "nrms_error", "peak_error", "criteria",
            "compare_tables"]
-
-
-class MetricError(VbcsError, ValueError):
-    """A metric that cannot be computed from the given signals."""
 
 
 # ---------------------------------------------------------------- validation

@@ -34,7 +34,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import verification as vf
-from .errors import DivergedError, ScenarioError, VbcsError
+from .errors import DivergedError, ScenarioError, VbcsError, VerificationRefused
 from .result import Result
 
 MAX_HALVINGS = 6  # the finest run: the requested step / 64
@@ -45,10 +45,6 @@ MAX_DOUBLINGS = 3  # dt = "auto": up to 8 x the starting step
 TWO_RUNS = 0.25
 NORM = ("Eq. 17: ||x - x'|| / ||x_finest|| (percent) between runs at halving steps, on the coarsest run's grid; "
         "30 Hz channels without the last 0.1 s")
-
-
-class VerificationRefused(ScenarioError):
-    """A run whose measured error is above ``run.tolerance`` (names the channel, the error and the step)."""
 
 
 def tolerance_of(setup, engine: str) -> float:

@@ -17,18 +17,31 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from .common import guarded  # noqa: E402
 
-# modules that add subcommands: each has register(subparsers), setting func=handler(args) -> exit code
-PLUGINS: list = ["vbcs_mb.cli.run", "vbcs_mb.cli.hybrid", "vbcs_mb.cli.bench", "vbcs_mb.cli.sweep", "vbcs_mb.view"]
-# which plugin has a command: `vbcs run ...` imports only its own module (view's and sweep's imports
-# cost ~50 ms); a command missing here is found by registering them all
+# The one table of commands: which module registers each (``register(subparsers)``, setting
+# func=handler(args) -> exit code). `vbcs run ...` imports only its own module (view's and sweep's
+# imports cost ~50 ms); tests/test_cli_table.py checks that the modules register exactly these.
 COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "keys": "vbcs_mb.cli.run",
                   "hybrid": "vbcs_mb.cli.hybrid", "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
-                  "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "view": "vbcs_mb.view"}
+                  "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "envelope": "vbcs_mb.cli.sweep",
+                  "view": "vbcs_mb.view"}
+PLUGINS: list = list(dict.fromkeys(COMMANDS.values()))  # the modules, in the table's order
+
+
+def version() -> str:
+    """The installed package's version (as pip knows it)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("vbcs-mb")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The argument parser: every command, or only ``command``'s module's."""
     ap = argparse.ArgumentParser(prog="vbcs", description="Real-time hybrid testing of vehicle-bridge coupling systems")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = ap.add_subparsers(dest="command", required=True)
     for name in [COMMANDS[command]] if command in COMMANDS else PLUGINS:
         importlib.import_module(name).register(sub)
@@ -44,4 +57,4 @@ def main(argv=None) -> int:
     return guarded(args.func, args)
 
 
-__all__ = ["main", "parser", "guarded"]
+__all__ = ["COMMANDS", "main", "parser", "guarded", "version"]

@@ -5,13 +5,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..hybrid.names import COMPENSATIONS
 from .common import common, out_dir, say, timing_line
 
 
 def register(sub) -> None:
     p = sub.add_parser("hybrid", help="a substructured hybrid test: one carriage in the (virtual or remote) lab")
     common(p, "hybrid-<compensation>")
-    p.add_argument("--compensation", default=None, help="none | polynomial | inverse | adaptive (default: scenario)")
+    p.add_argument("--compensation", default=None,
+                   help=" | ".join(COMPENSATIONS) + " (default: scenario)")
     p.add_argument("--site", default=None, help="local | udp://HOST:PORT (default: scenario)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to the wall clock at dt")
     p.add_argument("--no-reference", action="store_true", help="skip the fully numerical reference run")

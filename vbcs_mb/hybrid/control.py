@@ -46,6 +46,7 @@ import numpy as np
 from ..errors import VbcsError
 from .blocks import History, LowPass, clone, history, positive, push, vector
 from .compensators import Adaptive, Inverse, NoCompensation, Polynomial
+from .names import BAND_LIMITED
 
 __all__ = ["PID", "Controller", "COMPENSATORS", "make_compensator", "LoopController"]
 
@@ -182,7 +183,7 @@ def make_compensator(name, **params):
             raise VbcsError(f"compensator {name!r} takes no parameter {k!r}; it takes: {', '.join(takes)}")
     band = params.pop("band", 0.0) if "band" not in takes else 0.0
     comp = cls(**{k: v for k, v in params.items() if k in takes})
-    if band and name in ("polynomial", "inverse"):
+    if band and name in BAND_LIMITED:
         from .bandlimit import BandLimited
 
         return BandLimited(comp.response, comp.dt, band, comp.n)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..engines import make_engine
-from ..errors import DivergedError, RunFailed, ScenarioError, VbcsError
+from ..errors import DivergedError, HybridStopped, RunFailed, ScenarioError, VbcsError
 from ..estimate import check_resources
 from ..output import write_summary
 from ..pacing import Signals
@@ -35,15 +35,6 @@ from .link.remote import site_options as remote_options
 from .loop import HybridDriver
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
 from .rig import ExperimentalSetup
-
-
-class HybridStopped(VbcsError):
-    """The test stopped before its end (an interlock, the lab link, a signal); ``result`` holds
-    everything up to there and the summary says why."""
-
-    def __init__(self, message, result):
-        super().__init__(message)
-        self.result = result
 
 
 @dataclass

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .writer import RecordingError, RrdWriter
+from ..errors import RecordingError
+from .writer import RrdWriter
 
 POLL = 0.2  # s: slices of the waits for the child
 

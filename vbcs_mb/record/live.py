@@ -105,7 +105,7 @@ class LiveView:
 
     ``layout`` is the file recording's :class:`~vbcs_mb.record.layout.Layout` (same entities and
     blueprint, plus the operator's views); ``limits`` from :func:`vbcs_mb.record.operator.limits`.
-    Raises :class:`~vbcs_mb.record.writer.RecordingError` if the viewer cannot be served.
+    Raises :class:`~vbcs_mb.errors.RecordingError` if the viewer cannot be served.
     """
 
     def __init__(self, options: LiveOptions, layout, limits=None, timeout=120.0):
@@ -113,7 +113,7 @@ class LiveView:
 
         import numpy as np
 
-        from .writer import RecordingError
+        from ..errors import RecordingError
 
         self.options, self.layout = options, layout
         for what, port in (("gRPC", options.port), ("web viewer", options.web_port),

@@ -30,7 +30,7 @@ class Recorder:
     arrow; ``background``: write from a child process.
 
     A writer that fails does not stop the run: the recorder drops everything after the error
-    and :meth:`close` raises it as :class:`~vbcs_mb.record.writer.RecordingError` (one line).
+    and :meth:`close` raises it as :class:`~vbcs_mb.errors.RecordingError` (one line).
     """
 
     def __init__(self, path, setup, channel_names=None, geometry_rate=GEOMETRY_RATE, exaggeration=None,
@@ -130,7 +130,7 @@ class Recorder:
 
     def flush(self) -> None:
         """Send the buffered rows and frames (after a writer error: drop them)."""
-        from .writer import RecordingError
+        from ..errors import RecordingError
 
         try:
             if self._n and self.error is None:
@@ -160,7 +160,7 @@ class Recorder:
             return
         self.closed = True
         self.flush()
-        from .writer import RecordingError
+        from ..errors import RecordingError
 
         try:
             self.writer.close()
@@ -201,7 +201,7 @@ class recording:
                 self.live = LiveView(live, layout, limits(driver))
             except BaseException:
                 if self.rec is not None:  # do not leave the file's writer process behind
-                    from .writer import RecordingError
+                    from ..errors import RecordingError
 
                     try:
                         self.rec.close()
@@ -249,7 +249,7 @@ class recording:
             else:  # everything sent; still served until linger() (late viewers)
                 self.live.finish(state)
         if self.rec is not None:
-            from .writer import RecordingError
+            from ..errors import RecordingError
 
             try:
                 self.rec.close()

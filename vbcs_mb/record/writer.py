@@ -11,15 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import VbcsError
 from .blueprint import LAB_LABELS, blueprint
 from .channels import ACC30, EN_LIMITS
 from .style import ACTUATOR, DECK, GROUND, LIMIT_5, LIMIT_35, SPRING, SURFACE, UNDEFORMED, car_color, shades, \
     span_colors
-
-
-class RecordingError(VbcsError):
-    """A recording could not be written (its writer failed); the run's own results are not affected."""
 
 
 def _scalar_columns(S):

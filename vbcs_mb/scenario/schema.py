@@ -9,6 +9,7 @@ renders this table as the scenario reference in the README.
 
 from __future__ import annotations
 
+from ..hybrid.names import COMPENSATIONS
 from ..params import Param
 
 SECTIONS = {
@@ -69,8 +70,8 @@ SECTIONS = {
         "horizontal": Param(True, "-", "horizontal actuators at the specimen's couplers (force control)", "bool"),
         "site": Param("local", "-", "\"local\" (virtual lab: actuator model + virtual specimen) or "
                                     "\"udp://HOST:PORT\" (a remote lab)", "str"),
-        "compensation": Param("none", "-", "delay compensation: none, polynomial, inverse or adaptive", "choice",
-                              "none|polynomial|inverse|adaptive"),
+        "compensation": Param("none", "-", "delay compensation: " + ", ".join(COMPENSATIONS[:-1]) + " or "
+                              + COMPENSATIONS[-1], "choice", "|".join(COMPENSATIONS)),
         "compensation_order": Param(1, "-", "polynomial extrapolation order (1: rough targets; higher orders "
                                             "amplify the roughness' high-frequency content)", "int", "positive"),
         "compensation_band_hz": Param(6.0, "Hz", "band-limited compensation: invert the actuator only up to this "

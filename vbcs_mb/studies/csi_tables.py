@@ -15,7 +15,7 @@ import os
 from dataclasses import replace
 from pathlib import Path
 
-from .tables import COMPENSATIONS
+from ..hybrid.names import COMPENSATIONS
 
 COLUMNS = (("J1_ms", "J1 (ms)"), ("J2", "J2 (%)"), ("J3", "J3 (%)"), ("J4", "J4 (%)"), ("J6", "J6 (%)"),
            ("rmsd_midspan", "midspan RMSD (%)"))

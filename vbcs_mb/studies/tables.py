@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import VbcsError
+from ..hybrid.names import COMPENSATIONS
 
 PAPER = {  # channel: (PVE %, RMSD %, CC) of the paper, uncompensated
     "case1": {"span1.mid.disp": (0.77, 1.67, 0.9999), "span1.mid.vel": (1.82, 7.36, 0.9975),
@@ -23,7 +24,6 @@ LABELS = {"span1.mid.disp": "midspan displacement", "span1.mid.vel": "midspan ve
           "span1.mid.acc": "midspan acceleration", "act1.meas": "actuator displacement",
           "contact33.disp": "first contact of the specimen (contact 33)", "car3.body.disp": "body displacement (car 3)",
           "car3.bogie1.disp": "bogie displacement (car 3, bogie 1)"}
-COMPENSATIONS = ("none", "polynomial", "inverse", "adaptive")
 
 
 def run_tables(scenarios: Path, out: Path, cases=("case1", "case2"), engine="handcoded") -> str:

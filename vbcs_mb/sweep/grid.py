@@ -32,14 +32,10 @@ import tomllib
 from dataclasses import dataclass, field
 from decimal import ROUND_FLOOR, Decimal, InvalidOperation
 
-from ..errors import VbcsError
+from ..errors import SweepError
 
 MAX_VALUES = 10_000  # per --values
 MAX_RUNS = 100_000  # per sweep
-
-
-class SweepError(VbcsError):
-    """A sweep that cannot be set up: bad ``--values``, ``--param`` or options. One line."""
 
 
 def parse_values(text: str) -> list:

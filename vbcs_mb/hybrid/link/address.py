@@ -7,7 +7,7 @@ import socket
 from typing import NamedTuple
 
 from ...errors import VbcsError
-from .protocol import LabLinkError
+from ...errors import LabLinkError
 
 __all__ = ["SiteUrl", "parse_site_url", "resolve", "is_loopback"]
 

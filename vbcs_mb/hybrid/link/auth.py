@@ -31,15 +31,11 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...errors import VbcsError
+from ...errors import KeyFileError
 
 KEY_BYTES = 32  # a new key: 256 bits
 MIN_KEY_BYTES = 32  # a key file must hold at least this many
 NONCE_BYTES = 16
-
-
-class KeyFileError(VbcsError):
-    """A key file that is missing, too short, not hex or readable by others."""
 
 
 @dataclass(frozen=True, repr=False)

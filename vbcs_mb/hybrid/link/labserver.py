@@ -37,7 +37,8 @@ from .address import SiteUrl, is_loopback, parse_site_url, resolve
 from .auth import as_key, hello_key, nonce, session_key
 from .labsession import LabSession, Refusal
 from .limits import Envelope
-from .protocol import (VERSION, Code, Flag, LabLinkError, MsgType, ProtocolError, pack_bye, pack_error,
+from ...errors import LabLinkError
+from .protocol import (VERSION, Code, Flag, MsgType, ProtocolError, pack_bye, pack_error,
                        pack_hello_ack, pack_v1_error, read_header, unpack)
 
 __all__ = ["LabServer", "run_lab", "serve", "layout_mismatch", "check_listen"]

@@ -21,7 +21,7 @@ Reading is two steps, so a receiver can drop most junk before computing a tag:
 >>> unpack(b, Key.from_secret(bytes(range(32))))
 Traceback (most recent call last):
 ...
-vbcs_mb.hybrid.link.protocol.ProtocolError: TRIAL datagram does not authenticate (key id 0x3c4a88ce in the header, this end's 0xe5ef67dc)
+vbcs_mb.errors.ProtocolError: TRIAL datagram does not authenticate (key id 0x3c4a88ce in the header, this end's 0xe5ef67dc)
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ...errors import VbcsError
+from ...errors import ProtocolError
 from ..site import ActuatorSpec
 from .auth import NONCE_BYTES, Key
 
@@ -82,19 +82,6 @@ KINDS = {"vertical": 1, "horizontal": 2}
 CONTROLS = {"disp": 1, "force": 2}
 _KIND_NAMES = {v: k for k, v in KINDS.items()}
 _CONTROL_NAMES = {v: k for k, v in CONTROLS.items()}
-
-
-class ProtocolError(VbcsError):
-    """A datagram that is not a valid version-2 message. ``reason``: "short", "magic", "version", "type",
-    "length" or "auth"; ``version``: the datagram's version byte (when it could be read)."""
-
-    def __init__(self, reason: str, message: str, version: int | None = None):
-        self.reason, self.version = reason, version
-        super().__init__(message)
-
-
-class LabLinkError(VbcsError):
-    """The remote lab cannot be reached, refused the session, or stopped answering."""
 
 
 class Header(NamedTuple):

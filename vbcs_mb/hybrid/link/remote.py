@@ -30,10 +30,10 @@ import time
 
 import numpy as np
 
-from ...errors import VbcsError
+from ...errors import LabLinkError, VbcsError
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
 from .auth import NO_KEY, as_key, hello_key, link_key, nonce, session_key
-from .protocol import (Code, Flag, LabLinkError, MsgType, ProtocolError, VERSION, pack_bye, pack_hello,
+from .protocol import (Code, Flag, MsgType, ProtocolError, VERSION, pack_bye, pack_hello,
                        pack_trial, read_header, unpack)
 from ..site import Daq
 

@@ -1,0 +1,69 @@
+"""The command line's one table of commands, its --version, and the one home of the toolkit's errors."""
+
+import argparse
+import ast
+import subprocess
+import sys
+import tomllib
+
+import pytest
+from conftest import ROOT
+
+from vbcs_mb import cli, errors
+
+
+def _registered(module: str) -> set:
+    import importlib
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    importlib.import_module(module).register(sub)
+    return set(sub.choices)
+
+
+def test_the_command_table_is_what_the_modules_register():
+    by_module = {m: _registered(m) for m in cli.PLUGINS}
+    assert {c: m for m, cs in by_module.items() for c in cs} == cli.COMMANDS
+
+
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_each_command_parses_from_its_own_module_alone(command):
+    ap = cli.parser(command)
+    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+    assert command in sub.choices and set(sub.choices) == _registered(cli.COMMANDS[command])
+
+
+def test_version_is_the_projects():
+    want = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    p = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "--version"], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0 and p.stdout.strip() == f"vbcs {want}"
+
+
+def test_every_error_the_toolkit_raises_on_purpose_lives_in_vbcs_mb_errors():
+    # a direct subclass of VbcsError anywhere else would be a user-facing error outside vbcs_mb.errors;
+    # refinements of those (an engine's solver error, a sweep's special case) may live beside their code
+    outside = []
+    for path in (ROOT / "vbcs_mb").rglob("*.py"):
+        if path.name == "errors.py" and path.parent.name == "vbcs_mb":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and any(getattr(b, "id", getattr(b, "attr", None)) == "VbcsError"
+                                                      for b in node.bases):
+                outside.append(f"{path.relative_to(ROOT)}:{node.name}")
+    assert not outside
+    for name in ("HybridStopped", "RecordingError", "SweepError", "LabLinkError", "VerificationRefused",
+                 "ScenarioError", "ResourceError", "DivergedError", "RunFailed", "KeyFileError", "MetricError"):
+        assert issubclass(getattr(errors, name), errors.VbcsError)
+
+
+def test_one_list_of_compensator_names_feeds_the_schema_the_factory_the_help_and_the_tables():
+    from vbcs_mb.hybrid.control import COMPENSATORS
+    from vbcs_mb.hybrid.names import COMPENSATIONS
+    from vbcs_mb.scenario.schema import SECTIONS
+    from vbcs_mb.studies import tables
+
+    assert tuple(COMPENSATORS) == COMPENSATIONS == tables.COMPENSATIONS
+    assert SECTIONS["hybrid"]["compensation"].rule == "|".join(COMPENSATIONS)
+    ap = cli.parser("hybrid")
+    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+    help_ = next(a.help for a in sub.choices["hybrid"]._actions if "--compensation" in a.option_strings)
+    assert all(name in help_ for name in COMPENSATIONS)
