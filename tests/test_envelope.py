@@ -130,3 +130,14 @@ def test_the_full_en_envelope_in_a_fresh_process(tmp_path):
     assert len(rows) == 650 and all(x["status"] == "ok" for x in rows)
     assert len(read_csv(tmp_path / "envelope.csv")) == 65 and (tmp_path / "envelope.png").is_file()
     assert wall < 60.0, wall
+
+
+def test_api_envelope_of_a_loaded_scenario_is_the_command_with_its_values(tmp_path):
+    import vbcs_mb.api as vb
+
+    sc = vb.load(HSLM, bridge={"damping_ratio": 0.02})
+    api = vb.envelope(sc, ["A1", "A2"], [250, 265], out=tmp_path / "api", plots=False)
+    cmd = envelope.run(HSLM, ["A1", "A2"], [250, 265], ["bridge.damping_ratio=0.02"], tmp_path / "cmd", plots=False)
+    plain = envelope.run(HSLM, ["A1", "A2"], [250, 265], out=tmp_path / "plain", plots=False)
+    assert api.envelope == cmd.envelope != plain.envelope  # the damping is kept, and it matters
+    assert api.envelope[1]["max_deck_acceleration_30hz"] < plain.envelope[1]["max_deck_acceleration_30hz"]

@@ -17,7 +17,8 @@ from test_record_viz import entity, same_as_csv
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.output import read_timeseries
 from vbcs_mb import api
-from vbcs_mb.record.live import LiveOptions, Ring, add_arguments, options_from_args
+from vbcs_mb.cli.live import add_arguments, options_from_args
+from vbcs_mb.record.live import LiveOptions, Ring
 from vbcs_mb.view import free_port, rerun_executable
 
 CASE1 = ROOT / "scenarios/case1.toml"

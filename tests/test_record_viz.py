@@ -270,9 +270,10 @@ def test_view_serves_the_web_viewer(case1):
 
 def test_view_command_and_errors(tmp_path):
     from vbcs_mb import view
+    from vbcs_mb.cli import view as view_command
 
     ap = argparse.ArgumentParser()
-    view.register(ap.add_subparsers(dest="command"))
+    view_command.register(ap.add_subparsers(dest="command"))
     args = ap.parse_args(["view", "x.rrd", "--web-port", "9191", "--no-browser"])
     assert args.file == "x.rrd" and args.web_port == 9191 and args.open_browser is False and callable(args.func)
     with pytest.raises(VbcsError, match="no recording"):

@@ -142,3 +142,18 @@ def _given(scenario, axes, seeds) -> list:
     return [f"{section}.{key}={toml_literal(value)}" for section, table in scenario.values.items()
             for key, value in table.items()
             if f"{section}.{key}" not in swept and base.get(section, {}).get(key, object()) != value]
+
+
+def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
+             design_speed=None):
+    """The EN 1991-2 high-speed check (``vbcs envelope``): every HSLM-A train in ``trains`` (e.g. ["A1", "A5"])
+    at every speed in ``speeds`` (km/h), each crossing solved exactly as modal oscillators. A sweep result
+    with ``envelope`` (per speed, the maximum over the trains and the train that sets it; envelope.csv) and
+    ``plots`` (envelope.png unless ``plots`` is false), written to ``out``. ``scenario``: a path (its
+    vehicle.model = "hslm") or a loaded scenario (its values are kept, as in :func:`sweep`)."""
+    from .sweep.envelope import SPEED, TRAIN, run as _envelope
+
+    if hasattr(scenario, "to_setup"):
+        overrides = [*_given(scenario, [(TRAIN, trains), (SPEED, speeds)], None), *overrides]
+        scenario = scenario.path
+    return _envelope(scenario, trains, speeds, overrides, out, progress, plots, design_speed)

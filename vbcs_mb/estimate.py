@@ -208,8 +208,7 @@ def _handcoded(setup, nv) -> list:
     key = _bridge_key(b)
     what = f"bridge: {n_fe:.3g} FE DOFs, dense"
     parts = [Part(f"{what} M and K", F8 * 2 * n_fe * n_fe + F8 * 2 * spans * n_fe, key, 1e-5 * spans)]
-    if cut > 0:  # simply supported modes: f_k = k^2 f_1
-        f1 = float(b.frequency(1))
+    if cut > 0:
         per = min(block, estimate_modes(b, share(setup), None if auto else cut))
         modes = min(n_fe, per * spans)
         n = modes + nv
@@ -326,15 +325,3 @@ def duration(s: float) -> str:
     if s >= 60:
         return f"{s / 60:.3g} min"
     return f"{s:.2g} s"
-
-
-def add_arguments(p) -> None:
-    """``--allow-large`` for a command that runs a scenario (``vbcs run``, ``vbcs hybrid``)."""
-    p.add_argument("--allow-large", action="store_true",
-                   help="allow a run above 2 GB of timeseries.csv or 10 min of set-up (same as "
-                        "--set run.allow_large=true)")
-
-
-def allowed(args, scenario) -> bool:
-    """``--allow-large`` or the scenario's ``run.allow_large``."""
-    return bool(getattr(args, "allow_large", False) or scenario["run.allow_large"])

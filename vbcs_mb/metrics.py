@@ -39,7 +39,7 @@ identically zero reference) raises :class:`MetricError`, which is a
 
 import numpy as np
 
-from vbcs_mb.errors import MetricError, VbcsError
+from vbcs_mb.errors import MetricError
 
 __all__ = ["MetricError", "pve", "rmsd", "cc", "compare", "tracking", "nrms_error", "peak_error", "criteria",
            "compare_tables"]

@@ -22,8 +22,8 @@ from .common import guarded  # noqa: E402
 # imports cost ~50 ms); tests/test_cli_table.py checks that the modules register exactly these.
 COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "keys": "vbcs_mb.cli.run",
                   "hybrid": "vbcs_mb.cli.hybrid", "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
-                  "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "envelope": "vbcs_mb.cli.sweep",
-                  "view": "vbcs_mb.view"}
+                  "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "envelope": "vbcs_mb.cli.envelope",
+                  "view": "vbcs_mb.cli.view"}
 PLUGINS: list = list(dict.fromkeys(COMMANDS.values()))  # the modules, in the table's order
 
 

@@ -14,6 +14,13 @@ from ..errors import VbcsError
 RESULTS = Path("results")
 
 
+def resource_arguments(p) -> None:
+    """``--allow-large`` for a command that runs a scenario (``vbcs run``, ``vbcs hybrid``, ``vbcs crosscheck``)."""
+    p.add_argument("--allow-large", action="store_true",
+                   help="allow a run above 2 GB of timeseries.csv or 10 min of set-up (same as "
+                        "--set run.allow_large=true)")
+
+
 def common(p: argparse.ArgumentParser, kind: str, engine: bool = True) -> None:
     """scenario, --engine, --set, --out (default: results/<scenario>-<kind>), --rerun."""
     p.add_argument("scenario", help="scenario TOML file")

@@ -18,8 +18,8 @@ def register(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the loop to the wall clock at dt")
     p.add_argument("--no-reference", action="store_true", help="skip the fully numerical reference run")
     p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
-    from ..estimate import add_arguments as resource_arguments
-    from ..record.live import add_arguments as live_arguments
+    from .common import resource_arguments
+    from .live import add_arguments as live_arguments
     from ..studies.perturb import add_arguments
 
     add_arguments(p)
@@ -60,7 +60,7 @@ def cmd_hybrid(args) -> int:
 
         return run_cli(args, out.with_name(out.name + "-perturb"))
     from ..hybrid.experiment import HybridStopped
-    from ..record.live import options_from_args
+    from .live import options_from_args
 
     live = options_from_args(args)
     try:

@@ -8,8 +8,8 @@ from .common import common, out_dir, say, timing_line
 
 
 def register(sub) -> None:
-    from ..estimate import add_arguments  # --allow-large (the estimate module is light: no numpy)
-    from ..record.live import add_arguments as live_arguments  # stdlib only: keeps --help fast
+    from .common import resource_arguments as add_arguments
+    from .live import add_arguments as live_arguments
 
     p = sub.add_parser("run", help="simulate a crossing; writes timeseries.csv and summary.json")
     common(p, "<engine>")
@@ -29,7 +29,7 @@ def register(sub) -> None:
 
 def cmd_run(args) -> int:
     from .. import api
-    from ..record.live import options_from_args
+    from .live import options_from_args
 
     live = options_from_args(args)  # bad input: one line before anything runs
     out = out_dir(args, args.engine)

@@ -46,14 +46,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers) -> None:
-    """Add ``vbcs sweep`` and ``vbcs envelope``."""
-    from ..sweep import envelope
-
+    """Add ``vbcs sweep``."""
     p = subparsers.add_parser("sweep", help="run a scenario over a grid of values (resumable, parallel)",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(p)
     p.set_defaults(func=handler)
-    envelope.register(subparsers)
 
 
 def axes_from_args(params, values) -> list:

@@ -15,13 +15,13 @@ asks at every frequency; with ``band=B`` they invert the actuator only up to B H
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.polynomial import polynomial as P
 
 from ..errors import VbcsError
-from .blocks import History, clone, history, positive, push, vector
+from .blocks import History, history, positive, push, vector
 
 __all__ = ["lagrange_weights", "NoCompensation", "Polynomial", "Inverse", "Adaptive", "AdaptiveState"]
 

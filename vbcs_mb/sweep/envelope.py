@@ -14,83 +14,21 @@ oscillators under the moving axle forces), so the default grid, A1-A10 every 5 k
   the DAF and the midspan displacement, each with the train that sets it;
 * ``envelope.png``: the envelope against speed, every train behind it, with the limits.
 
-Module-level imports are light (the CLI registers this command on every start).
+The command (its arguments and printing) is :mod:`vbcs_mb.cli.envelope`; :func:`vbcs_mb.api.envelope` is this
+module's :func:`run`.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
-import sys
-import time
 from pathlib import Path
 
-from .grid import SweepError, parse_values
+from .grid import SweepError
 
 TRAINS = "A1,A2,A3,A4,A5,A6,A7,A8,A9,A10"
 SPEEDS = "100:420:5"
 TRAIN, SPEED = "vehicle.train", "run.speed_kmh"
 ENVELOPE = ("max_deck_acceleration_30hz", "daf", "peak_midspan_disp")
-
-DESCRIPTION = """\
-The EN 1991-2 high-speed check of the scenario's bridge: every HSLM-A train (EN 1991-2
-Annex E) at every speed, each crossing solved exactly as modal oscillators under the
-moving axle forces (seconds for the 650 crossings of the default grid). Writes OUT/sweep.csv
-(every train and speed), OUT/envelope.csv (the maximum over the trains per speed, with the
-train) and OUT/envelope.png (with the EN 1990 A2 deck-acceleration limits, 3.5 m/s^2
-ballasted, 5 m/s^2 direct-fastened). The scenario's vehicle must be vehicle.model = "hslm"."""
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="scenario TOML file with vehicle.model = \"hslm\" (e.g. scenarios/hslm_a1.toml)")
-    p.add_argument("--trains", default=TRAINS, metavar="LIST", help=f"HSLM-A trains (default {TRAINS})")
-    p.add_argument("--speeds", default=SPEEDS, metavar="LIST",
-                   help=f"speeds in km/h, v1,v2,... or start:stop:step (default {SPEEDS})")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key for every crossing (repeatable), e.g. bridge.damping_ratio=0.02")
-    p.add_argument("--out", default=None, help="output directory (default: results/<scenario name>-envelope)")
-    p.add_argument("--design-speed", type=float, default=None, metavar="KMH",
-                   help="the line's maximum speed: envelope.png marks 1.2 x it (default: the top of --speeds / 1.2)")
-    p.add_argument("--no-plots", action="store_true", help="do not draw envelope.png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("envelope", help="EN 1991-2 check: HSLM-A1..A10 over a speed range, in seconds",
-                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
-    p.set_defaults(func=handler)
-
-
-def handler(args) -> int:
-    from ..threads import pin
-
-    pin()
-    t0 = time.perf_counter()
-    out = Path(args.out) if args.out else Path("results") / (Path(args.scenario).stem + "-envelope")
-    res = run(args.scenario, parse_values(args.trains), parse_values(args.speeds), args.overrides, out,
-              progress=not args.quiet, plots=not args.no_plots, design_speed=args.design_speed)
-    env = res.envelope
-    line = f"envelope: {len(res.plan.points)} crossings in {time.perf_counter() - t0:.1f} s"
-    if env:
-        top = max(env, key=lambda r: r["max_deck_acceleration_30hz"])
-        daf = max(env, key=lambda r: r["daf"])
-        over = {lim: sum(r["max_deck_acceleration_30hz"] > lim for r in env) for lim, _ in _limits()}
-        line += (f"; max deck acceleration {top['max_deck_acceleration_30hz']:.2f} m/s^2 "
-                 f"({top['max_deck_acceleration_30hz_train']} at {top[SPEED]:g} km/h), above 3.5 m/s^2 at "
-                 f"{over[3.5]} and above 5 m/s^2 at {over[5.0]} of {len(env)} speeds; max DAF {daf['daf']:.3f} "
-                 f"({daf['daf_train']} at {daf[SPEED]:g} km/h)")
-    print(line)
-    print(f"results in {out}/ (" + ", ".join(["sweep.csv", "envelope.csv"] + [p.name for p in res.plots]) + ")")
-    if res.interrupted:
-        print("envelope interrupted: sweep.csv holds the crossings done", file=sys.stderr)
-        return 130
-    if res.failed:
-        first = next(r for r in res.rows.values() if r["status"] == "failed")
-        print(f"{res.failed} crossing(s) failed, e.g. {first['id']}: {first['error']}", file=sys.stderr)
-        return 1
-    return 0
-
 
 def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
         design_speed=None):
@@ -149,7 +87,7 @@ def write_table(path: Path, env: list) -> None:
         w.writerows({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()} for r in env)
 
 
-def _limits():
+def limits():
     from .plots import LIMITS
 
     return LIMITS
@@ -186,7 +124,7 @@ def plot(path: Path, rows: list, env: list, name: str, bridge=None, overrides=()
         an.mark_design_speed(ax, design_speed)
         an.mark_separations(ax, an.separation_speeds(rows))
     acc = max(env, key=lambda r: r["max_deck_acceleration_30hz"])
-    for y, text in _limits():
+    for y, text in limits():
         axes[0].axhline(y, color="C3" if y < 4 else "0.35", ls="--", lw=1.4, label=f"EN 1990 A2 limit: {text}")
     an.clip_acceleration(axes[0], acc["max_deck_acceleration_30hz"], acc[SPEED])
     for ax, m, top in ((axes[0], "max_deck_acceleration_30hz", acc), (axes[1], "daf", max(env, key=lambda r: r["daf"]))):
