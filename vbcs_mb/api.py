@@ -1,14 +1,15 @@
 """The library API: what the command line does, from a script or a notebook.
 
->>> # doctest: +SKIP
->>> import vbcs_mb.api as vb
->>> sc = vb.load("scenarios/case1.toml", run={"speed_kmh": 140, "dt": 5e-4}, roughness={"class": "C"})
->>> res = vb.run(sc)                                   # in memory: no files
->>> res.summary["daf"], res["span1.mid.disp"].min()
->>> df = res.to_dataframe()                            # pandas, indexed by t
->>> hyb = vb.hybrid(sc, compensation="inverse")        # the virtual lab
->>> hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
->>> vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
+For example (a sketch, not a doctest: the README's copy runs in tests/test_readme.py)::
+
+    import vbcs_mb.api as vb
+    sc = vb.load("scenarios/case1.toml", run={"speed_kmh": 140, "dt": 5e-4}, roughness={"class": "C"})
+    res = vb.run(sc)                                   # in memory: no files
+    res.summary["daf"], res["span1.mid.disp"].min()
+    df = res.to_dataframe()                            # pandas, indexed by t
+    hyb = vb.hybrid(sc, compensation="inverse")        # the virtual lab
+    hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
+    vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
 
 A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.verify = "off"``:
 repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),

@@ -1,9 +1,10 @@
 """The run loop: step an engine, guard and keep the rows, summarise; files only when asked.
 
->>> # doctest: +SKIP
->>> setup = load("scenarios/case1.toml").to_setup()
->>> result = simulate(make_engine("handcoded", setup))           # in memory
->>> result = simulate(make_engine("handcoded", setup), "results/case1")   # and on disk
+For example (a sketch, not a doctest)::
+
+    setup = load("scenarios/case1.toml").to_setup()
+    result = simulate(make_engine("handcoded", setup))           # in memory
+    result = simulate(make_engine("handcoded", setup), "results/case1")   # and on disk
 
 Every run ends with a ``status``: ``complete`` (reached t_end), ``interrupted`` (a signal,
 or the hybrid loop's interlocks: ``reason`` says which), ``diverged`` (the divergence
