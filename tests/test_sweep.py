@@ -317,3 +317,26 @@ def test_run_status_reads_both_summary_schemas():
               "midspan not finite at t = 1.2 s"), ({"status": "failed"}, "failed", "failed")]
     for summary, status, reason in cases:
         assert (row_status(summary), stop_reason(summary)) == (status, reason), summary
+
+
+SCRIPT = """
+from vbcs_mb.sweep.core import plan, run_sweep
+p = plan({case1!r}, [("run.speed_kmh", [60, 80])], overrides={coarse!r}, out={out!r})
+res = run_sweep(p, workers=2, progress=False)
+print("runs", res.executed, "failed", res.failed)
+"""
+
+
+@pytest.mark.parametrize("how", ["script", "stdin"])
+def test_a_pool_sweep_from_a_plain_script_without_a_main_guard_runs(tmp_path, how):
+    # spawned workers must not re-run the caller's script (it would start the sweep again in each)
+    import subprocess
+    import sys
+
+    code = SCRIPT.format(case1=str(CASE1), coarse=[*COARSE, "roughness.class=none", "run.verify=off"],
+                         out=str(tmp_path / "out"))
+    (tmp_path / "sweep_it.py").write_text(code)
+    args, stdin = ([sys.executable, "sweep_it.py"], None) if how == "script" else ([sys.executable, "-"], code)
+    p = subprocess.run(args, input=stdin, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and p.stdout.strip().splitlines()[-1] == "runs 2 failed 0", p.stdout + p.stderr[-2000:]
+    assert "bootstrapping phase" not in p.stderr

@@ -16,7 +16,9 @@ its runs:
   (:mod:`.portable`): the tasks carry the scenario and its files, the results come back.
 
 A pool process that dies during a run (killed, out of memory) fails that run (unless
-its files show it finished) and is replaced.
+its files show it finished) and is replaced. The pool's processes are spawned without
+re-running the caller's script (:func:`without_main`), so a sweep started from a plain
+script without an ``if __name__ == "__main__":`` guard, or from stdin, works.
 """
 
 from __future__ import annotations
@@ -30,6 +32,25 @@ from .grid import SweepError
 from .worker import METRICS, finished
 
 GRACE = 1.0  # s after a stop request, for the runs in progress to report
+
+
+@contextmanager
+def without_main():
+    """Spawn processes that do not import the caller's ``__main__``: a spawned child re-runs the parent's
+    script (``__mp_main__``) unless that is a module run with ``-m``; a script without the
+    ``if __name__ == "__main__":`` guard would then start the sweep again in every child (multiprocessing
+    refuses), and a script read from stdin cannot be re-read at all. The pool's children run
+    :func:`.worker.serve` only, which needs nothing of the caller's script."""
+    import sys
+
+    main = sys.modules.get("__main__")
+    hide = main is not None and getattr(main, "__spec__", None) is None and hasattr(main, "__file__")
+    path = main.__dict__.pop("__file__") if hide else None
+    try:
+        yield
+    finally:
+        if hide:
+            main.__file__ = path
 
 
 def failed_row(point_id: str, message: str) -> dict:
@@ -68,7 +89,8 @@ def run_pool(plan, todo, workers: int, accept, grace: float = GRACE) -> None:
     def spawn():
         ours, theirs = ctx.Pipe()
         pr = ctx.Process(target=serve, args=(theirs, os.getpid()), daemon=True, name=f"vbcs-sweep-{len(held) + 1}")
-        pr.start()
+        with without_main():
+            pr.start()
         theirs.close()
         held[ours] = [pr, None]
         feed(ours)

@@ -74,9 +74,12 @@ def machine_speedup(workers: int = 2, n: int = 15_000_000) -> float:
     serial = time.perf_counter() - t0
     ctx = mp.get_context("spawn")
     procs = [ctx.Process(target=_burn, args=(n,)) for _ in range(workers)]
+    from .executors import without_main
+
     t0 = time.perf_counter()
-    for p in procs:
-        p.start()
+    with without_main():
+        for p in procs:
+            p.start()
     for p in procs:
         p.join()
     return serial / (time.perf_counter() - t0)
