@@ -177,3 +177,38 @@ def test_a_sweep_of_a_loaded_scenario_runs_its_values_not_only_its_file(monkeypa
         assert p.digest == load(case1, values={"run.speed_kmh": v, "roughness.class": "C"}).digest()
     assert vb.sweep(case1, [("run.speed_kmh", [90])], out=tmp_path).points[0].digest == \
         load(case1, values={"run.speed_kmh": 90}).digest()  # a path: its file as it is
+
+
+def _synthetic(scale=1.0, shift=0.0):
+    from vbcs_mb.result import Result
+
+    t = np.linspace(0.0, 1.0, 1001)
+    w = np.sin(2 * np.pi * 3 * t) * 1e-3
+    return Result({"t": t + shift, "span1.mid.disp": scale * w, "span2.mid.disp": -scale * w,
+                   "car1.body.acc": scale * np.cos(2 * np.pi * 3 * t)}, {"engine": "handcoded", "status": "complete"})
+
+
+def test_result_compare_gives_the_papers_metrics_on_the_common_channels():
+    ref, test = _synthetic(), _synthetic(1.1)
+    m = test.compare(ref)
+    assert list(m) == ["span1.mid.disp", "span2.mid.disp"]  # default: the midspan displacements
+    for v in m.values():
+        assert v["pve"] == pytest.approx(0.1) and v["rmsd"] == pytest.approx(0.1) and v["cc"] == pytest.approx(1.0)
+    assert test.compare(ref, "car1.*")["car1.body.acc"]["rmsd"] == pytest.approx(0.1)
+    # another time grid: compared on the reference's, samples outside it left out
+    late = _synthetic(1.0, shift=0.1).compare(ref, "span1.mid.disp")["span1.mid.disp"]
+    assert late["rmsd"] > 0.5
+    with pytest.raises(VbcsError, match=r"^no channel matches deck\.\*; the result has span1.mid.disp"):
+        test.compare(ref, "deck.*")
+
+
+def test_result_plot_draws_each_channel_against_the_reference_with_its_metrics():
+    test, ref = _synthetic(1.1), _synthetic()
+    fig = test.plot(["span*.mid.disp", "car1.body.acc"], reference=ref)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == 3 and titles[0].startswith("span1.mid.disp\nhandcoded: PVE 10.00 %, RMSD 10.00 %")
+    assert fig.axes[0].get_ylabel() == "mm" and fig.axes[2].get_ylabel() == "m/s²"
+    test.parts["reference"] = ref  # a hybrid test's own reference is the default
+    assert [ax.get_title() for ax in test.plot().axes] == titles[:2]
+    alone = ref.plot("car1.body.acc")
+    assert len(alone.axes) == 1 and alone.axes[0].get_title() == "car1.body.acc"

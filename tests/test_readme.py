@@ -4,6 +4,7 @@ import re
 import subprocess
 import sys
 
+import pytest
 from conftest import ROOT
 
 
@@ -26,5 +27,9 @@ def test_api_example_runs(tmp_path):
     # inverse compensation: the midspan within 1 %; the actuator's lag (14.3 ms uncompensated) compensated inside
     # the 6 Hz band only, so the broadband J1 is a few ms (docs/actuators.md)
     assert rmsd < 0.01 and 0.0 < j1 < 14.3
-    assert r.stdout.splitlines()[3].split()[0] == "True"
+    import ast
+
+    metrics = ast.literal_eval(r.stdout.splitlines()[3])  # Result.compare: the summary's metric, recomputed
+    assert metrics["span1.mid.disp"]["rmsd"] == pytest.approx(rmsd, rel=1e-6)
+    assert r.stdout.splitlines()[4].split()[0] == "True"
     assert (tmp_path / "results/fast/summary.json").exists()

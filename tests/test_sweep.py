@@ -340,3 +340,16 @@ def test_a_pool_sweep_from_a_plain_script_without_a_main_guard_runs(tmp_path, ho
     p = subprocess.run(args, input=stdin, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and p.stdout.strip().splitlines()[-1] == "runs 2 failed 0", p.stdout + p.stderr[-2000:]
     assert "bootstrapping phase" not in p.stderr
+
+
+def test_a_sweep_result_as_a_dataframe_has_a_row_per_point_with_its_swept_values(tmp_path):
+    p = plan(CASE1, [("run.speed_kmh", [60, 80])], seeds=2,
+             overrides=[*COARSE, "roughness.class=A", "run.verify=off"], out=tmp_path)
+    res = run_sweep(p, workers=0, progress=False)
+    df = res.to_dataframe()
+    rows = read_csv(tmp_path / "sweep.csv")
+    assert list(df["run.speed_kmh"]) == [60, 60, 80, 80] and list(df["seed"]) == [0, 1, 0, 1]
+    assert list(df.columns) == list(rows[0])
+    assert [int(r["seed"]) for r in rows] == list(df["seed"]) and list(df["run_id"]) == [r["run_id"] for r in rows]
+    assert list(df["status"]) == ["ok"] * 4
+    assert np.allclose(df["daf"], [float(r["daf"]) for r in rows], rtol=1e-12)

@@ -134,15 +134,9 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
 
 
 def _given(scenario, axes, seeds) -> list:
-    """The ``section.key=value`` overrides that turn the scenario's file into ``scenario`` (what was set on
-    it after loading), leaving out the keys the sweep sets itself."""
-    from .scenario.loader import load as _load
-    from .sweep.grid import toml_literal
-
-    base, swept = _load(scenario.path).values, {k for k, _ in axes} | ({"roughness.seed"} if seeds else set())
-    return [f"{section}.{key}={toml_literal(value)}" for section, table in scenario.values.items()
-            for key, value in table.items()
-            if f"{section}.{key}" not in swept and base.get(section, {}).get(key, object()) != value]
+    """The overrides that turn the scenario's file into ``scenario`` (what was set on it after loading), without
+    the keys the sweep sets itself."""
+    return scenario.changes(skip={k for k, _ in axes} | ({"roughness.seed"} if seeds else set()))
 
 
 def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,

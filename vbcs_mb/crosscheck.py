@@ -196,17 +196,9 @@ def plot(test, ref, channels, path, dt, static, labels=("handcoded", "exudyn"), 
 
 
 def overrides(scenario) -> list:
-    """``section.key=value`` of every key a Scenario holds differently from its file (what ``--set`` changed);
-    [] for a path or a scenario without a readable file."""
-    from .errors import VbcsError
-    from .scenario.loader import load
-
-    try:
-        base = load(scenario.path).values
-    except (AttributeError, VbcsError, OSError, TypeError):
-        return []
-    return [f"{sec}.{k}={v!r}" if isinstance(v, str) else f"{sec}.{k}={v}" for sec, table in scenario.values.items()
-            for k, v in table.items() if base.get(sec, {}).get(k, v) != v]
+    """``section.key=value`` of every key a Scenario holds differently from its file (what ``--set`` changed,
+    :meth:`~vbcs_mb.scenario.loader.Scenario.changes`); [] for a path."""
+    return scenario.changes() if hasattr(scenario, "changes") else []
 
 
 def write_report(folder, scenario, check: Crosscheck) -> None:

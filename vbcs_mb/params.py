@@ -122,3 +122,23 @@ def _shown(value, limit=60) -> str:
     except ValueError:  # an integer beyond Python's str conversion limit
         text = "an integer of more than 4300 digits"
     return text if len(text) <= limit else text[:limit] + "..."
+
+
+def toml_literal(v) -> str:
+    """A value as the right-hand side of a ``--set section.key=value`` override (TOML).
+
+    >>> toml_literal(140.0), toml_literal("C"), toml_literal([1, 2.5]), toml_literal(True)
+    ('140.0', '"C"', '[1, 2.5]', 'true')
+    """
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
+    raise ValueError(f"cannot pass {v!r} as a scenario value")
+

@@ -62,6 +62,51 @@ class Result:
         return pd.DataFrame({n: v for n, v in self.channels.items() if n != "t"},
                             index=pd.Index(self.channels["t"], name="t"))
 
+    def select(self, patterns=None) -> list:
+        """The channel names matching glob ``patterns`` (e.g. ``["span*.mid.disp", "car1.*"]``), in channel
+        order; without patterns, every span's midspan displacement."""
+        import fnmatch
+
+        patterns = [patterns] if isinstance(patterns, str) else list(patterns or ["span*.mid.disp"])
+        names = [n for n in self.names if any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+        if not names:
+            from .errors import VbcsError
+
+            raise VbcsError(f"no channel matches {', '.join(patterns)}; the result has {', '.join(self.names[:8])}"
+                            + (", ..." if len(self.names) > 8 else ""))
+        return names
+
+    def compare(self, reference: "Result", channels=None) -> dict:
+        """{channel: {"pve", "rmsd", "cc"}} (fractions, paper Eqs. 16-18) of this run against ``reference`` on
+        the channels both have (glob ``channels``; default every span's midspan displacement), on the
+        reference's time grid where they differ (samples outside it are left out)."""
+        from .metrics import compare
+        from .plotting import align
+
+        out = {}
+        for name in [n for n in self.select(channels) if n in reference]:
+            x = align(self.t, self[name], reference.t)
+            ok = np.isfinite(x)
+            out[name] = compare(x[ok], reference[name][ok])
+        return out
+
+    def plot(self, channels=None, reference: "Result | None" = None, labels=None, title=None):
+        """A matplotlib Figure: one panel per channel (glob ``channels``; default the midspan displacements) in
+        engineering units, against ``reference`` when given (default: a hybrid test's own numerical
+        reference, ``parts["reference"]``) with PVE, RMSD and CC in each panel's title. ``fig.savefig(path)``
+        writes it; a notebook shows it."""
+        from .plotting import overlay
+
+        ref = reference if reference is not None else self.parts.get("reference")
+        names = self.select(channels)
+        if ref is None:
+            labels = labels or (self.summary.get("engine") or "run", "")
+            return overlay(names, self.channels, self.channels, labels, title or "", ref_channels=names,
+                           against=False)
+        names = [n for n in names if n in ref]
+        labels = labels or (self.summary.get("engine") or "test", "reference")
+        return overlay(names, self.channels, ref.channels, labels, title or f"{labels[0]} against {labels[1]}")
+
     def write(self, folder) -> Path:
         """Write ``timeseries.csv`` and ``summary.json`` into ``folder`` (atomically, see
         :class:`vbcs_mb.output.ResultFolder`); returns the folder."""

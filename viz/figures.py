@@ -28,8 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-UNITS = {"disp": ("mm", 1e3), "vel": ("mm/s", 1e3), "acc": ("m/s²", 1.0), "pitch": ("mrad", 1e3),
-         "force": ("kN", 1e-3), "x": ("m", 1.0), "cmd": ("mm", 1e3), "meas": ("mm", 1e3), "target": ("mm", 1e3)}
+from vbcs_mb.plotting import UNITS, overlay as overlay_figure  # noqa: E402,F401  (viz/docs_images.py uses both)
+
 
 
 def _save(fig, out, name) -> Path | None:
@@ -173,65 +173,6 @@ def contacts_of_car(names, car) -> list:
         return forces
     per = len(forces) // n_cars
     return forces[(car - 1) * per: car * per]
-
-
-def _align(t, x, t_ref):
-    if len(t) == len(t_ref) and np.allclose(t, t_ref, atol=1e-9):
-        return x
-    return np.interp(t_ref, t, x, left=np.nan, right=np.nan)
-
-
-def _metrics_label(x, ref) -> str:
-    from vbcs_mb.metrics import MetricError, compare
-
-    ok = np.isfinite(x) & np.isfinite(ref)
-    try:
-        m = compare(x[ok], ref[ok])
-    except MetricError:
-        return ""
-    return f" (PVE {100 * m['pve']:.2f} %, RMSD {100 * m['rmsd']:.2f} %, CC {m['cc']:.4f})"
-
-
-def _lowpassed_label(x, ref, dt) -> str:
-    """The metrics after the EN 1990 30 Hz low-pass (what the deck-acceleration check reads)."""
-    from vbcs_mb.analysis import lowpass_from_rest
-
-    ok = np.isfinite(x) & np.isfinite(ref)
-    if not ok.all():
-        return ""
-    return "\n30 Hz low-pass" + _metrics_label(lowpass_from_rest(x, dt), lowpass_from_rest(ref, dt))
-
-
-def overlay_figure(channels, test, ref, labels=("test", "reference"), title="", ref_channels=None):
-    """One axis per channel: ref (and its name) against test, metrics of test vs ref in the legend."""
-    ref_channels = ref_channels or channels
-    n = len(channels)
-    cols = 1 if n <= 3 else 2
-    rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 2.3 * rows + 0.6), squeeze=False, sharex=True,
-                             constrained_layout=True)
-    t = ref["t"]
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    for ax, ch, rch in zip(axes.flat, channels, ref_channels):
-        y = _align(test["t"], test[ch], t)
-        unit, scale = UNITS.get(ch.rsplit(".", 1)[-1], ("", 1.0))
-        ax.plot(t, scale * ref[rch], color="0.2", lw=1.0, label=labels[1])
-        ax.plot(t, scale * y, color="C3", lw=0.9, ls="--", label=labels[0])
-        score = _metrics_label(y, ref[rch]).strip(" ()")
-        if ch.endswith((".acc", ".vel")) and score:
-            score = "raw: " + score + _lowpassed_label(y, ref[rch], dt).replace(" (", ": ").rstrip(")")
-        name = ch if ch == rch else f"{ch} vs {rch}"
-        ax.set_title(name + (f"\n{labels[0]}: {score}" if score else ""), fontsize=8.5)  # metrics: no legend on the data
-        ax.set_ylabel(unit)
-        ax.grid(alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("t (s)")
-    for ax in list(axes.flat)[n:]:
-        ax.remove()
-    fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="outside lower center", fontsize=8, ncol=2)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return fig
 
 
 def compare_figures(test_dir, ref_dir, out=None, channels=None, labels=None, car=None) -> dict:

@@ -21,7 +21,7 @@ import numpy as np
 from pathlib import Path
 
 from ..bridge.spec import BridgeSpec
-from ..errors import ScenarioError
+from ..errors import ScenarioError, VbcsError
 from ..params import check_value
 from ..setup import Setup
 from ..vehicle.models import find_model, model_dirs
@@ -51,6 +51,19 @@ class Scenario:
         values = {**self.values, "run": {k: v for k, v in self.values["run"].items()
                                          if k not in ("allow_large",)}}
         return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()
+
+    def changes(self, skip=()) -> list:
+        """``section.key=value`` overrides (TOML values) of every key this scenario holds differently from its
+        file: what ``--set`` or :func:`vbcs_mb.api.load`'s keywords changed; keys in ``skip`` left out; [] when
+        the file cannot be read any more."""
+        from ..params import toml_literal
+
+        try:
+            base = load(self.path).values
+        except (VbcsError, OSError, TypeError):
+            return []
+        return [f"{sec}.{k}={toml_literal(v)}" for sec, table in self.values.items() for k, v in table.items()
+                if f"{sec}.{k}" not in skip and base.get(sec, {}).get(k, object()) != v]
 
     def bridge(self) -> BridgeSpec:
         return BridgeSpec(**self.values["bridge"])

@@ -78,6 +78,20 @@ class SweepResult:
     wall_time: float = 0.0
     plots: list = field(default_factory=list)
     envelope: list = field(default_factory=list)  # vbcs envelope: its table
+
+    def to_dataframe(self):
+        """The sweep's table as a pandas DataFrame: sweep.csv's columns and rows (grid order; the swept keys
+        with their values as swept, ``seed`` the roughness seed of each run, the metrics as floats, NaN where
+        a run has none, ``status``, ``run_id``)."""
+        import pandas as pd
+
+        rows = table_rows(self.plan, self.rows, self.stopped)
+        for p, line in zip(self.plan.points, rows):
+            line.update(dict(p.values))  # the values as swept, not as text
+            for m in self.plan.metrics:
+                line[m] = float(line[m]) if line[m] != "" else float("nan")
+        return pd.DataFrame(rows, columns=self.plan.columns)
+
     @property
     def csv(self) -> Path:
         return self.plan.out / "sweep.csv"

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import json
 import math
 import re
 import tomllib
@@ -126,16 +125,13 @@ def format_value(v) -> str:
 
 
 def toml_literal(v) -> str:
-    """A value as the right-hand side of a ``--set section.key=value`` override."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string
-    if isinstance(v, list):
-        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
-    raise SweepError(f"cannot pass {v!r} as a scenario value")
+    """A value as the right-hand side of a ``--set section.key=value`` override (:func:`vbcs_mb.params.toml_literal`)."""
+    from ..params import toml_literal as literal
+
+    try:
+        return literal(v)
+    except ValueError as e:
+        raise SweepError(str(e)) from None
 
 
 def check_key(key: str) -> str:
