@@ -212,3 +212,15 @@ def test_result_plot_draws_each_channel_against_the_reference_with_its_metrics()
     assert [ax.get_title() for ax in test.plot().axes] == titles[:2]
     alone = ref.plot("car1.body.acc")
     assert len(alone.axes) == 1 and alone.axes[0].get_title() == "car1.body.acc"
+
+
+def test_check_says_what_a_run_would_do_without_running_it(tmp_path, monkeypatch):
+    from vbcs_mb import run as run_module
+
+    monkeypatch.setattr(run_module, "simulate", lambda *a, **k: pytest.fail("check ran the scenario"))
+    case1 = ROOT / "scenarios" / "case1.toml"
+    c = vb.check(vb.load(case1, run={"dt": 5e-4}))
+    assert (c["engine"], c["dt"], c["verify"], c["tolerance"]) == ("handcoded", 5e-4, "on", 2.0)
+    assert abs(c["steps"] - c["t_end"] / 5e-4) <= 1 and c["channels"] >= 8 and c["memory_bytes"] > 0
+    with pytest.raises(VbcsError, match=r"run\.dt: central difference is unstable at dt = 0\.01 s"):
+        vb.check(vb.load(case1, run={"dt": 0.01}))

@@ -33,3 +33,16 @@ def test_api_example_runs(tmp_path):
     assert metrics["span1.mid.disp"]["rmsd"] == pytest.approx(rmsd, rel=1e-6)
     assert r.stdout.splitlines()[4].split()[0] == "True"
     assert (tmp_path / "results/fast/summary.json").exists()
+
+
+@pytest.mark.parametrize("line", [ln for ln in re.search(r"<!-- one-line-errors[^>]*-->\s*```\n(.*?)```",
+                                                            (ROOT / "README.md").read_text(), re.S).group(1).splitlines()])
+def test_the_readmes_one_line_errors_are_what_vbcs_check_prints(line):
+    # each line names its key: give `vbcs check` that key with the line's value and compare what it prints
+    head = line.removesuffix(" ...")
+    key = re.match(r"vbcs: error: \S+: (\S+):", line).group(1)
+    value = {"run.sped_kmh": "100", "run.dt": "0.01"}[key]
+    p = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "check", "scenarios/case1.toml", "--set", f"{key}={value}"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert p.returncode == 2 and p.stdout == "" and len(p.stderr.splitlines()) == 1
+    assert p.stderr.startswith(head) if line.endswith(" ...") else p.stderr.strip() == head

@@ -85,6 +85,25 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     return result
 
 
+def check(scenario, engine: str = "handcoded", allow_large: bool = False) -> dict:
+    """Check ``scenario`` without running it: load and validate it, build its set-up (bridge, vehicle, profile),
+    estimate its memory, disk and time (:func:`~vbcs_mb.estimate.check_resources`) and build ``engine`` (its
+    stability and accuracy pre-checks); every refusal raises the one-line error the run would. Returns what was
+    found: {"scenario", "engine", "dt", "t_end", "steps", "channels", "memory_bytes", "output_bytes",
+    "verify", "tolerance"}."""
+    from .engines import make_engine
+    from .estimate import check_resources
+    from .verified import tolerance_of
+
+    sc = _scenario(scenario)
+    setup = sc.to_setup()
+    est = check_resources(setup, engine, allow_large=allow_large or sc["run.allow_large"])
+    make_engine(engine, setup).close()
+    return {"scenario": str(sc.path), "engine": engine, "dt": setup.dt, "t_end": setup.t_end, "steps": int(est.steps),
+            "channels": est.channels, "memory_bytes": est.memory, "output_bytes": est.output, "verify": setup.verify,
+            "tolerance": tolerance_of(setup, engine)}
+
+
 def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, allow_large: bool = False,
                log=None):
     """Run ``engines`` on ``scenario`` and compare each with the last (the reference);

@@ -21,6 +21,7 @@ from .common import guarded  # noqa: E402
 # func=handler(args) -> exit code). `vbcs run ...` imports only its own module (view's and sweep's
 # imports cost ~50 ms); tests/test_cli_table.py checks that the modules register exactly these.
 COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "keys": "vbcs_mb.cli.run",
+                  "check": "vbcs_mb.cli.run",
                   "hybrid": "vbcs_mb.cli.hybrid", "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
                   "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "envelope": "vbcs_mb.cli.envelope",
                   "view": "vbcs_mb.cli.view"}

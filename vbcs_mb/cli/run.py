@@ -20,6 +20,13 @@ def register(sub) -> None:
     common(p, "crosscheck", engine=False)
     add_arguments(p)
     p.set_defaults(func=cmd_crosscheck)
+    p = sub.add_parser("check", help="check a scenario without running it: its values, set-up, resources and step")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scenario key (repeatable)")
+    add_arguments(p)
+    p.set_defaults(func=cmd_check)
     p = sub.add_parser("keys", help="print the table of scenario keys (or, with MODEL, of one vehicle model's keys)")
     p.add_argument("model", nargs="?", default=None,
                    help="a vehicle model: a script in ./models (or the scenario's models/) or a preset")
@@ -70,6 +77,18 @@ def cmd_crosscheck(args) -> int:
     if check.hint:
         print(f"  {check.hint.replace('`', '')}")
     return 1 if failed else 0
+
+
+def cmd_check(args) -> int:
+    from .. import api
+    from ..estimate import size
+
+    c = api.check(api.load(args.scenario, args.overrides), args.engine, allow_large=args.allow_large)
+    verify = "verified by step halving" if c["verify"] != "off" else "not verified (run.verify = \"off\")"
+    print(f"{args.scenario}: ok for {c['engine']}: dt {c['dt'] * 1e3:g} ms to t_end {c['t_end']:.4g} s "
+          f"({c['steps']} steps, {c['channels']} channels, memory {size(c['memory_bytes'])}, timeseries.csv "
+          f"{size(c['output_bytes'])}); {verify} to {c['tolerance']:g} %")
+    return 0
 
 
 def cmd_keys(args) -> int:
