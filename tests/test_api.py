@@ -224,3 +224,24 @@ def test_check_says_what_a_run_would_do_without_running_it(tmp_path, monkeypatch
     assert abs(c["steps"] - c["t_end"] / 5e-4) <= 1 and c["channels"] >= 8 and c["memory_bytes"] > 0
     with pytest.raises(VbcsError, match=r"run\.dt: central difference is unstable at dt = 0\.01 s"):
         vb.check(vb.load(case1, run={"dt": 0.01}))
+
+
+def test_a_scenario_built_in_code_runs_as_its_toml_file_does(tmp_path):
+    from vbcs_mb.scenario.loader import load, to_toml
+
+    sections = {"bridge": {"span_length": 20.0, "elements_per_span": 10},
+                "vehicle": {"model": "sdof", "mass": 4000.0, "k": 1.2e6},
+                "run": {"speed_kmh": 120.0, "verify": "off"}, "roughness": {"class": "none"}}
+    sc = vb.scenario(sections)
+    (tmp_path / "same.toml").write_text(to_toml(sc))
+    from_file = load(tmp_path / "same.toml")
+    assert from_file.digest() == sc.digest()  # to_toml reads back to the same scenario
+    a, b = vb.run(sc), vb.run(from_file)
+    assert np.array_equal(a["span1.mid.disp"], b["span1.mid.disp"]) and a.summary["daf"] > 1.0
+    assert np.array_equal(vb.run(sections)["span1.mid.disp"], a["span1.mid.disp"])  # a plain dict too
+    with pytest.raises(VbcsError, match=r"bridge\.span_lenght: unknown key, did you mean 'span_length'\?"):
+        vb.scenario({"bridge": {"span_lenght": 20.0}})
+    # a sweep of it: its points load the resolved copy written beside the results
+    res = vb.sweep(sc, [("run.speed_kmh", [100.0, 120.0])], workers=0, out=tmp_path / "sweep")
+    assert (tmp_path / "sweep" / "scenario.toml").is_file()
+    assert list(res.to_dataframe()["daf"])[1] == pytest.approx(a.summary["daf"], rel=1e-12)

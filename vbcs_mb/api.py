@@ -43,10 +43,24 @@ def load(path, overrides=(), **sections):
     return _load(path, list(overrides), values)
 
 
+def scenario(sections: dict, path=None):
+    """A scenario built in code, no file needed: ``{section: {key: value}}`` as a TOML file holds it (every key
+    left out takes its default), e.g. ``vb.scenario({"bridge": {"span_length": 30.0}, "run": {"speed_kmh": 250}})``;
+    ``path``: where it counts as being (its relative files, its ``models/``; default the working directory).
+    Every function here takes it as it takes a loaded file."""
+    from .scenario.loader import from_dict
+
+    return from_dict(sections, path)
+
+
 def _scenario(scenario):
     from .threads import pin
 
     pin()
+    if isinstance(scenario, dict):
+        from .scenario.loader import from_dict
+
+        return from_dict(scenario)
     return scenario if hasattr(scenario, "to_setup") else load(scenario)
 
 
@@ -142,14 +156,34 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
 def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="results/sweep", workers=None,
           scheduler=None, progress=False, drop_timeseries=False):
     """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
-    point; runs on ``workers`` local processes (0: here) or a Dask ``scheduler``. Returns the
+    point, of a path, a loaded scenario or one built in code (:func:`scenario`; written to
+    ``out``/scenario.toml for the points to load); runs on ``workers`` local processes (0: here) or a Dask
+    ``scheduler``. Returns the
     sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
     set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
     from .sweep.core import plan, run_sweep
 
-    path, given = (scenario.path, _given(scenario, axes, seeds)) if hasattr(scenario, "to_setup") else (scenario, [])
+    path, given = _source(scenario, axes, seeds, out)
     pl = plan(path, axes, seeds, [*given, *overrides], engine, out, drop_timeseries)
     return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _source(scenario, axes, seeds, out) -> tuple:
+    """(the file a sweep's points load, the overrides that make it ``scenario``): a path as it is; a loaded
+    scenario's own file and what was set on it; a scenario built in code (no file) written to
+    ``out``/scenario.toml, resolved."""
+    if isinstance(scenario, dict):
+        scenario = _scenario(scenario)
+    if not hasattr(scenario, "to_setup"):
+        return scenario, []
+    if Path(scenario.path).is_file():
+        return scenario.path, _given(scenario, axes, seeds)
+    from .scenario.loader import to_toml
+
+    Path(out).mkdir(parents=True, exist_ok=True)
+    src = Path(out) / "scenario.toml"
+    src.write_text(to_toml(scenario), encoding="utf-8")
+    return src, []
 
 
 def _given(scenario, axes, seeds) -> list:
@@ -164,10 +198,8 @@ def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", pro
     at every speed in ``speeds`` (km/h), each crossing solved exactly as modal oscillators. A sweep result
     with ``envelope`` (per speed, the maximum over the trains and the train that sets it; envelope.csv) and
     ``plots`` (envelope.png unless ``plots`` is false), written to ``out``. ``scenario``: a path (its
-    vehicle.model = "hslm") or a loaded scenario (its values are kept, as in :func:`sweep`)."""
+    vehicle.model = "hslm"), a loaded scenario or one built in code (its values are kept, as in :func:`sweep`)."""
     from .sweep.envelope import SPEED, TRAIN, run as _envelope
 
-    if hasattr(scenario, "to_setup"):
-        overrides = [*_given(scenario, [(TRAIN, trains), (SPEED, speeds)], None), *overrides]
-        scenario = scenario.path
-    return _envelope(scenario, trains, speeds, overrides, out, progress, plots, design_speed)
+    path, given = _source(scenario, [(TRAIN, trains), (SPEED, speeds)], None, out)
+    return _envelope(path, trains, speeds, [*given, *overrides], out, progress, plots, design_speed)

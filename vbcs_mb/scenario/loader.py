@@ -144,6 +144,39 @@ def decode(data: bytes, path) -> str:
                             ) from None
 
 
+def from_dict(sections: dict, path=None) -> Scenario:
+    """A scenario built in code: ``{section: {key: value}}`` as a TOML file would hold it (keys left out take
+    their defaults), validated as a file is. ``path``: where it counts as being, for its relative files and
+    ``models/`` folders and in error messages (default ``<scenario>`` in the working directory).
+
+    >>> sc = from_dict({"bridge": {"span_length": 20.0}, "vehicle": {"model": "sdof", "mass": 4000.0}})
+    >>> sc["bridge.span_length"], sc["vehicle.mass"], sc["run.speed_kmh"]
+    (20.0, 4000.0, 100.0)
+    """
+    import copy
+
+    if not isinstance(sections, dict) or not all(isinstance(t, dict) for t in sections.values()):
+        raise ScenarioError(path or "<scenario>", None, "expected {section: {key: value}}, e.g. "
+                                                        "{\"run\": {\"speed_kmh\": 120}}")
+    return validate(copy.deepcopy(sections), Path(path) if path else Path.cwd() / "<scenario>")
+
+
+def to_toml(scenario: Scenario) -> str:
+    """The scenario's resolved values as a TOML file (every key, defaults included; relative files made absolute),
+    which :func:`load` reads back to the same scenario (the same digest)."""
+    from ..params import toml_literal
+
+    lines = []
+    for section, table in scenario.values.items():
+        lines.append(f"[{section}]")
+        for key, value in table.items():
+            if key.endswith("file") and isinstance(value, str) and value:
+                value = str(_file(scenario.path, value).resolve())
+            lines.append(f"{json.dumps(key) if '.' in key else key} = {toml_literal(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def load_text(text: str, path, overrides=(), values=None) -> Scenario:
     path = Path(path)
     try:
