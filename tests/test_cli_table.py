@@ -67,3 +67,28 @@ def test_one_list_of_compensator_names_feeds_the_schema_the_factory_the_help_and
     sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
     help_ = next(a.help for a in sub.choices["hybrid"]._actions if "--compensation" in a.option_strings)
     assert all(name in help_ for name in COMPENSATIONS)
+
+
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_every_command_has_quiet_and_version(command, capsys):
+    ap = cli.parser(command)
+    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction)).choices[command]
+    options = {o for a in sub._actions for o in a.option_strings}
+    assert {"--quiet", "--version"} <= options
+    with pytest.raises(SystemExit) as e:
+        ap.parse_args([command, "--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("vbcs ")
+
+
+def test_quiet_keeps_the_result_line_and_drops_progress(capsys, tmp_path):
+    from vbcs_mb.cli import common
+
+    rc = cli.main(["run", str(ROOT / "scenarios" / "case1.toml"), "--set", "bridge.elements_per_span=10",
+                   "--set", "run.verify=off", "--out", str(tmp_path / "r"), "--quiet"])
+    assert rc == 0 and common.QUIET
+    out = capsys.readouterr().out
+    assert out.startswith("handcoded: ") and "results in" in out
+    common.say("progress")
+    assert capsys.readouterr().out == ""
+    cli.main(["keys"])
+    assert not common.QUIET

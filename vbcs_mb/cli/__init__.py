@@ -15,6 +15,7 @@ import sys
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+from . import common  # noqa: E402
 from .common import guarded  # noqa: E402
 
 # The one table of commands: which module registers each (``register(subparsers)``, setting
@@ -46,6 +47,11 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     for name in [COMMANDS[command]] if command in COMMANDS else PLUGINS:
         importlib.import_module(name).register(sub)
+    for p in sub.choices.values():  # every command has --quiet and --version
+        options = {o for a in p._actions for o in a.option_strings}
+        if "--quiet" not in options:
+            p.add_argument("--quiet", action="store_true", help="no progress lines: only the result and errors")
+        p.add_argument("--version", action="version", version=f"vbcs {version()}")
     return ap
 
 
@@ -55,6 +61,7 @@ def main(argv=None) -> int:
     pin()  # one BLAS thread: the same numbers as a sweep's workers (vbcs_mb/threads.py)
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser(argv[0] if argv else None).parse_args(argv)
+    common.QUIET = bool(getattr(args, "quiet", False))
     return guarded(args.func, args)
 
 

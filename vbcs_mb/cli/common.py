@@ -34,9 +34,14 @@ def common(p: argparse.ArgumentParser, kind: str, engine: bool = True) -> None:
     p.add_argument("--rerun", metavar="FILE.rrd", default=None, help="also write a rerun recording (vbcs view FILE.rrd)")
 
 
+QUIET = False  # --quiet: no progress lines (cli.main sets it)
+
+
 def say(line: str) -> None:
-    """A progress line on stdout, flushed (the live view's address must show before the run ends)."""
-    print(line, flush=True)
+    """A progress line on stdout, flushed (the live view's address must show before the run ends); none with
+    --quiet."""
+    if not QUIET:
+        print(line, flush=True)
 
 
 def out_dir(args, kind: str) -> Path:
