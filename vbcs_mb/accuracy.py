@@ -1,4 +1,4 @@
-"""How fine a step must be for a run on a rough track to be right (issue 10).
+"""How fine a step must be for a run on a rough track to be right: the a-priori rules (a pre-check of the measured error).
 
 Every integrator here is second order, and on a rough track the contact forces carry the
 roughness' whole band into the vehicle and the bridge. Measured over the input space
@@ -70,7 +70,7 @@ STIFF_HZ = 10.0
 DRIFT = 1.6  # the bridge's phase drift: the largest measured RMSD / (alpha w1 (w1 dt)^2 / 12 T) was 1.49
 #: % midspan displacement RMSD a step is checked for by default (``run.tolerance = "auto"``): the bounds
 #: here are envelopes (most set-ups are 3-10x inside them), so a strict default would refuse right answers
-#: (HSLM-A1 at 1 ms: bound 0.59 %, measured < 0.1 %); ``run.tolerance = 0.5`` asks for issue 10's 0.5 %
+#: (HSLM-A1 at 1 ms: bound 0.59 %, measured < 0.1 %); ``run.tolerance = 0.5`` asks for the paper's 0.5 %
 DEFAULT_TOLERANCE = 2.0
 TOLERANCE = {"handcoded": DEFAULT_TOLERANCE, "exudyn": DEFAULT_TOLERANCE}
 CLASS_A_RMS = 4.0e-3  # m: ISO 8608 class A, G(n0) = 16e-6 m^3 over 0.01-2.83 cycles/m

@@ -11,7 +11,7 @@ each step):
 
 and the limit is Omega < 2 for every z >= 0. The earlier treatment, damping at the
 predicted velocity v + dt a, has the stricter limit below, which the textbook
-2 (sqrt(1 + z^2) - z) overestimates (issue 10: a 234 Hz mode with z = 0.196 grew by x1.31 a
+2 (sqrt(1 + z^2) - z) overestimates (seen: a 234 Hz mode with z = 0.196 grew by x1.31 a
 step at dt = 1 ms):
 
 >>> round(critical_omega(0.196), 6), round(critical_omega(0.196, predicted_damping=True), 4)
