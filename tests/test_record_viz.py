@@ -157,7 +157,7 @@ def test_case1_geometry_rows_follow_the_geometry_rate(case1):
 def test_case1_blueprint_and_exaggeration_are_in_the_recording(case1):
     out, engine, rec = case1
     # nice(1 m / 2.21 mm) = 500 would draw the deflection ~1.1 m, but 4.5 mm of roughness under a body 0.5 m
-    # above the rail limits it to 50 (sideview.default_exaggeration)
+    # above the rail limits it to 50 (scales.default_exaggeration)
     assert rec.exaggeration == 50.0 == default_exaggeration(engine.setup)
     names = view_names(out / "case1.rrd")
     for n in ("Side view (deck x500, vehicle x50)", "car1 close-up (deck x500, vehicle x50)", "Midspan displacement (mm)",

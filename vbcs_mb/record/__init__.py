@@ -29,8 +29,8 @@ drawing), :mod:`.layout` (which channel goes where), :mod:`.blueprint` (the view
 _EXPORTS = {
     "GEOMETRY_RATE": "layout", "Layout": "layout", "Series": "layout", "actuator_channels": "layout",
     "actuator_names": "channels", "series_layout": "layout", "FLUSH_ROWS": "recorder", "Recorder": "recorder",
-    "recording": "recorder", "SideView": "sideview", "default_exaggeration": "sideview",
-    "default_force_scale": "sideview", "nice": "style", "nice_floor": "style", "RecordingError": ".errors",
+    "recording": "recorder", "SideView": "sideview", "default_exaggeration": "scales",
+    "default_force_scale": "scales", "nice": "style", "nice_floor": "style", "RecordingError": ".errors",
     "RrdWriter": "writer", "LiveView": "live", "LiveOptions": "live",
 }
 __all__ = sorted(_EXPORTS)

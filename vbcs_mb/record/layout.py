@@ -12,7 +12,8 @@ from pathlib import Path
 
 from ..analysis import static_loads, static_midspan_deflection
 from .channels import QUANTITY, actuator_names
-from .sideview import SideView, default_exaggeration, default_force_scale
+from .scales import default_exaggeration, default_force_scale
+from .sideview import SideView
 from .style import COMMAND, GEOMETRY_RATE, MEASURED, TARGET, car_color, shades, span_colors
 
 

@@ -23,7 +23,7 @@ class Recorder:
     :func:`vbcs_mb.engines.base.channel_names`, so a background recorder can be started
     before the engine is built); ``geometry_rate``: side-view frames per simulated second;
     ``exaggeration``: vertical displacement factor of the side view (None:
-    :func:`~vbcs_mb.record.sideview.default_exaggeration`); ``specimen_car``: the carriage
+    :func:`~vbcs_mb.record.scales.default_exaggeration`); ``specimen_car``: the carriage
     tested in the lab; ``actuators``: the site's ActuatorSpecs (drawn; their control mode picks
     the monitored quantity); ``flush_rows``: steps buffered per send; ``name``: the recording's
     name (default: the scenario file's stem); ``force_scale``: N per metre of contact-force
