@@ -245,3 +245,25 @@ def test_a_scenario_built_in_code_runs_as_its_toml_file_does(tmp_path):
     res = vb.sweep(sc, [("run.speed_kmh", [100.0, 120.0])], workers=0, out=tmp_path / "sweep")
     assert (tmp_path / "sweep" / "scenario.toml").is_file()
     assert list(res.to_dataframe()["daf"])[1] == pytest.approx(a.summary["daf"], rel=1e-12)
+
+
+def test_api_tables_writes_the_markdown_and_says_each_test_as_it_starts(tmp_path, monkeypatch):
+    # the plumbing only (the tests themselves are test_hybrid's): every case x compensator, a line each
+    from vbcs_mb import compose
+    from vbcs_mb.hybrid.names import COMPENSATIONS
+    from vbcs_mb.result import Result
+
+    seen = []
+
+    def fake(sc, engine, compensation=None, out=None, **kw):
+        seen.append((sc.path.stem, compensation))
+        m = {"pve": 0.01, "rmsd": 0.02, "cc": 0.999}
+        return Result({"t": np.zeros(1)}, {"metrics": {c: m for c in ("span1.mid.disp", "span1.mid.acc", "car1.body.disp",
+                                                                       "car1.body.acc", "act1.meas")}}), None
+
+    monkeypatch.setattr(compose, "hybrid_scenario", fake)
+    lines = []
+    text = vb.tables(ROOT / "scenarios", tmp_path, log=lines.append)
+    assert seen == [(c, k) for c in ("case1", "case2") for k in COMPENSATIONS]
+    assert lines[0] == "tables: case1 with none compensation (1 of 4)" and len(lines) == 8
+    assert (tmp_path / "tables.md").read_text() == text and "**Table 5 (case1)" in text

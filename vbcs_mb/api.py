@@ -136,6 +136,8 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
     stem = Path(sc.path).stem if getattr(sc, "path", None) else "scenario"
     with folder(out) as tmp:
         for name in engines:
+            if log:
+                log(f"crosscheck: running {name}")
             rrd = None if not rerun else (Path(rerun) if name == engines[0] else
                                           Path(rerun).with_name(f"{Path(rerun).stem}-{name}.rrd"))
             results[name], rec = run_scenario(sc, name, tmp / name if tmp else None, rrd, False, allow_large, None,
@@ -203,3 +205,28 @@ def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", pro
 
     path, given = _source(scenario, [(TRAIN, trains), (SPEED, speeds)], None, out)
     return _envelope(path, trains, speeds, [*given, *overrides], out, progress, plots, design_speed)
+
+
+def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded", out="results/perturb", workers=None,
+              scheduler=None, progress=False) -> dict:
+    """``vbcs hybrid --perturb N``: ``n`` hybrid tests over draws of the scenario's ``[perturb]`` ranges (the
+    plant's parameters around their nominal values), on the sweep machinery; the spread of every tracking and
+    performance criterion (``perturb.json``) with the rows. ``scenario``: a path, a loaded scenario or one built
+    in code (its values are kept, as in :func:`sweep`)."""
+    from .studies.perturb import perturbed as _perturbed
+
+    path, given = _source(scenario, [], None, out)
+    return _perturbed(path, n, seed, [*given, *overrides], engine, out, workers, scheduler, progress)
+
+
+def tables(scenarios="scenarios", out="results/tables", engine: str = "handcoded", log=None) -> str:
+    """``vbcs tables``: the paper's Tables 5 and 6 for our hybrid tests of ``scenarios``/case1.toml and case2.toml,
+    every compensator against its numerical reference, as markdown (also written to ``out``/tables.md, each
+    test's files beside it); ``log(line)`` as each test starts."""
+    from .studies.tables import run_tables
+
+    text = run_tables(Path(scenarios), Path(out), engine=engine, log=log)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "tables.md").write_text(text, encoding="utf-8")
+    return text
+

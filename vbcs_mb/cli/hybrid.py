@@ -93,7 +93,6 @@ def cmd_lab(args) -> int:
 
 
 def cmd_tables(args) -> int:
-    from ..studies.tables import run_tables
 
     if args.csi:
         from ..studies.csi_tables import run_csi_tables
@@ -101,7 +100,7 @@ def cmd_tables(args) -> int:
         print(run_csi_tables(Path(args.scenarios), Path(args.out), draws=args.draws, engine=args.engine,
                              workers=args.workers, progress=True))
         return 0
-    text = run_tables(Path(args.scenarios), Path(args.out), engine=args.engine)
-    print(text)
-    (Path(args.out) / "tables.md").write_text(text)
+    from .. import api
+
+    print(api.tables(args.scenarios, args.out, engine=args.engine, log=say))
     return 0

@@ -68,7 +68,7 @@ def cmd_crosscheck(args) -> int:
 
     out = out_dir(args, "crosscheck")
     check = api.crosscheck(api.load(args.scenario, args.overrides), out=out, rerun=args.rerun,
-                           allow_large=args.allow_large, log=print)
+                           allow_large=args.allow_large, log=say)
     rows, failed = check.rows, check.failed
     print(f"crosscheck {args.scenario}: {len(rows) - len(failed)}/{len(rows)} channels within tolerance; "
           f"report {out}/report.md")

@@ -26,7 +26,9 @@ LABELS = {"span1.mid.disp": "midspan displacement", "span1.mid.vel": "midspan ve
           "car3.bogie1.disp": "bogie displacement (car 3, bogie 1)"}
 
 
-def run_tables(scenarios: Path, out: Path, cases=("case1", "case2"), engine="handcoded") -> str:
+def run_tables(scenarios: Path, out: Path, cases=("case1", "case2"), engine="handcoded", log=None) -> str:
+    """The paper's Tables 5 and 6 for our hybrid tests (every compensator, each against its numerical reference)
+    as markdown; each test's files in ``out``/<case>/<compensation>/; ``log(line)``: a line as each test starts."""
     from ..compose import hybrid_scenario
     from ..scenario.loader import load
     from ..threads import pin
@@ -36,6 +38,8 @@ def run_tables(scenarios: Path, out: Path, cases=("case1", "case2"), engine="han
     for number, case in zip((5, 6), cases):
         results = {}
         for comp in COMPENSATIONS:
+            if log:
+                log(f"tables: {case} with {comp} compensation ({len(results) + 1} of {len(COMPENSATIONS)})")
             try:
                 r, _ = hybrid_scenario(load(scenarios / f"{case}.toml"), engine, compensation=comp, out=out / case / comp)
                 results[comp] = r.summary["metrics"]
