@@ -210,7 +210,7 @@ def test_safe_stop_ramps_from_the_last_accepted_command_through_the_gate(tmp_pat
     s = json.loads((out / "summary.json").read_text())
     ramp = s["hybrid"]["safe_ramp"]
     assert s["status"] == "interrupted" and re.search(reason, s["reason"])
-    assert ramp["completed"] and ramp["steps"] == ramp["planned_steps"] > 0 and ramp["reason"] is None
+    assert ramp["completed"] and 0 < ramp["steps"] <= ramp["max_steps"] and ramp["reason"] is None
     header, k, t, phase, c = commands(out / "commands.csv")
     d = read_timeseries(out / "timeseries.csv")
     dt, start, n = s["dt"], d["act1.cmd"][0], s["steps"]

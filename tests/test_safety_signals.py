@@ -64,12 +64,12 @@ def test_signals_during_the_ramp(tmp_path, monkeypatch, capsys, stop, test_steps
     if ramp_steps:
         assert "vbcs: finishing the safe ramp of the actuators to their start (" in err
     if completed:
-        assert ramp["steps"] == ramp["planned_steps"] and str(e.value).startswith("hybrid test stopped safely: ")
+        assert 0 < ramp["steps"] <= ramp["max_steps"] and str(e.value).startswith("hybrid test stopped safely: ")
     else:  # the 3rd during ramp step 80 (sent), checked before step 81
         assert ramp["steps"] == 80 and ramp["reason"] == "forced exit (a third Ctrl-C or SIGTERM)"
         assert str(e.value).endswith("; safe ramp not completed: forced exit (a third Ctrl-C or SIGTERM)")
         assert "safely" not in str(e.value)
-        assert f"vbcs: forced exit: the safe ramp stopped after 80 of {ramp['planned_steps']} steps" in err
+        assert f"vbcs: forced exit: the safe ramp stopped after 80 of at most {ramp['max_steps']} steps" in err
 
 
 def test_a_signal_in_the_final_ramp_keeps_the_complete_test(tmp_path, monkeypatch):
@@ -127,7 +127,7 @@ def test_second_signal_finishes_the_ramp(tmp_path):
     assert "vbcs: finishing the safe ramp of the actuators to their start (" in err
     assert "vbcs: interrupted: hybrid test stopped safely: SIGINT; data up to t = " in err
     assert s["status"] == "interrupted" and s["reason"] == "SIGINT"
-    assert ramp["completed"] and ramp["signals"] == ["SIGINT"] and ramp["steps"] == ramp["planned_steps"]
+    assert ramp["completed"] and ramp["signals"] == ["SIGINT"] and 0 < ramp["steps"] <= ramp["max_steps"]
     cmd = np.array([float(r[3]) for r in rows])
     phase = [r[2] for r in rows]
     n = phase.index("ramp")
@@ -149,11 +149,11 @@ def test_third_signal_forces_exit(tmp_path):
     assert p.returncode == 130 and "Traceback" not in err
     assert s["status"] == "interrupted" and s["reason"] == "SIGTERM"
     assert ramp["completed"] is False and ramp["reason"] == "forced exit (a third Ctrl-C or SIGTERM)"
-    assert ramp["signals"] == ["SIGINT", "SIGTERM"] and 400 <= ramp["steps"] < ramp["planned_steps"]
+    assert ramp["signals"] == ["SIGINT", "SIGTERM"] and 400 <= ramp["steps"] < ramp["max_steps"]
     assert sum(r[2] == "ramp" for r in rows) == ramp["steps"]
     assert "vbcs: forced exit: the safe ramp stopped after " in err
     assert "vbcs: interrupted: hybrid test stopped: SIGTERM; " in err and "safely" not in err.splitlines()[-1]
     # the forced exit does not wait for the rest of the ramp (> 9 s of it; writing the files and exiting
     # take well under half of that even on a loaded machine)
-    left = (ramp["planned_steps"] - ramp["steps"]) * s["dt"]
+    left = (10.0 - ramp["duration_s"])  # ramp_time: the ramp would have taken 10 s at least
     assert left > 9.0 and after < 0.5 * left

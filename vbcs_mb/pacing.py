@@ -64,7 +64,8 @@ class Pacer:
     spin = 4e-4
 
     def __init__(self, dt: float, n: int):
-        self.dt, self.latency, self.overruns = dt, np.zeros(n), 0
+        # the latencies, grown as steps are done (n is at most the steps: a ramp's bound may be far more)
+        self.dt, self.latency, self.overruns = dt, np.zeros(min(max(int(n), 1), 1 << 16)), 0
         self.t0 = None
         self.scheduler = "default"
 
@@ -96,6 +97,8 @@ class Pacer:
 
     def done(self, k: int, started: float) -> None:
         end = time.perf_counter()
+        if k > len(self.latency):
+            self.latency = np.concatenate([self.latency, np.zeros(max(k, 2 * len(self.latency)) - len(self.latency))])
         self.latency[k - 1] = end - started
         if end > self.t0 + k * self.dt:
             self.overruns += 1

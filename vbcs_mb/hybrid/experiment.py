@@ -243,14 +243,14 @@ def _safe_ramp(exp, sig, log, realtime) -> dict:
             return True
         if presses() == 2 and not told:
             told.append(i)
-            log(f"finishing the safe ramp of the actuators to their start ({(n - i + 1) * exp.gate.dt:.2f} s of "
+            log(f"finishing the safe ramp of the actuators to their start (at most {(n - i + 1) * exp.gate.dt:.2f} s of "
                 f"ramp left); Ctrl-C or SIGTERM again forces exit (the actuators then hold their last command)")
         return False
 
     ramp = ramp_to_safe(exp.site, exp.gate, exp.gate.start, exp.config.ramp_time, should_abort, realtime)
     ramp["signals"] = sig.names[n0:]  # received during the ramp
     if not ramp["completed"] and presses() >= 3:
-        log(f"forced exit: the safe ramp stopped after {ramp['steps']} of {ramp['planned_steps']} steps")
+        log(f"forced exit: the safe ramp stopped after {ramp['steps']} of at most {ramp['max_steps']} steps")
     return ramp
 
 

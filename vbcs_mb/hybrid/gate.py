@@ -176,10 +176,13 @@ class CommandGate:
             self._refuse(t, a, f"measured force {force[a]:.4g} N is more than {L.force:g} N from its start value")
 
 
-def ramp_plan(last, prev, safe, disp, limits: Limits, dt: float, ramp_time: float,
-              margin: float = MARGIN) -> np.ndarray:
-    """Commands (n_steps, n_act) from the last accepted command to ``safe`` (the start, where
-    the stroke is measured from), each admitted by the gate when the gate accepted ``last``.
+class RampPlan:
+    """The safe ramp's commands, planned lazily: iterate for one row (n_act,) per step, from the last
+    accepted command to ``safe`` (the start, where the stroke is measured from), each admitted by the
+    gate when the gate accepted ``last``; at most :attr:`max_steps` rows, known before the first
+    (:func:`ramp_bound`), so nothing of the ramp is ever held in memory and a caller can stop it
+    between any two steps (a third Ctrl-C). The one ramp of the toolkit: the client's safe ramp
+    (:func:`ramp_to_safe`) and the lab's ramp to rest (:meth:`~vbcs_mb.hybrid.link.limits.Envelope.ramp`).
 
     A displacement-controlled actuator starts at its current rate v0 = (last - prev) / dt. Each
     step its rate moves by at most a_r dt towards sign(e) min(v_r, a_r dt (sqrt(1/4 + 2 |e| /
@@ -191,39 +194,63 @@ def ramp_plan(last, prev, safe, disp, limits: Limits, dt: float, ramp_time: floa
     margin x the acceleration limit (without one: max(|v0| / (10 dt), |last - safe| / (0.1
     ramp_time^2))), or harder (up to 0.95 x the limit) where the motion must stop within the
     stroke (:func:`_braking`; the gate's braking envelope leaves it room at BRAKE x the limit).
-    So it takes ``ramp_time`` unless the limits need longer, and at most :func:`ramp_bound`
-    steps. A force-controlled actuator ramps linearly to ``safe`` over ``ramp_time``.
+    So it takes ``ramp_time`` unless the limits need longer. A force-controlled actuator ramps
+    linearly to ``safe`` over ``ramp_time``.
+
+    >>> plan = RampPlan([0.01], [0.01], [0.0], [True], Limits(0.1, 1.0, 250.0), 1e-3, 0.5)
+    >>> plan.max_steps, len(rows := list(plan)), rows[-1].tolist()
+    (506, 500, [0.0])
+    >>> RampPlan([0.01], [0.01], [0.0], [True], Limits(0.1, 1.0, 250.0), 1e-3, 1e9).max_steps  # planned at once
+    1000000000005
     """
-    last, prev, safe = (np.asarray(a, dtype=float) for a in (last, prev, safe))
-    disp = np.asarray(disp, dtype=bool)
-    v = np.where(disp, (last - prev) / dt, 0.0)
-    e0 = safe - last
-    if np.isfinite(limits.acceleration):
-        a_norm, a_max = margin * limits.acceleration, 0.95 * limits.acceleration
-    else:  # no acceleration limit: stop the start rate within 10 steps, reach the ramp's within a tenth of it
-        a_norm = max(float(np.abs(v).max(initial=0.0)) / (10 * dt),
-                     float(np.abs(e0).max(initial=0.0)) / (0.1 * ramp_time ** 2), 1e-9)
-        a_max = np.inf
-    d = np.maximum(np.abs(e0) + v * v / (2 * a_norm), 1e-9)  # bounds the way back from where it comes to rest
-    v_r = np.minimum(margin * limits.velocity, d / ramp_time)
-    n_max = ramp_bound(d[disp], v[disp], v_r[disp], a_norm, dt)
-    n_force = max(1, int(round(ramp_time / dt)))
-    slow = np.minimum(a_norm * dt, v_r)  # landing: within slow dt of safe at a rate below slow
-    c, rows = last.copy(), []
-    for i in range(1, max(n_max, n_force) + 1):
-        e = safe - c
-        a_r = _braking(c, v, safe, limits.stroke, dt, a_norm, a_max)
-        # the discrete braking curve: the largest rate that still stops within |e| decelerating a_r dt a step
-        v_des = np.sign(e) * np.minimum(v_r, a_r * dt * (np.sqrt(0.25 + 2 * np.abs(e) / (a_r * dt * dt)) - 0.5))
-        v = v + np.clip(v_des - v, -a_r * dt, a_r * dt)
-        nxt = c + v * dt
-        land = (np.abs(safe - nxt) <= slow * dt) & (np.abs(v) <= slow)
-        nxt, v = np.where(land, safe, nxt), np.where(land, 0.0, v)
-        c = np.where(disp, nxt, safe if i >= n_force else last + (safe - last) * (i / n_force))
-        rows.append(c.copy())
-        if i >= n_force and np.all(c[disp] == safe[disp]) and np.all(v[disp] == 0.0):
-            break
-    return np.array(rows).reshape(-1, len(last))
+
+    def __init__(self, last, prev, safe, disp, limits: Limits, dt: float, ramp_time: float,
+                 margin: float = MARGIN):
+        self.last, self.prev, self.safe = (np.array(a, dtype=float).ravel() for a in (last, prev, safe))
+        self.disp = np.asarray(disp, dtype=bool).ravel()
+        self.limits, self.dt, self.ramp_time = limits, float(dt), float(ramp_time)
+        if not (self.dt > 0 and self.ramp_time > 0 and np.isfinite(self.dt * self.ramp_time)):
+            raise ValueError(f"a ramp needs dt > 0 and ramp_time > 0, got {dt!r} and {ramp_time!r}")
+        disp, dt = self.disp, self.dt
+        self.v0 = np.where(disp, (self.last - self.prev) / dt, 0.0)
+        e0 = self.safe - self.last
+        if np.isfinite(limits.acceleration):
+            self.a_norm, self.a_max = margin * limits.acceleration, 0.95 * limits.acceleration
+        else:  # no acceleration limit: stop the start rate within 10 steps, reach the ramp's within a tenth of it
+            self.a_norm = max(float(np.abs(self.v0).max(initial=0.0)) / (10 * dt),
+                              float(np.abs(e0).max(initial=0.0)) / (0.1 * self.ramp_time ** 2), 1e-9)
+            self.a_max = np.inf
+        d = np.maximum(np.abs(e0) + self.v0 * self.v0 / (2 * self.a_norm), 1e-9)  # the way back from rest
+        self.v_r = np.minimum(margin * limits.velocity, d / self.ramp_time)
+        self.n_force = max(1, int(round(self.ramp_time / dt)))
+        #: the most steps it takes (the loop below never runs longer)
+        self.max_steps = max(ramp_bound(d[disp], self.v0[disp], self.v_r[disp], self.a_norm, dt), self.n_force)
+
+    def __iter__(self):
+        last, safe, disp, dt = self.last, self.safe, self.disp, self.dt
+        c, v = last.copy(), self.v0.copy()
+        slow = np.minimum(self.a_norm * dt, self.v_r)  # landing: within slow dt of safe at a rate below slow
+        for i in range(1, self.max_steps + 1):
+            e = safe - c
+            a_r = _braking(c, v, safe, self.limits.stroke, dt, self.a_norm, self.a_max)
+            # the discrete braking curve: the largest rate that still stops within |e| decelerating a_r dt a step
+            v_des = np.sign(e) * np.minimum(self.v_r, a_r * dt * (np.sqrt(0.25 + 2 * np.abs(e) / (a_r * dt * dt)) - 0.5))
+            v = v + np.clip(v_des - v, -a_r * dt, a_r * dt)
+            nxt = c + v * dt
+            land = (np.abs(safe - nxt) <= slow * dt) & (np.abs(v) <= slow)
+            nxt, v = np.where(land, safe, nxt), np.where(land, 0.0, v)
+            n_f = self.n_force
+            c = np.where(disp, nxt, safe if i >= n_f else last + (safe - last) * (i / n_f))
+            yield c.copy()
+            if i >= n_f and np.all(c[disp] == safe[disp]) and np.all(v[disp] == 0.0):
+                return
+
+
+def ramp_plan(last, prev, safe, disp, limits: Limits, dt: float, ramp_time: float,
+              margin: float = MARGIN) -> np.ndarray:
+    """The whole :class:`RampPlan` as an array (n_steps, n_act): for tests and plots of short ramps."""
+    return np.array(list(RampPlan(last, prev, safe, disp, limits, dt, ramp_time, margin))).reshape(-1, len(
+        np.atleast_1d(last)))
 
 
 def _braking(c, v, start, stroke, dt, a_norm, a_max):
@@ -237,26 +264,29 @@ def _braking(c, v, start, stroke, dt, a_norm, a_max):
 def ramp_bound(d, v0, v_r, a_r, dt) -> int:
     """Steps the ramp takes at most: max over actuators of d / v_r (cruising; = max(ramp_time,
     d / (margin x velocity limit))) + (|v0| + 2 v_r) / a_r (braking the start rate, reaching and
-    leaving v_r), plus 5 steps (the discrete landing); d = |last - safe| + v0^2 / (2 a_r)."""
+    leaving v_r), plus 5 steps (the discrete landing); d = |last - safe| + v0^2 / (2 a_r). Computed
+    in floating point and capped at 2^62 (a bound that large is a configuration that never ends)."""
     t = np.asarray(d) / np.asarray(v_r) + (np.abs(v0) + 2 * np.asarray(v_r)) / a_r
-    return int(np.ceil(float(np.max(t, initial=0.0)) / dt)) + 5
+    steps = np.ceil(float(np.max(t, initial=0.0)) / dt)
+    return int(min(steps, 2.0 ** 62)) + 5
 
 
 def ramp_to_safe(site, gate: CommandGate, safe, ramp_time: float, should_abort=None, realtime=False) -> dict:
-    """Send the :func:`ramp_plan` from the gate's last accepted command through the gate to the
+    """Send the :class:`RampPlan` from the gate's last accepted command through the gate to the
     site, as steps k + 1, k + 2, ... after the last command sent (paced to dt with ``realtime``);
-    returns what happened: {"steps", "completed", "reason", "duration_s", "planned_steps"}.
-    ``should_abort(i, n)`` (before step i of n; a third Ctrl-C) ends it early; a gate refusal
-    or a site error ends it too (the actuators then hold the last accepted command)."""
+    returns what happened: {"steps", "completed", "reason", "duration_s", "max_steps"}.
+    ``should_abort(i, n)`` (before step i of at most n; a third Ctrl-C) ends it early; a gate refusal
+    or a site error ends it too (the actuators then hold the last accepted command). A failing audit
+    log does not: its lines are kept in memory (:class:`AuditLog`) and the ramp goes on."""
     if gate.sent == 0:  # nothing was sent: the actuators are where they started
         return {"steps": 0, "completed": True, "reason": "no command had been sent", "duration_s": 0.0,
-                "planned_steps": 0}
-    plan = ramp_plan(gate.last, gate.prev, safe, gate.disp, gate.limits, gate.dt, ramp_time)
-    k0, t0, dt = gate.k, gate.t, gate.dt
-    out = {"steps": 0, "completed": False, "reason": None, "duration_s": 0.0, "planned_steps": len(plan)}
-    with Pacer(dt, len(plan)) if realtime else nullcontext() as pacer:
+                "max_steps": 0}
+    plan = RampPlan(gate.last, gate.prev, safe, gate.disp, gate.limits, gate.dt, ramp_time)
+    k0, t0, dt, n = gate.k, gate.t, gate.dt, plan.max_steps
+    out = {"steps": 0, "completed": False, "reason": None, "duration_s": 0.0, "max_steps": n}
+    with Pacer(dt, n) if realtime else nullcontext() as pacer:
         for i, cmd in enumerate(plan, start=1):
-            if should_abort is not None and should_abort(i, len(plan)):
+            if should_abort is not None and should_abort(i, n):
                 out["reason"] = "forced exit (a third Ctrl-C or SIGTERM)"
                 break
             started = pacer.wait(i) if pacer else 0.0
