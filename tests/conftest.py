@@ -34,6 +34,14 @@ class Smooth:
         return np.zeros_like(np.asarray(x, dtype=float))
 
 
+def partial_of(dest) -> Path:
+    """Where a run writes ``dest`` until its summary is there (vbcs_mb/resultfolder.py: DEST.vbcs-partial-XXXX),
+    or a path that does not exist yet."""
+    dest = Path(dest)
+    found = sorted(dest.parent.glob(dest.name + ".vbcs-partial-*"))
+    return found[-1] if found else dest.with_name(dest.name + ".vbcs-partial-(none yet)")
+
+
 def hybrid(path, sets, engine, out, site_url=None, **kw) -> dict:
     """The summary of a hybrid test of ``path`` with ``--set`` strings ``sets``, written to ``out``."""
     from vbcs_mb import api

@@ -7,6 +7,7 @@ timeout is provoked wait T = 0.25 s. Off real time (``realtime=False``) a step w
 LINK = 30 s, re-sending its TRIAL; nothing is ever held.
 """
 
+import hashlib
 import socket
 
 import numpy as np
@@ -19,7 +20,9 @@ DT = 1e-3
 STRICT = 2.0  # s: real-time step timeout where no step may be held
 T = 0.25  # s: step timeout where timeouts are provoked
 LINK = 30.0  # s: off real time, the most a step may wait (a loaded machine stalls for 0.15 s, not 30)
-KEY = Key.from_secret(bytes(range(32)))  # the link's key in these tests
+# the link's key in these tests: fixed, and not guessable by vbcs's rules (the docs' test-vector key 00..1f is refused
+# from a key file)
+KEY = Key.from_secret(hashlib.sha256(b"vbcs-mb tests: the lab link's key").digest())
 ACTS = (ActuatorSpec("act1", "vertical", "disp", (0, 1)), ActuatorSpec("act2", "vertical", "disp", (2, 3)),
         ActuatorSpec("act3", "horizontal", "force", (), 0, "front"))
 

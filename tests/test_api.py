@@ -33,8 +33,8 @@ def test_run_in_memory_gives_named_arrays_and_writes_nothing(tmp_path, monkeypat
 def test_run_to_a_folder_equals_the_in_memory_result(tmp_path):
     sc = vb.load(CASE1, **COARSE)
     mem, disk = vb.run(sc), vb.run(sc, out=tmp_path / "out")
-    assert disk.path == tmp_path / "out" and sorted(p.name for p in disk.path.iterdir()) == ["summary.json",
-                                                                                             "timeseries.csv"]
+    assert disk.path == tmp_path / "out" and sorted(p.name for p in disk.path.iterdir()) == [
+        ".vbcs-result", "summary.json", "timeseries.csv"]  # the marker: a folder vbcs wrote (vbcs_mb/resultfolder.py)
     d = read_timeseries(disk.path / "timeseries.csv")
     for ch in mem.channels:  # the CSV keeps 10 significant digits
         np.testing.assert_allclose(d[ch], mem[ch], rtol=1e-9, atol=1e-12 * (np.abs(mem[ch]).max() + 1e-300))
@@ -78,7 +78,7 @@ def test_an_absurd_roughness_file_is_refused_before_the_first_step(tmp_path):
                         "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and r.stderr == (f"vbcs: error: {prof}: roughness.file: line 3: r = 1e+308 m; expected a "
                                               "roughness, |r| <= 1 m (a profile relative to the track's line)\n")
-    assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
+    assert sorted(tmp_path.iterdir()) == [prof]  # no result folder, no scratch folder, no lock
 
 
 def test_a_diverged_run_keeps_its_rows_and_says_so(tmp_path):
@@ -113,11 +113,13 @@ def test_result_folder_is_replaced_only_when_complete(tmp_path):
             raise RuntimeError("crash")
     assert json.loads((dest / "summary.json").read_text())["run"] == 1
     assert (dest / "timeseries.csv").read_text() == "t\n0\n"
-    assert (tmp_path / "res.partial" / "timeseries.csv").exists()  # and the partial one is clearly partial
+    (crashed,) = tmp_path.glob("res.vbcs-partial-*")  # and the partial one is clearly partial, and kept
+    assert (crashed / "timeseries.csv").exists() and not (crashed / "summary.json").exists()
     with ResultFolder(dest) as tmp:  # the next run starts clean
-        assert not any(tmp.iterdir())
+        assert [p.name for p in tmp.iterdir()] == [".vbcs-result"]
         write_summary(tmp / "summary.json", {"status": "complete", "run": 2})
-    assert sorted(p.name for p in dest.iterdir()) == ["summary.json"]
+    assert sorted(p.name for p in dest.iterdir()) == [".vbcs-result", "summary.json"]
+    assert (crashed / "timeseries.csv").exists() and sorted(tmp_path.iterdir()) == [dest, crashed]
 
 
 def test_out_that_is_a_file_is_refused_in_one_line(tmp_path):
@@ -138,10 +140,15 @@ def test_sigkill_during_a_rerun_leaves_the_earlier_result_whole(tmp_path):
     slow = args + ["--set", "handcoded.modal_cutoff_hz=0", "--set", 'handcoded.integrator="newmark"',
                    "--set", "run.dt=0.0002"]
     p = subprocess.Popen(slow, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    partial = tmp_path / "out.partial" / "timeseries.csv"
     deadline = time.time() + 120
-    while not (partial.exists() and partial.stat().st_size > 1000) and time.time() < deadline:
+
+    def partial():
+        found = list(tmp_path.glob("out.vbcs-partial-*/timeseries.csv"))
+        return found[0] if found else tmp_path / "none"
+
+    while not (partial().exists() and partial().stat().st_size > 1000) and time.time() < deadline:
         time.sleep(0.05)
+    partial = partial()
     os.kill(p.pid, signal.SIGKILL)
     p.wait(timeout=30)
     assert ((out / "summary.json").read_text(), (out / "timeseries.csv").read_text()) == before
@@ -154,5 +161,5 @@ def test_hybrid_result_holds_its_reference(tmp_path):
     ref = r.parts["reference"]
     assert ref.path == tmp_path / "h" / "reference" and (ref.path / "summary.json").exists()
     assert r.summary["metrics"]["span1.mid.disp"]["rmsd"] < 0.01
-    assert (tmp_path / "h" / "commands.csv").exists() and not (tmp_path / "h.partial").exists()
+    assert (tmp_path / "h" / "commands.csv").exists() and sorted(tmp_path.iterdir()) == [tmp_path / "h"]
     assert math.isfinite(r.summary["tracking"]["act1"]["J2"])

@@ -285,7 +285,7 @@ def test_the_crosscheck_is_checked_for_each_engine(capsys, tmp_path):
     assert rc == 2 and re.fullmatch(r"vbcs: error: .*case1.toml: roughness.bands: needs about 165 GB of memory "
                                     r"\(roughness: 1e\+09 bands: 165 GB\), " + AVAILABLE +
                                     r"; expected fewer bands\n", err), err
-    assert not (tmp_path / "c").exists() and not (tmp_path / "c.partial").exists()
+    assert not any(tmp_path.iterdir())  # no result folder, no scratch folder, no lock
 
 
 def test_allow_large_leaves_the_digest_alone():

@@ -295,15 +295,16 @@ def test_case1_on_a_tabulated_track_asks_what_an_actuator_can_do(tmp_path):
     assert re.search(r"exceeds the (velocity limit 1 m/s|acceleration limit 250 m/s\^2)", str(e.value)), str(e.value)
 
 
-def test_a_band_the_step_cannot_resolve_is_refused_before_the_test(tmp_path):
+@pytest.mark.parametrize("band", ["200", "1e-8"])  # 1e-8 Hz: an SVD that did not converge (a traceback) once
+def test_a_band_the_step_cannot_resolve_is_refused_before_the_test(tmp_path, band):
     import subprocess
     import sys
 
     r = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "hybrid", str(CASE1), "--set",
-                        "hybrid.compensation_band_hz=200", "--out", str(tmp_path)], capture_output=True, text=True)
+                        f"hybrid.compensation_band_hz={band}", "--out", str(tmp_path)], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.strip() == (
-        f"vbcs: error: {CASE1}: hybrid.compensation_band_hz: expected below 166.667 Hz at dt = 0.001 s (or 0), "
-        "got 200")
+        f"vbcs: error: {CASE1}: hybrid.compensation_band_hz: expected 0 (the exact compensators) or from 0.106 Hz "
+        f"(a roll-off delay of at most 1 s) to below 166.667 Hz at dt = 0.001 s, got {float(band):g}")
     assert not (tmp_path / "timeseries.csv").exists()
 
 

@@ -24,9 +24,9 @@ LIMITS = Envelope(stroke=0.01, velocity=0.2, acceleration=50.0, force=1.5e5)
 
 
 def commands(n):
-    """Commands that start smoothly from rest: at most 2 mm, 63 mm/s, 2 m/s^2 (after the first step), 1 kN."""
+    """Commands that start smoothly from rest: at most 4 mm, 63 mm/s, 2 m/s^2 (the first step's too), 1 kN."""
     t = np.arange(1, n + 1)[:, None] * DT
-    return np.hstack([2e-3 * np.sin(2 * np.pi * 5 * t), 1e-3 * (1 - np.cos(2 * np.pi * 3 * t)),
+    return np.hstack([2e-3 * (1 - np.cos(2 * np.pi * 5 * t)), 1e-3 * (1 - np.cos(2 * np.pi * 3 * t)),
                       1e3 * np.sin(2 * np.pi * t)])
 
 
@@ -98,10 +98,10 @@ def test_a_command_outside_the_labs_envelope_is_refused_and_the_actuators_ramped
 
 def test_a_measured_force_outside_the_envelope_ends_the_session():
     env = Envelope(stroke=0.01, force=1.5e5)
-    lab, sites = lab_with(env, k=1e8)  # the good steps reach 1.2 mm (1.2e5 N); 10 mm asked, 2.6 mm reached
+    lab, sites = lab_with(env, k=1e8)  # the good steps reach 1.4 mm (1.4e5 N); 10 mm asked, 2.6 mm reached
     with lab:
         message = drive_until_refused(lab, lambda c: np.array([0.01, 0.0, 0.0]))
-    assert re.search(r"step k=21: act1 measured force 2\d+ N is 2.\d+e\+05 N from its rest value, beyond this lab's "
+    assert re.search(r"step k=21: act1 measured force 1\d+ N is 2.\d+e\+05 N from its rest value, beyond this lab's "
                      r"force limit 150000 N: actuators ramped to rest within the lab's limits; session ended "
                      r"\[ENVELOPE\]$", message), message
     assert np.array_equal(sites[0].applied[-1][1], [0.0, 0.0, 0.0])  # ramped to rest
@@ -114,19 +114,46 @@ def test_the_labs_ramp_stays_within_its_limits(x0, v0, rest, vmax, amax, f0, dt)
     v0 = max(-vmax, min(vmax, v0))  # the last command passed the velocity check
     env = Envelope(velocity=vmax, acceleration=amax)
     acts = (ActuatorSpec("a", "vertical"), ActuatorSpec("h", "horizontal", "force"))
-    rows = env.ramp([x0, f0], [v0, 0.0], [rest, 0.0], dt, acts, 0.5)
+    plan = env.ramp([x0, f0], [v0, 0.0], [rest, 0.0], dt, acts, 0.5)
+    rows = np.array(list(plan))
     x = np.concatenate([[x0 - v0 * dt, x0], rows[:, 0]])  # the last two commands, then the ramp
     v = np.diff(x) / dt
     assert np.all(np.abs(v) <= vmax * (1 + 1e-9) + 1e-12)
     assert np.all(np.abs(np.diff(v)) / dt <= amax * (1 + 1e-6) + 1e-9)
-    assert rows[-1].tolist() == [rest, 0.0] and len(rows) * dt >= 0.5 - 1e-9
-    # braking first overshoots by at most v0^2 / (2 a) (+ one step)
-    assert np.all(np.abs(rows[:, 0] - rest) <= max(abs(x0 - rest), 0) + v0**2 / (2 * amax) + abs(v0) * dt + 1e-12)
+    assert rows[-1].tolist() == [rest, 0.0] and len(rows) * dt >= 0.5 - 1e-9 and len(rows) <= plan.max_steps
+    # the client's safe ramp: braking first at 0.4 x the limit overshoots by at most v0^2 / (0.8 a) (+ one step)
+    assert np.all(np.abs(rows[:, 0] - rest) <= abs(x0 - rest) + v0**2 / (0.8 * amax) + abs(v0) * dt + 1e-12)
+
+
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
+@given(x=st.floats(-1, 1), v0=st.floats(-1.0, 1.0), stroke=st.floats(1e-3, 0.2), vmax=st.floats(0.05, 2.0),
+       amax=st.floats(10.0, 1000.0), dt=st.sampled_from([1e-3, 5e-4, 2e-3]))
+def test_the_labs_ramp_from_any_applied_command_stays_inside_its_stroke(x, v0, stroke, vmax, amax, dt):
+    # whatever the lab applied passed its envelope (the braking check included): its ramp never leaves the stroke
+    env, acts = Envelope(stroke=stroke, velocity=vmax, acceleration=amax), (ActuatorSpec("a", "vertical"),)
+    last = np.array([x * stroke])
+    v = np.array([v0 * vmax])
+    if env.refuse(last, last - v * dt, v, dt, [0.0], acts):  # (reached at rate v, so no acceleration)
+        return  # the lab would not have applied it
+    rows = np.array(list(env.ramp(last, v, [0.0], dt, acts, 0.5)))
+    assert np.all(np.abs(rows) <= stroke * (1 + 1e-9)) and rows[-1, 0] == 0.0
 
 
 def test_a_lab_without_limits_ramps_over_ramp_time():
-    rows = Envelope().ramp([0.02], [0.3], [0.0], DT, (ActuatorSpec("a", "vertical"),), 0.5)
-    assert len(rows) == 500 and rows[-1][0] == 0.0 and np.all(np.diff(rows[:, 0]) <= 0)  # cosine, straight to rest
+    rows = np.array(list(Envelope().ramp([0.02], [0.3], [0.0], DT, (ActuatorSpec("a", "vertical"),), 0.5)))
+    # it stops its 0.3 m/s within 10 steps (no acceleration limit), then comes back to rest over 0.5 s
+    assert 500 <= len(rows) <= 520 and rows[-1][0] == 0.0 and np.argmax(rows[:, 0]) <= 10
+
+
+def test_a_huge_lab_ramp_time_is_planned_at_once_and_never_held_in_memory():
+    # lab.ramp_time = 1e9 once allocated 7.28 TiB before the first ramp command; the plan is lazy now
+    import itertools
+
+    plan = Envelope(stroke=0.1, velocity=1.0, acceleration=250.0).ramp([0.01], [0.0], [0.0], DT,
+                                                                       (ActuatorSpec("a", "vertical"),), 1e9)
+    assert plan.max_steps >= 1e12
+    first = np.array(list(itertools.islice(plan, 3)))
+    assert first.shape == (3, 1) and np.all(np.diff(first[:, 0]) < 0)  # moving to rest at once
 
 
 def test_envelope_from_the_scenario(tmp_path):

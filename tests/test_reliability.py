@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, partial_of
 
 from vbcs_mb.output import read_timeseries
 
@@ -20,9 +20,9 @@ def test_signal_keeps_the_data(tmp_path, sig, name):
             "--set", "handcoded.modal_cutoff_hz=0", "--set", 'handcoded.integrator="newmark"', "--set", "run.dt=0.0002"]
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
-    partial = tmp_path.with_name(tmp_path.name + ".partial")  # where a run writes until its summary is there
-    while not (partial / "timeseries.csv").exists() and time.time() < deadline:
-        time.sleep(0.1)
+    while not (partial_of(tmp_path) / "timeseries.csv").exists() and time.time() < deadline:
+        time.sleep(0.1)  # where a run writes until its summary is there
+    partial = partial_of(tmp_path)
     time.sleep(2.0)
     p.send_signal(sig)
     out, err = p.communicate(timeout=60)

@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import ROOT, hybrid
+from conftest import ROOT, hybrid, partial_of
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -286,7 +286,7 @@ def test_an_unexpected_error_still_ramps_through_the_gate(tmp_path, monkeypatch)
     monkeypatch.setattr(LoopController, "command", broken)
     with pytest.raises(RuntimeError, match="a defect in the controller"):
         hybrid(CASE1, ['roughness.class="none"'], "handcoded", tmp_path / "run", reference=False)
-    _, k, _, phase, c = commands(tmp_path / "run.partial/commands.csv")  # no summary: the folder stays partial
+    _, k, _, phase, c = commands(partial_of(tmp_path / "run") / "commands.csv")  # no summary: it stays partial
     assert (phase == "test").sum() == 199 and (phase == "ramp").sum() > 0 and k.tolist() == list(range(1, len(k) + 1))
     assert c[198, 0] < -1e-4 and c[-1, 0] == 0.0  # from the loaded bridge back to the start (smooth road: 0)
 

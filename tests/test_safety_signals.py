@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, hybrid
+from conftest import ROOT, hybrid, partial_of
 
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid.gate import MARGIN
@@ -90,14 +90,13 @@ def cli_run(tmp_path, signals, ramp_time=3.0):
     commands were sent, each next one once 200 more ramp commands were. Returns (process, stderr,
     summary, commands.csv rows, wall seconds from the last signal to the exit)."""
     out = tmp_path / "run"
-    log = tmp_path / "run.partial" / "commands.csv"  # where the run writes until its summary is there
     args = [sys.executable, "-m", "vbcs_mb.cli", "hybrid", str(CASE1), "--realtime", "--no-reference", "--out",
             str(out), "--set", "run.t_end=60", "--set", "run.tolerance=100", "--set", f"hybrid.ramp_time={ramp_time}"]
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def count(phase):
-        try:
-            return log.read_text().count(f",{phase},")
+        try:  # where the run writes until its summary is there
+            return (partial_of(out) / "commands.csv").read_text().count(f",{phase},")
         except FileNotFoundError:
             return 0
 

@@ -97,17 +97,41 @@ def loading_mode(vehicle):
     return float(np.sqrt(max(lam[j], 0.0))), body
 
 
-def roughness_scale(profile) -> float:
-    """s = RMS(r) / 4.0 mm: a harmonic profile's sqrt(sum a_k^2 / 2), a table's RMS over its points,
-    0 on a smooth track."""
+def roughness_scale(profile, track=None) -> float:
+    """s = RMS(r) / 4.0 mm, the RMS per metre of the track the vehicle runs on, ``track`` = (x0, x1) m
+    (:func:`track_of`): a harmonic profile's sqrt(sum a_k^2 / 2) (stationary: the same on any stretch);
+    a table's sqrt(integral of r^2 dx / (x1 - x0)), r linear between its points and 0 beyond them
+    (exact: Simpson's rule is exact on the quadratic r^2 of each piece), so rows outside the track, or
+    many rows on a short stretch, do not dilute it; any other profile sampled every 5 cm over the
+    track. Without ``track``: over the table's own points (x[0], x[-1]), or -100..1000 m. 0 on a smooth track.
+
+    >>> from vbcs_mb.roughness import TabulatedProfile
+    >>> bump = TabulatedProfile([0.0, 1.0, 2.0], [0.0, 0.004, 0.0])     # 4 mm over 2 m
+    >>> padded = TabulatedProfile([-1e6, -1e6 + 1, 0.0, 1.0, 2.0], [0.0, 0.0, 0.0, 0.004, 0.0])
+    >>> round(roughness_scale(bump, (0.0, 2.0)), 4), round(roughness_scale(padded, (0.0, 2.0)), 4)
+    (0.5774, 0.5774)
+    """
     if hasattr(profile, "amplitudes"):
         rms = np.sqrt(0.5 * np.sum(np.asarray(profile.amplitudes) ** 2))
     elif hasattr(profile, "r") and hasattr(profile, "x"):
-        rms = np.sqrt(np.mean(np.asarray(profile.r) ** 2))
+        x, r = np.asarray(profile.x, dtype=float), np.asarray(profile.r, dtype=float)
+        x0, x1 = (x[0], x[-1]) if track is None else (float(track[0]), float(track[1]))
+        knots = np.unique(np.concatenate([[x0, x1], x[(x > x0) & (x < x1)]]))
+        a, b = knots[:-1], knots[1:]
+        ra, rb, rm = profile(a), profile(b), profile(0.5 * (a + b))
+        square = np.sum((b - a) * (ra * ra + 4 * rm * rm + rb * rb) / 6.0)  # Simpson, exact per linear piece
+        rms = np.sqrt(square / (x1 - x0)) if x1 > x0 else 0.0
     else:
-        x = np.linspace(-100.0, 1000.0, 20001)
+        x0, x1 = (-100.0, 1000.0) if track is None else (float(track[0]), float(track[1]))
+        x = np.linspace(x0, x1, int(min(max((x1 - x0) / 0.05, 2), 1e6)) + 1)
         rms = np.sqrt(np.mean(np.asarray(profile(x), dtype=float) ** 2))
     return float(rms / CLASS_A_RMS) if np.isfinite(rms) else 0.0
+
+
+def track_of(setup) -> tuple:
+    """(x0, x1): the stretch of track the contacts run over, m: from the last contact at the start
+    (x = -vehicle length) to the front contact at the end (x = speed t_end)."""
+    return -setup.vehicle.length, setup.speed * setup.t_end
 
 
 def coefficient(vehicle, method: str):
@@ -170,7 +194,7 @@ def check_step(setup, engine: str, method: str) -> float:
     K, w, body = coefficient(setup.vehicle, method)
     if w <= 0:  # moving forces: the roughness does not load the bridge
         return np.inf
-    s, F = roughness_scale(setup.profile), rough_factor(setup, w)
+    s, F = roughness_scale(setup.profile, track_of(setup)), rough_factor(setup, w)
     # never below the sprung-mass envelope: a stiff vehicle excites the bridge at least as much (found by
     # the input-space table: CR, a 3-car train at 38 km/h on 3.9 % damped spans, class C, 1.57 ms: 0.61 %)
     KF = max(K * F, COEFF[method])

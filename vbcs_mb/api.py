@@ -86,13 +86,13 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
     from .estimate import check_resources
 
     sc = _scenario(scenario)
-    setup = sc.to_setup()
-    allow_large = allow_large or sc["run.allow_large"]
-    for name in engines:
-        check_resources(setup, name, out=out, allow_large=allow_large, runs=2, log=log)
     results, recordings = {}, []
     stem = Path(sc.path).stem if getattr(sc, "path", None) else "scenario"
-    with folder(out) as tmp:
+    with folder(out, "crosscheck", log) as tmp:
+        setup = sc.to_setup()
+        allow_large = allow_large or sc["run.allow_large"]
+        for name in engines:
+            check_resources(setup, name, out=tmp, allow_large=allow_large, runs=2, log=log)
         for name in engines:
             rrd = None if not rerun else (Path(rerun) if name == engines[0] else
                                           Path(rerun).with_name(f"{Path(rerun).stem}-{name}.rrd"))

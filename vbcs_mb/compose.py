@@ -19,12 +19,14 @@ from .provenance import Provenance
 
 
 @contextmanager
-def folder(out):
-    """The partial folder to write into (moved to ``out`` when the summary is there), or None."""
+def folder(out, kind: str = "run", log=None):
+    """The scratch folder to write into (moved to ``out`` when the summary is there), or None. ``out`` is
+    checked at once (:class:`~vbcs_mb.resultfolder.ResultFolder`: never a folder vbcs did not write,
+    never one another vbcs is writing); ``log`` hears when an earlier result was replaced."""
     if out is None:
         yield None
         return
-    with ResultFolder(out) as tmp:
+    with ResultFolder(out, kind, notice=log) as tmp:
         yield tmp
 
 
@@ -51,23 +53,25 @@ def done(result, out, tmp):
 
 def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: bool = False, allow_large: bool = False,
                  log=None, live=None, name=None):
-    """:func:`vbcs_mb.api.run` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its recording)."""
+    """:func:`vbcs_mb.api.run` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its recording).
+    An ``out`` that must not be written is refused before anything is built."""
     from .engines import make_engine
     from .estimate import check_resources
     from .record import recording
     from .run import simulate
 
-    setup = sc.to_setup()
-    check_resources(setup, engine, out=out, allow_large=allow_large or sc["run.allow_large"], log=log)
     named = {"name": name} if name else {}
-    with folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
-        announce(rec, log)
-        eng = make_engine(engine, setup)
-        try:
-            result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime)
-        finally:
-            eng.close()
-        rec.status(end_state(result))
+    with folder(out, "run", log) as tmp:
+        setup = sc.to_setup()
+        check_resources(setup, engine, out=tmp, allow_large=allow_large or sc["run.allow_large"], log=log)
+        with recording(rerun, setup, live=live, **named) as rec:  # its processes start first
+            announce(rec, log)
+            eng = make_engine(engine, setup)
+            try:
+                result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime)
+            finally:
+                eng.close()
+            rec.status(end_state(result))
     return done(result, out, tmp), rec
 
 
@@ -81,9 +85,9 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
     from .record import recording
 
     try:
-        with folder(out) as tmp:
+        with folder(out, "hybrid", log) as tmp:
             exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
-                           out=out, allow_large=allow_large, log=log)
+                           out=tmp, allow_large=allow_large, log=log)
             started, stopped = False, None
             try:
                 names = list(exp.engine.channel_names) + list(exp.driver.names)

@@ -4,8 +4,12 @@ Rows are written every ``block`` steps and flushed, so an interrupted run keeps
 everything computed up to its last block. ``summary.json`` is strict JSON (RFC 8259):
 a non-finite number becomes ``null`` and its key is listed in ``"undefined"`` with the
 reason. A run writes into a folder beside its destination and moves it into place when
-its summary is written (:class:`ResultFolder`), so a folder named like a result is
-always a whole run.
+its summary is written (:class:`~vbcs_mb.resultfolder.ResultFolder`), so a folder named like a
+result is always a whole run.
+
+A write that fails (a full disk, a file-size limit) raises :class:`OutputError` naming the file
+and the cause, and leaves the file as it was before that write: ``timeseries.csv`` ends on its
+last whole row, ``summary.json`` is either absent or whole.
 """
 
 from __future__ import annotations
@@ -13,37 +17,87 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 
 from .errors import VbcsError
+from .resultfolder import ResultFolder, final_name  # noqa: F401 - ResultFolder: where it used to live
+
+
+class OutputError(VbcsError):
+    """A result file could not be written (a full disk, a file-size limit, a read-only folder)."""
+
+
+class AppendFile:
+    """A file written by appending whole pieces (rows, lines): each :meth:`append` either lands whole or
+    not at all (the file is cut back to its last whole piece) and raises :class:`OutputError`."""
+
+    def __init__(self, path, header: str):
+        self.path = Path(path)
+        self.shown = final_name(self.path.parent) / self.path.name  # where it is once its folder is complete
+        try:
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        except OSError as e:
+            raise OutputError(f"cannot write {self.shown}: {e.strerror or e}") from None
+        self.size = 0
+        self.append(header)
+
+    def append(self, text: str) -> None:
+        data = text.encode("ascii")
+        done = 0
+        try:
+            while done < len(data):
+                done += os.write(self.fd, data[done:])
+        except OSError as e:
+            try:
+                os.ftruncate(self.fd, self.size)  # back to the last whole piece (needs no space)
+            except OSError:
+                pass
+            raise OutputError(f"cannot write {self.shown}: {e.strerror or e}") from None
+        self.size += done
+
+    def close(self, sync: bool = False) -> None:
+        if self.fd is not None:
+            try:
+                if sync:
+                    os.fsync(self.fd)
+            except OSError:
+                pass
+            finally:
+                os.close(self.fd)
+                self.fd = None
 
 
 class TimeseriesWriter:
-    """CSV with a header row; first column ``t`` (s)."""
+    """CSV with a header row; first column ``t`` (s). A failed write raises :class:`OutputError`; the
+    file then holds every row before that block (valid CSV) and later writes are refused the same way."""
 
     def __init__(self, path, names):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", encoding="ascii", newline="\n")
-        self._f.write(",".join(names) + "\n")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"cannot write {self.path}: {e.strerror or e}") from None
+        self._f = AppendFile(self.path, ",".join(names) + "\n")
         self.rows = 0
+        self.failed = None  # why writing failed, once it has
 
     def write(self, block: np.ndarray) -> None:
         if len(block):
             from .csvtext import rows  # "%.10g" per value, as Python's % formats it, compiled
 
-            self._f.write(rows(block))
-            self._f.flush()
+            if self.failed:
+                raise OutputError(self.failed)
+            try:
+                self._f.append(rows(block))
+            except OutputError as e:
+                self.failed = f"{e} (after {self.rows} rows)"
+                raise OutputError(self.failed) from None
             self.rows += len(block)
 
     def close(self) -> None:
-        if not self._f.closed:
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            self._f.close()
+        self._f.close(sync=True)
 
 
 def read_timeseries(path) -> dict:
@@ -56,11 +110,16 @@ def read_timeseries(path) -> dict:
 
 
 def write_summary(path, summary: dict) -> None:
-    """Write ``summary`` as strict JSON, atomically (a reader never sees half a file)."""
+    """Write ``summary`` as strict JSON, atomically (a reader never sees half a file); OutputError if it
+    cannot be written (then no summary, and no half-written temporary file, is left)."""
     path = Path(path)
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(strict(summary), indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(strict(summary), indent=2, allow_nan=False) + "\n")
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def strict(summary: dict) -> dict:
@@ -92,47 +151,3 @@ def strict(summary: dict) -> dict:
     if undefined:
         out["undefined"] = undefined
     return out
-
-
-class ResultFolder:
-    """Write a result into ``DEST.partial`` and move it to ``DEST`` when done.
-
-    ``with ResultFolder(dest) as tmp:`` yields the partial folder (emptied first: what is
-    there is a crashed earlier attempt). On leaving the block, with or without an
-    exception, whatever has a ``summary.json`` replaces ``dest`` (an earlier result there
-    is removed); an empty partial folder is removed; one with data but no summary (a crash
-    before the summary) is left as ``DEST.partial`` and ``dest`` is untouched. So ``dest`` holds either the previous
-    complete result or this one, never a mixture; a killed run leaves ``DEST.partial``.
-    ``dest`` that exists and is not a folder is refused before anything is written.
-    """
-
-    def __init__(self, dest):
-        self.dest = Path(dest)
-        self.partial = self.dest.with_name(self.dest.name + ".partial")
-        if self.dest.exists() and not self.dest.is_dir():
-            raise VbcsError(f"--out {self.dest}: expected a folder, but it is an existing file")
-        if self.dest.parent.exists() and not self.dest.parent.is_dir():
-            raise VbcsError(f"--out {self.dest}: expected a folder, but {self.dest.parent} is a file")
-
-    def __enter__(self) -> Path:
-        if self.partial.exists():
-            shutil.rmtree(self.partial) if self.partial.is_dir() else self.partial.unlink()
-        self.partial.mkdir(parents=True)
-        return self.partial
-
-    def __exit__(self, *exc):
-        if (self.partial / "summary.json").is_file():
-            self.commit()
-        elif self.partial.is_dir() and not any(self.partial.iterdir()):
-            self.partial.rmdir()  # nothing was computed (e.g. the engine could not be built)
-        return False
-
-    def commit(self) -> None:
-        old = self.dest.with_name(self.dest.name + ".old")
-        if old.exists():
-            shutil.rmtree(old)
-        if self.dest.exists():
-            os.replace(self.dest, old)
-        os.replace(self.partial, self.dest)
-        if old.exists():
-            shutil.rmtree(old)

@@ -32,6 +32,9 @@ Profiles built from non-uniform wavenumbers fall back to the direct form.
 
 import csv
 import math
+import re
+
+from pathlib import Path
 
 import numpy as np
 
@@ -261,6 +264,10 @@ class TabulatedProfile(Profile):
             return ScenarioError(path, "roughness.file", message)
 
         try:
+            size = Path(path).stat().st_size
+            if size > MAX_BYTES:
+                raise bad(f"{size / 1e6:.0f} MB: expected a profile of at most {MAX_BYTES / 1e6:.0f} MB (some 10 "
+                          f"million points)")
             with open(path, newline="", encoding="utf-8-sig") as fh:
                 reader = csv.reader(fh)
                 rows = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
@@ -268,6 +275,8 @@ class TabulatedProfile(Profile):
             raise bad("file not found") from None
         except UnicodeDecodeError:
             raise bad("file is not UTF-8 text") from None
+        except csv.Error as exc:  # a cell beyond the csv module's field limit (131072 characters), ...
+            raise bad(f"line {reader.line_num}: not a CSV row of numbers ({exc})") from None
         except OSError as exc:
             raise bad(f"cannot read file: {exc.strerror}") from None
         header = [c.strip() for c in rows[0][1]] if rows else []
@@ -302,20 +311,32 @@ class TabulatedProfile(Profile):
 
 
 MAX_R = 1.0  # m: beyond any track or road irregularity; a profile is measured from the track's line
+MAX_BYTES = 256e6  # a profile file read whole: 256 MB holds ~10 million points, 2 km at 0.2 mm
+
+
+#: a number as a CSV cell holds one: ASCII digits, one optional sign, point and exponent (Python's float()
+#: also takes "1_0" as 10, "١٠" as 10, "infinity" and "nan": none is a measurement)
+NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", re.ASCII)
 
 
 def _numbers(line, row, bad):
-    """The two finite floats of one CSV data row, or ScenarioError via bad(message)."""
+    """The two finite floats of one CSV data row, or ScenarioError via bad(message).
+
+    >>> _numbers(3, [" 1.5", "-2e-3 "], ValueError)
+    [1.5, -0.002]
+    >>> _numbers(3, ["1_0", "0"], ValueError)
+    Traceback (most recent call last):
+    ...
+    ValueError: line 3: cell '1_0' is not a finite number
+    """
     if len(row) != 2:
         raise bad(f"line {line}: expected 2 cells 'x,r', got {len(row)}")
     values = []
     for cell in row:
-        try:
-            values.append(float(cell))
-        except ValueError:
-            values.append(math.nan)
-        if not math.isfinite(values[-1]):
-            raise bad(f"line {line}: cell '{cell.strip()}' is not a finite number")
+        text = cell.strip()
+        values.append(float(text) if NUMBER.fullmatch(text) else math.nan)
+        if not math.isfinite(values[-1]):  # (shown escaped if not ASCII: a message stays one plain line)
+            raise bad(f"line {line}: cell '{text if text.isascii() else ascii(text)[1:-1]}' is not a finite number")
     return values
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import DivergedError, RunFailed, VbcsError
 from .guard import Guard, roughness_bound
-from .output import TimeseriesWriter, write_summary
+from .output import OutputError, TimeseriesWriter, write_summary
 from .pacing import Pacer, Signals, StopRun
 from .provenance import Provenance
 from .result import Result
@@ -79,7 +79,11 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
         if status != "complete":
             return False
         if writer is not None:
-            writer.write(data[written:good + 1])
+            try:
+                writer.write(data[written:good + 1])
+            except OutputError as e:  # a full disk: stop here, every row so far is in the file (and in memory)
+                status, reason = "failed", f"{e}: the run stopped at t = {data[good, 0]:.4f} s"
+                return False
         written = good + 1
         return True
 
@@ -137,7 +141,15 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                 status, reason = status2, reason2
     finally:
         if writer is not None:
-            writer.write(data[written:good + 1])
+            try:
+                if not writer.failed:
+                    writer.write(data[written:good + 1])
+            except OutputError as e:
+                lost = f"{e}: the run's last rows (to t = {data[good, 0]:.4f} s) are not in it"
+                if status == "complete":
+                    status, reason = "failed", lost
+                else:  # stopped for its own reason: that stays the reason, this is added
+                    reason = f"{reason}; {lost}" if reason else lost
             writer.close()
     rows = data[: good + 1]
     steps = max(good, 0)  # good = -1: the start itself was not physical (no row is kept)
@@ -169,7 +181,12 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
         summary["undefined"] = {"engineering outputs": f"the run {status}"}
     result = Result(channels, summary, Path(out) if out is not None else None)
     if out is not None:
-        write_summary(Path(out) / "summary.json", summary)
+        try:
+            write_summary(Path(out) / "summary.json", summary)
+        except OutputError as e:  # the rows are in memory (the Result); say what is on disk
+            rows_on_disk = writer.rows if writer is not None else 0
+            raise RunFailed(f"{reason + '; ' if reason else ''}{e}: {out} holds {rows_on_disk} rows of "
+                            f"timeseries.csv and no summary", result) from None
     if status == "diverged":
         err = DivergedError(reason)
         err.result = result

@@ -22,8 +22,8 @@ def common(p: argparse.ArgumentParser, kind: str, engine: bool = True) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scenario key (repeatable)")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help=f"output folder (default: results/<scenario name>-{kind}; replaced, with a notice, if it "
-                        "holds an earlier result)")
+                   help=f"output folder (default: results/<scenario name>-{kind}); an earlier vbcs result there is "
+                        "replaced (with a notice), any other existing folder refused")
     p.add_argument("--rerun", metavar="FILE.rrd", default=None, help="also write a rerun recording (vbcs view FILE.rrd)")
 
 
@@ -33,11 +33,9 @@ def say(line: str) -> None:
 
 
 def out_dir(args, kind: str) -> Path:
-    """--out, or results/<scenario stem>-<kind>; a notice on stderr when an earlier result is replaced."""
-    out = Path(args.out) if args.out else RESULTS / f"{Path(args.scenario).stem}-{kind}"
-    if (out / "summary.json").exists():
-        print(f"vbcs: replacing the earlier result in {out}/", file=sys.stderr)
-    return out
+    """--out, or results/<scenario stem>-<kind> (the library checks it, and says when it replaced an earlier
+    result: vbcs_mb.resultfolder)."""
+    return Path(args.out) if args.out else RESULTS / f"{Path(args.scenario).stem}-{kind}"
 
 
 def guarded(command, *args) -> int:

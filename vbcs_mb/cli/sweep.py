@@ -86,6 +86,8 @@ def handler(args) -> int:
 
 
 def _report(res, pl, out, tracebacks=True) -> int:
+    for note in res.notes:
+        print(f"vbcs: {note}", file=sys.stderr)
     line = (f"{len(pl.points)} runs: {res.executed} run now, {res.skipped} already finished, {res.failed} failed; "
             f"{res.wall_time:.1f} s; table {res.csv}")
     if res.plots:

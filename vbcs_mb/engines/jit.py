@@ -9,7 +9,8 @@ Two things numba's cache does not do on its own, done here:
   digest of all the files in :data:`SOURCES` (a change in any recompiles them all).
 - **A read-only install.** numba caches beside the source (``__pycache__``), else in the
   user's cache folder (``~/.cache/numba``); where neither is writable it refuses to define
-  the function. Then the kernel is compiled in memory, each process, instead.
+  the function. Then the kernel is compiled in memory, each process, instead. A cache entry
+  that cannot be written (a full disk, ``ulimit -f``) is skipped, not a traceback.
 
 The stamp is added by wrapping numba's cache locators (``CacheImpl._locator_classes``,
 ``_CacheImpl`` before numba 0.61); if a numba version lays them out differently, kernels fall
@@ -71,7 +72,25 @@ def install() -> bool:
     except (ImportError, AttributeError, TypeError):
         return False
     classes[:0] = wrapped
+    _quiet_saves(caching.Cache)
     return True
+
+
+def _quiet_saves(cache_class) -> None:
+    """A cache entry that cannot be written (a full disk, a file-size limit) is not an error: the kernel is
+    compiled and runs, only uncached (numba itself swallows such errors on Windows only)."""
+    save = cache_class.save_overload
+    if getattr(save, "vbcs_quiet", False):
+        return
+
+    def save_overload(self, sig, data):
+        try:
+            save(self, sig, data)
+        except OSError:
+            pass
+
+    save_overload.vbcs_quiet = True
+    cache_class.save_overload = save_overload
 
 
 def kernel(fn=None, **options):

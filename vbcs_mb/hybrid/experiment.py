@@ -19,7 +19,8 @@ import numpy as np
 from ..engines import make_engine
 from ..errors import DivergedError, RunFailed, ScenarioError, VbcsError
 from ..estimate import check_resources
-from ..output import write_summary
+from ..output import OutputError, write_summary
+from ..resultfolder import final_name
 from ..pacing import Signals
 from ..provenance import Provenance
 from ..run import simulate
@@ -116,10 +117,14 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
     setup = scenario.to_setup()
     cfg = HybridConfig.from_scenario(scenario, compensation, site_url)
     band_max = 0.5 / setup.dt / 3.0  # the band-limiting low-pass sits at 3 x the band, below Nyquist
-    if cfg.compensation_band_hz >= band_max:
-        raise ScenarioError(scenario.path, "hybrid.compensation_band_hz", f"expected below {band_max:g} Hz at "
-                                                                         f"dt = {setup.dt:g} s (or 0), got "
+    band_min = 2.0 / (2 * np.pi * 3.0 * FILTER_DELAY)  # its order-3 delay 2 / (2 pi 3 band) at most FILTER_DELAY
+    if cfg.compensation_band_hz and not band_min <= cfg.compensation_band_hz < band_max:
+        raise ScenarioError(scenario.path, "hybrid.compensation_band_hz", f"expected 0 (the exact compensators) or "
+                                                                         f"from {band_min:.3g} Hz (a roll-off delay of "
+                                                                         f"at most {FILTER_DELAY:g} s) to below "
+                                                                         f"{band_max:g} Hz at dt = {setup.dt:g} s, got "
                                                                          f"{cfg.compensation_band_hz:g}")
+    check_filter(cfg, setup.dt, scenario.path)
     xs = experimental_setup(setup, cfg, scenario.path)
     rest, own = setup.vehicle.without_car(xs.car)
     # the driver's channels: at most 4 per actuator (one per 1+ contacts, 2 horizontal), 1 per specimen body
@@ -143,6 +148,21 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
     return exp
 
 
+FILTER_DELAY = 1.0  # s: the most delay a low-pass on the measured signals may add (as compensation_delay)
+
+
+def check_filter(cfg: HybridConfig, dt: float, path) -> None:
+    """``hybrid.filter_hz``: 0 (none), or a cutoff below the Nyquist frequency whose delay, sqrt(2) / (2 pi fc)
+    for the order-2 Butterworth, is at most FILTER_DELAY (fc >= 0.225 Hz): a lower cutoff filters out the
+    test itself and its compensated delay would be beyond any actuator's."""
+    fc = cfg.filter_hz
+    lowest = np.sqrt(2.0) / (2 * np.pi * FILTER_DELAY)
+    if fc and not lowest <= fc < 0.5 / dt:
+        raise ScenarioError(path, "hybrid.filter_hz", f"expected 0 (no filter) or a cutoff from {lowest:.3g} Hz "
+                                                      f"(a delay of at most {FILTER_DELAY:g} s) to below the Nyquist "
+                                                      f"frequency {0.5 / dt:g} Hz at dt = {dt:g} s, got {fc:g}")
+
+
 def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=None, log=None, status=None):
     """Run the assembled test; return its :class:`~vbcs_mb.result.Result` (``parts["reference"]``:
     the reference run). Whatever ends it (the end, an interlock, the lab link, a signal, a
@@ -162,12 +182,12 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
     status = status or (lambda text: None)
     out = Path(out) if out is not None else None
     gate, site = exp.gate, exp.site
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        gate.audit = AuditLog(out / "commands.csv", exp.exp_setup.actuators)
-    error = None
+    error, unsaved = None, ""
     with Signals() as sig:
         try:
+            if out is not None:
+                out.mkdir(parents=True, exist_ok=True)
+                gate.audit = AuditLog(out / "commands.csv", exp.exp_setup.actuators)
             try:
                 result = simulate(exp.engine, out, Provenance.of(exp.scenario), driver=exp.driver, realtime=realtime,
                                   summary_setup=exp.setup, on_step=on_step, signals=sig)
@@ -189,23 +209,37 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
                 gate.audit.close()
         s = result.summary
         s["hybrid"] = _section(exp, ramp)
-        if result.status == "complete" and len(result.t) > 1:
+        audit = gate.audit
+        if audit is not None and audit.failed:  # the ramp ran all the same; its lines went to the summary
+            said = audit.failed in str(s.get("reason"))
+            unsaved = (("" if said else f"; {audit.failed}") + f"; commands.csv holds the {audit.rows} commands "
+                       f"before that" + (f", not the ramp's {len(audit.unwritten)}" if audit.unwritten else ""))
+        if result.status == "complete" and len(result.t) > 1 and error is None:
             _report(exp, result, out, reference, sig)
-        else:
+        elif result.status != "complete":
             why = f"the test stopped at t = {s['t_end']:.3f} s ({s['reason']})"
             s.setdefault("undefined", {}).update({"tracking": why, "metrics": why, "criteria": why})
         if out is not None:
-            write_summary(out / "summary.json", s)
+            try:
+                write_summary(out / "summary.json", s)
+            except OutputError as e:  # a full disk: the actuators are back (or say why not); say what is missing
+                (out / "summary.json").unlink(missing_ok=True)  # the run loop's, without the test's: not a result
+                unsaved += f"; {e}: no summary, the folder stays {out}"
     if not ramp["completed"] and (error is not None or result.status == "complete"):
         log(f"warning: the safe ramp to the start did not complete: {ramp['reason']}")
+    done = "safe ramp completed" if ramp["completed"] else f"safe ramp not completed: {ramp['reason']}"
+    if isinstance(error, RunFailed):  # a file that could not be written, mostly: the ramp's outcome too
+        raise RunFailed(f"{error}; {done}{unsaved}", result)
     if error is not None:
         raise error
+    where = f" in {final_name(out) if (out / 'summary.json').is_file() else out}" if out is not None else ""
     if result.status != "complete":
         forced = not ramp["completed"]
-        where = f" in {out.with_name(out.name.removesuffix('.partial'))}" if out is not None else ""  # ResultFolder
         raise HybridStopped(f"hybrid test stopped{'' if forced else ' safely'}: {s['reason']}; "
                             f"data up to t = {s['t_end']:.3f} s{where}"
-                            + (f"; safe ramp not completed: {ramp['reason']}" if forced else ""), result)
+                            + (f"; safe ramp not completed: {ramp['reason']}" if forced else "") + unsaved, result)
+    if unsaved:
+        raise HybridStopped(f"hybrid test completed ({done}), but not all of it is saved{where}{unsaved}", result)
     return result
 
 
@@ -267,5 +301,7 @@ def _section(exp, ramp) -> dict:
         out["actuator"] = {"model": "eq15", "xi": cfg.actuator_xi, "w": cfg.actuator_w, "tau": cfg.actuator_tau}
     if hasattr(site, "stats"):
         out["link"] = site.stats()
+    if exp.gate.audit is not None:
+        out["audit"] = exp.gate.audit.state()
     out["safe_ramp"] = ramp
     return out

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..output import AppendFile, OutputError
 from ..pacing import Pacer, StopRun
 
 OVERFLOW = 1e30  # a command beyond this is an overflow inside the controller
@@ -61,25 +62,51 @@ class Limits:
     tracking: float = np.inf  # m, |measured - command| of a displacement-controlled actuator
 
 
+class AuditFailed(StopRun):
+    """The audit log could not be written during the test: the command is not sent and the test stops
+    (the safe ramp follows, its lines kept in memory)."""
+
+
 class AuditLog:
-    """``commands.csv``: t, k, phase and every actuator's command, one line per command sent,
-    flushed as it goes (a lab can prove what was sent, up to the last line before a crash)."""
+    """``commands.csv``: t, k, phase and every actuator's command, one line per command sent, each
+    written whole before the command is sent (a lab can prove what was sent, up to the last line
+    before a crash).
+
+    When a line cannot be written (a full disk, a file-size limit) the file keeps its whole lines and
+    :attr:`failed` says why; from then on lines are kept in memory (:attr:`unwritten`, written at
+    :meth:`close` if the disk has room again). During the test that stops it (:class:`AuditFailed`,
+    the command not sent); during the safe ramp it never does: the ramp must run whatever the disk."""
 
     def __init__(self, path, actuators):
         self.path = path
-        self._f = open(path, "w", encoding="ascii", newline="\n")
-        self._f.write(",".join(["t", "k", "phase"] + [f"{a.name}.cmd" for a in actuators]) + "\n")
-        self._f.flush()
-        self.rows = 0
+        self._f = AppendFile(path, ",".join(["t", "k", "phase"] + [f"{a.name}.cmd" for a in actuators]) + "\n")
+        self.rows, self.failed, self.unwritten = 0, None, []
 
     def write(self, t, k, phase, cmd) -> None:
-        self._f.write(f"{t:.10g},{k},{phase}," + ",".join(f"{c:.10g}" for c in cmd) + "\n")
-        self._f.flush()
-        self.rows += 1
+        line = f"{t:.10g},{k},{phase}," + ",".join(f"{c:.10g}" for c in cmd) + "\n"
+        if self.failed is None:
+            try:
+                self._f.append(line)
+                self.rows += 1
+                return
+            except OutputError as e:
+                self.failed = f"{e} at k = {k}"
+        if phase == "test":
+            raise AuditFailed(f"the audit log failed: {self.failed}: command k = {k} not sent")
+        self.unwritten.append(line)
 
     def close(self) -> None:
-        if not self._f.closed:
-            self._f.close()
+        if self.unwritten:
+            try:
+                self._f.append("".join(self.unwritten))
+                self.rows, self.unwritten = self.rows + len(self.unwritten), []
+            except OutputError:
+                pass
+        self._f.close(sync=True)
+
+    def state(self) -> dict:
+        """For the summary: lines written, why writing failed, and how many lines (the ramp's) are not in the file."""
+        return {"lines": self.rows, "failed": self.failed, "unwritten": len(self.unwritten)}
 
 
 class CommandGate:

@@ -46,11 +46,26 @@ class Scenario:
         return dict(self.values.get(name, {}))
 
     def digest(self) -> str:
-        """SHA-256 of the resolved values: the same scenario hashes the same. ``run.allow_large`` and
-        ``run.tolerance`` are left out: they let a run start, they do not change its result."""
+        """SHA-256 of the resolved values and of the contents of every file the run reads
+        (:meth:`input_files`): the same scenario hashes the same, and an edited roughness file or model
+        script hashes differently under the same names (a sweep then runs it again). ``run.allow_large``
+        and ``run.tolerance`` are left out: they let a run start, they do not change its result."""
         values = {**self.values, "run": {k: v for k, v in self.values["run"].items()
                                          if k not in ("allow_large", "tolerance")}}
+        values["input files"] = {key: file_sha256(path) for key, path in self.input_files().items()}
         return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()
+
+    def input_files(self) -> dict:
+        """{key: path} of the files a run of this scenario reads besides the scenario itself: the roughness
+        profile (``roughness.file``) and the vehicle's model script (``vehicle.model``; a preset is code of
+        the package). A new key that names an input file belongs here."""
+        files = {}
+        if self.values["roughness"]["file"]:
+            files["roughness.file"] = _file(self.path, self.values["roughness"]["file"])
+        source = getattr(self.model, "source", "")
+        if source and Path(source).suffix == ".py":
+            files["vehicle.model"] = Path(source)
+        return files
 
     def bridge(self) -> BridgeSpec:
         return BridgeSpec(**self.values["bridge"])
@@ -133,6 +148,9 @@ def load_text(text: str, path, overrides=(), values=None) -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(path, None, f"TOML syntax error: {e}") from None
+    except RecursionError:  # arrays or tables nested thousands deep: no scenario key is
+        raise ScenarioError(path, None, "TOML nested too deeply (no scenario value is more than a list of "
+                                        "numbers)") from None
     items = [parse_override(path, item) for item in overrides]
     for name, value in (values or {}).items():
         section, dot, key = str(name).partition(".")
@@ -156,7 +174,7 @@ def parse_override(path, item: str):
         raise ScenarioError(path, f"--set {item}", "expected section.key=value, e.g. run.speed_kmh=120")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         value = text.strip()
     return section, key, value
 
@@ -192,7 +210,8 @@ def _cross_checks(values, path) -> None:
     if r["n_upper"] <= r["n_lower"]:
         raise ScenarioError(path, "roughness.n_upper", f"expected more than n_lower = {r['n_lower']}, got {r['n_upper']}")
     if r["file"] and not _file(path, r["file"]).is_file():
-        raise ScenarioError(path, "roughness.file", f"file not found: {_file(path, r['file'])}")
+        what = "file not found" if not _file(path, r["file"]).exists() else "not a regular file"
+        raise ScenarioError(path, "roughness.file", f"{what}: {_file(path, r['file'])}")
     b = values["bridge"]
     if b["continuous"] and b["spans"] == 1:
         b["continuous"] = False
@@ -202,6 +221,18 @@ def _cross_checks(values, path) -> None:
         raise ScenarioError(path, "bridge", f"span_length = {b['span_length']:g} m, EI = {b['EI']:g} N m^2 and "
                                             f"mass_per_length = {b['mass_per_length']:g} kg/m give a first frequency of "
                                             f"{f1:g} Hz: expected a finite, positive frequency")
+
+
+def file_sha256(path) -> str:
+    """SHA-256 of a file's bytes, read in 1 MiB blocks ("unreadable: why" if it cannot be read)."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as e:
+        return f"unreadable: {e.strerror or e}"
+    return h.hexdigest()
 
 
 def _file(scenario: Path, name: str):

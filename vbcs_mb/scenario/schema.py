@@ -72,7 +72,7 @@ SECTIONS = {
                                                  "frequency, roll off beyond (docs/actuators.md); 0 = the exact, "
                                                  "unbounded compensators", "float", "nonneg"),
         "compensation_delay": Param("auto", "s", "delay to compensate; \"auto\": the actuator's low-frequency lag "
-                                                 "2 xi / w + tau plus the filter's delay", "float|auto", "nonneg"),
+                                                 "2 xi / w + tau plus the filter's delay", "float|auto", "nonneg<=1"),
         "actuator": Param("eq15", "-", "virtual lab's actuator model: \"eq15\" (paper Eq. 15, the specimen does not "
                                        "load it) or \"servo_hydraulic\" (valve, oil column, inner loop, pushing the "
                                        "specimen: control-structure interaction; docs/actuator-csi.md)", "choice",
@@ -80,9 +80,9 @@ SECTIONS = {
         "actuator_xi": Param(1.5, "-", "paper Eq. 15 damping ratio: the eq15 actuator, and the model the "
                                        "compensators invert (either actuator)", "float", "positive"),
         "actuator_w": Param(210.0, "rad/s", "paper Eq. 15 circular frequency (as actuator_xi)", "float", "positive"),
-        "actuator_tau": Param(0.0005, "s", "paper Eq. 15 pure delay (as actuator_xi)", "float", "nonneg"),
+        "actuator_tau": Param(0.0005, "s", "paper Eq. 15 pure delay (as actuator_xi)", "float", "nonneg<=1"),
         "servo_valve_time": Param(1.0 / 630.0, "s", "servo_hydraulic: servo-valve time constant (default "
-                                                   "1 / (2 xi w) of Eq. 15)", "float", "positive"),
+                                                   "1 / (2 xi w) of Eq. 15)", "float", "positive<=1"),
         "servo_valve_flow": Param(6.0e-3, "m^3/s", "servo_hydraulic: valve flow at full opening (rated velocity "
                                                    "= this / servo_area)", "float", "positive"),
         "servo_kp": Param(70.0, "1/m", "servo_hydraulic: inner loop, valve opening per m of displacement error "
@@ -105,12 +105,12 @@ SECTIONS = {
                                "servo_hydraulic: damping of the oil column on the piston (friction, valve "
                                "flow-pressure coefficient; default 5 % of critical on the piston mass)", "float",
                                "nonneg"),
-        "servo_delay": Param(0.0005, "s", "servo_hydraulic: command delay (controller and D/A)", "float", "nonneg"),
+        "servo_delay": Param(0.0005, "s", "servo_hydraulic: command delay (controller and D/A)", "float", "nonneg<=1"),
         "filter_hz": Param(0.0, "Hz", "low-pass on measured signals (0 = none); its delay is compensated", "float",
                            "nonneg"),
         "pid_kp": Param(0.0, "-", "proportional gain on the tracking error", "float", "nonneg"),
         "pid_ki": Param(0.0, "1/s", "integral gain on the tracking error", "float", "nonneg"),
-        "pid_kd": Param(0.0, "s", "derivative gain on the tracking error", "float", "nonneg"),
+        "pid_kd": Param(0.0, "s", "derivative gain on the tracking error", "float", "nonneg<=1"),
         "stroke_limit": Param(0.1, "m", "interlock: |command - start| of a vertical actuator (a +-125 mm "
                                         "actuator at mid-stroke; docs/actuators.md)", "float", "positive<=2"),
         "velocity_limit": Param(1.0, "m/s", "interlock: |command rate| (servo-valve flow / piston area; "
@@ -125,14 +125,14 @@ SECTIONS = {
                                            "cases, 0.41 m/s in case2_160ms; above lag x a 1 m/s actuator's top speed)",
                                 "float", "positive<=2"),
         "ramp_time": Param(0.5, "s", "safe stop: time to ramp the actuators back to their start", "float",
-                           "positive"),
+                           "positive<=60"),
         "max_hold": Param(5, "-", "remote site: steps a lost measurement may be held before a safe stop", "int",
-                          "nonneg"),
+                          "nonneg<=100000"),
         "step_timeout": Param(0.0005, "s", "remote site: wait for a measurement per step (--realtime); off real time "
-                                           "the first re-send interval", "float", "positive"),
+                                           "the first re-send interval", "float", "positive<=10"),
         "link_timeout": Param(10.0, "s", "remote site, off real time: a step waits this long for its measurement "
                                          "(re-sending its command) before the link is declared lost", "float",
-                              "positive"),
+                              "positive<=3600"),
         "key_file": Param("", "-", "remote site: the link's key file (hex, mode 0600; relative to the scenario; "
                                    "\"\" = none, loopback only); vbcs lab --make-key FILE makes one", "str"),
     },
@@ -147,9 +147,9 @@ SECTIONS = {
         "force_limit": Param("auto", "N", "|force command| and |measured force - rest|; \"auto\": hybrid.force_limit",
                              "float|auto", "positive<=1e8"),
         "hold_timeout": Param(10.0, "s", "without a datagram from the client for this long the lab ramps its "
-                                         "actuators to rest and ends the session (the watchdog)", "float", "positive"),
+                                         "actuators to rest and ends the session (the watchdog)", "float", "positive<=3600"),
         "ramp_time": Param(0.5, "s", "the lab's ramp to rest when a session ends, at least (longer if its velocity "
-                                     "or acceleration limit needs it)", "float", "positive"),
+                                     "or acceleration limit needs it)", "float", "positive<=60"),
     },
 }
 

@@ -77,6 +77,7 @@ class SweepResult:
     wall_time: float = 0.0
     plots: list = field(default_factory=list)
     envelope: list = field(default_factory=list)  # vbcs envelope: its table
+    notes: list = field(default_factory=list)  # lines for the user (another sweep was in the folder)
     @property
     def csv(self) -> Path:
         return self.plan.out / "sweep.csv"
@@ -116,11 +117,40 @@ def plan(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="resu
 
 
 def run_sweep(plan: Plan, workers=None, scheduler=None, progress=True, on_row=None) -> SweepResult:
-    """Run every unfinished point of ``plan``; write sweep.csv; return a :class:`SweepResult`."""
+    """Run every unfinished point of ``plan``; write sweep.csv; return a :class:`SweepResult`. ``plan.out``
+    is checked and locked first (:func:`~vbcs_mb.resultfolder.sweep_folder`: never a folder vbcs did not
+    write, never one another vbcs is writing); ``notes`` says when it held another sweep."""
+    from ..resultfolder import sweep_folder
+
+    lock = sweep_folder(plan.out)
+    try:
+        return _run_sweep(plan, workers, scheduler, progress, on_row)
+    finally:
+        lock.release()
+
+
+def previous_sweep(plan: Plan) -> list:
+    """A note when ``plan.out`` holds another sweep than ``plan`` (its sweep.csv is about to be replaced)."""
+    try:
+        old = json.loads((plan.out / "sweep.json").read_text())
+    except (OSError, ValueError):
+        return []
+    same = ("scenario", "engine", "set", "params", "seeds")
+    new = {"scenario": str(plan.scenario), "engine": plan.engine, "set": plan.overrides,
+           "params": {k: [format_value(v) for v in vals] for k, vals in _axes(plan).items()}, "seeds": plan.seeds}
+    if not isinstance(old, dict) or all(old.get(k) == new[k] for k in same):
+        return []
+    params = ", ".join(f"{k} = {','.join(map(str, v))}" for k, v in (old.get("params") or {}).items())[:200]
+    return [f"--out {plan.out} held another sweep ({old.get('runs', '?')} runs of {old.get('scenario')}"
+            f"{': ' + params if params else ''}): its table is replaced by this one's; the runs in runs/ are kept, "
+            f"and reused where they match"]
+
+
+def _run_sweep(plan: Plan, workers, scheduler, progress, on_row) -> SweepResult:
     t0 = time.perf_counter()
-    plan.out.mkdir(parents=True, exist_ok=True)
+    notes = previous_sweep(plan)
     write_manifest(plan, "dask" if scheduler is not None else ("local" if workers == 0 else "process-pool"))
-    res = SweepResult(plan, {})
+    res = SweepResult(plan, {}, notes=notes)
     todo = []
     for p in plan.points:
         row = finished(plan, p)

@@ -69,6 +69,8 @@ def handler(args) -> int:
     res = run(args.scenario, parse_values(args.trains), parse_values(args.speeds), args.overrides, out,
               progress=not args.quiet, plots=not args.no_plots)
     env = res.envelope
+    for note in res.notes:
+        print(f"vbcs: {note}", file=sys.stderr)
     line = f"envelope: {len(res.plan.points)} crossings in {time.perf_counter() - t0:.1f} s"
     if env:
         top = max(env, key=lambda r: r["max_deck_acceleration_30hz"])
@@ -92,6 +94,7 @@ def handler(args) -> int:
 
 def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True):
     """The check from Python: a core.SweepResult with ``envelope`` (rows of envelope.csv) and ``plots``."""
+    from ..resultfolder import sweep_folder
     from ..scenario.loader import load
     from .core import plan
     from .fast import ENGINE, run_fast
@@ -109,12 +112,17 @@ def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress
                          f"vehicle.model = \"hslm\", got '{base['vehicle.model']}' (for another moving-force "
                          f"vehicle: vbcs sweep SCENARIO --param run.speed_kmh --values LIST --fast)")
     pl = plan(scenario, [(TRAIN, trains), (SPEED, speeds)], None, list(overrides), ENGINE, out, keep=True)
-    res = run_fast(pl, progress)
-    rows = [dict(zip((TRAIN, SPEED), (v for _, v in p.values)), **res.rows[p.index]) for p in pl.points
-            if res.rows.get(p.index, {}).get("status") == "ok"]
-    res.envelope = envelope(rows)
-    write_table(Path(out) / "envelope.csv", res.envelope)
-    res.plots = [plot(Path(out) / "envelope.png", rows, res.envelope, Path(scenario).stem)] if plots and rows else []
+    lock = sweep_folder(out, "envelope")  # checked and locked until envelope.csv and .png are written too
+    try:
+        res = run_fast(pl, progress, lock=False)
+        rows = [dict(zip((TRAIN, SPEED), (v for _, v in p.values)), **res.rows[p.index]) for p in pl.points
+                if res.rows.get(p.index, {}).get("status") == "ok"]
+        res.envelope = envelope(rows)
+        write_table(Path(out) / "envelope.csv", res.envelope)
+        res.plots = [plot(Path(out) / "envelope.png", rows, res.envelope, Path(scenario).stem)] if plots and rows \
+            else []
+    finally:
+        lock.release()
     return res
 
 

@@ -112,19 +112,20 @@ def timed_crossing(setup, bridges=None) -> tuple[dict, float]:
     return s, time.perf_counter() - t0
 
 
-def run_fast(plan, progress=True):
+def run_fast(plan, progress=True, lock=True):
     """Every point of ``plan`` (made with ``engine=ENGINE, keep=True``) by the fast path, in this
     process; writes sweep.json and sweep.csv (the columns of a sweep); returns a core.SweepResult.
+    ``plan.out`` is checked and locked while it writes (``lock``; False: the caller holds it).
 
     Every point's set-up is built, and checked to be moving forces, before the first
     crossing. A point whose set-up fails (e.g. ``run.t_end`` shorter than a step) is a
     failed row, as in a sweep; Ctrl-C or SIGTERM stops with the finished rows written.
     """
     from ..errors import VbcsError
+    from ..resultfolder import sweep_folder
     from ..scenario.loader import load
-    from .core import SweepResult, _progress, write_csv, write_manifest
-    from .executors import failed_row, sigterm_as_interrupt
-    from .worker import metrics
+    from .core import SweepResult
+    from .executors import failed_row
 
     t0 = time.perf_counter()
     res = SweepResult(plan, {})
@@ -138,7 +139,21 @@ def run_fast(plan, progress=True):
             res.failed += 1
     for st in setups.values():
         axle_forces(st)  # refuses the whole sweep at once, before anything is written
-    plan.out.mkdir(parents=True, exist_ok=True)
+    held = sweep_folder(plan.out) if lock else None
+    try:
+        return _crossings(plan, res, setups, progress, t0)
+    finally:
+        if held is not None:
+            held.release()
+
+
+def _crossings(plan, res, setups, progress, t0):
+    from ..errors import VbcsError
+    from .core import _progress, previous_sweep, write_csv, write_manifest
+    from .executors import failed_row, sigterm_as_interrupt
+    from .worker import metrics
+
+    res.notes = previous_sweep(plan)
     write_manifest(plan, "fast")
     bridges = Bridges()
     bar = _progress(len(plan.points), 0, progress)

@@ -85,20 +85,20 @@ def machine_speedup(workers: int = 2, n: int = 15_000_000) -> float:
 def bench(runs=40, workers=(1, 2), keep=None, progress=True, repeat=1) -> dict:
     """Time the sweep for each worker count, ``repeat`` rounds taking the worker counts in
     turn (1, 2, 1, 2, ...); return {workers: best seconds}."""
-    import shutil
-
     from .core import plan, run_sweep
 
     speeds = [100 + 5 * i for i in range(runs)]
     times = {}
     with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
-        base = Path(keep) if keep else Path(tmp)
-        base.mkdir(parents=True, exist_ok=True)
+        if keep:  # a fresh folder of its own inside --keep: nothing there is ever removed or reused
+            Path(keep).mkdir(parents=True, exist_ok=True)
+            base = Path(tempfile.mkdtemp(prefix="vbcs-bench-", dir=keep))
+        else:
+            base = Path(tmp)
         scenario = write_scenario(base)
         for r in range(repeat):
             for n in workers:
-                out = base / f"workers{n}"
-                shutil.rmtree(out, ignore_errors=True)
+                out = base / f"workers{n}-round{r + 1}"
                 pl = plan(scenario, [("run.speed_kmh", speeds)], out=out, drop_timeseries=True)
                 t0 = time.perf_counter()
                 res = run_sweep(pl, workers=n, progress=progress)
@@ -119,7 +119,7 @@ def main(argv=None) -> int:
     ap.add_argument("--target", type=float, default=1.6, help="speed-up to reach (default 1.6)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="rounds, the worker counts in turn; the best time of each is reported (default 1)")
-    ap.add_argument("--keep", default=None, help="keep the last round's sweeps in this folder")
+    ap.add_argument("--keep", default=None, help="keep the sweeps in a new folder vbcs-bench-XXXX inside this one")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     counts = [int(x) for x in args.workers.split(",")]

@@ -139,10 +139,12 @@ def run_point(task: dict) -> dict:
     import socket
     import traceback
 
+    from ..resultfolder import remove_from, write_into
+
     pin()
     out = Path(task["out"])
     for stale in ("error.txt", "point.json"):
-        (out / stale).unlink(missing_ok=True)
+        remove_from(out, stale)
     try:
         _preload(task["engine"])
         from ..compose import hybrid_scenario, run_scenario
@@ -156,20 +158,23 @@ def run_point(task: dict) -> dict:
         rec.check()
         summary = result.summary
     except Exception as e:  # noqa: BLE001 - one failed run must not end the sweep
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "error.txt").write_text(traceback.format_exc())
         message = " ".join(f"{type(e).__name__}: {e}".split())
+        try:
+            write_into(out, "error.txt", traceback.format_exc())
+        except Exception:  # noqa: BLE001 - a full disk, or a folder not vbcs's: the row still says why
+            pass
         return {"id": task["id"], "status": "failed", "error": message,
                 **dict.fromkeys(metric_names(task.get("kind", "run")))}
     wall = time.perf_counter() - t0
     if task.get("drop_timeseries"):
-        (out / "timeseries.csv").unlink(missing_ok=True)
+        remove_from(out, "timeseries.csv")
     point = {"id": task["id"], "scenario": task["scenario"], "overrides": list(task["overrides"]),
              "engine": task["engine"], "wall_time": wall, "started": started, "host": socket.gethostname(),
              "pid": os.getpid()}
-    tmp = out / "point.json.tmp"
-    tmp.write_text(json.dumps(point, indent=2) + "\n")
-    os.replace(tmp, out / "point.json")
+    try:
+        write_into(out, "point.json", json.dumps(point, indent=2) + "\n")
+    except OSError:  # a full disk: the run is finished all the same (its summary is there)
+        pass
     return {"id": task["id"], "status": row_status(summary), "error": stop_reason(summary),
             **metrics(summary, wall, task.get("kind", "run"))}
 

@@ -193,6 +193,10 @@ class VehicleBuilder:
         """
         _check(self)
         _warn_pitchless(self)
+        return self.build_checked()
+
+    def build_checked(self) -> Vehicle:
+        """:meth:`build` without its checks (done already): shift and order."""
         x0 = max(c.x for c in self.contacts)
         shift = lambda p: p.__class__(**{**p.__dict__, "x": p.x - x0})  # noqa: E731
         contacts = sorted((shift(c) for c in self.contacts), key=lambda c: -c.x)
@@ -203,6 +207,32 @@ class VehicleBuilder:
             couplers=tuple(self.couplers),
             name=self.name,
         )
+
+
+def normalised(v: Vehicle) -> Vehicle:
+    """``v`` checked and normalised as :meth:`VehicleBuilder.build` does it (every number usable, masses
+    positive, parts connected, the front contact at x = 0, contacts front to back), whoever made it:
+    a model script may return a ``Vehicle(...)`` it built by hand. ModelError says what is wrong.
+
+    >>> v = Vehicle((Body("b", 1, 5750.0, x=12.0),), (Contact("c", 1, 12.0),), (SpringDamper("s", "b", "c", 1.6e6),))
+    >>> normalised(v).contacts[0].x, normalised(v).bodies[0].x     # the contact at x = 12 m was a load at midspan
+    (0.0, 0.0)
+    """
+    name = v.name if isinstance(v.name, str) else "vehicle"
+    b = VehicleBuilder(name)
+    try:  # through the builder's own constructors: numbers as floats, cars as whole numbers
+        for p in v.bodies:
+            b.body(p.name, p.car, p.mass, p.inertia, p.x, p.height, p.size, p.role)
+        for p in v.contacts:
+            b.contact(p.name, p.car, p.x, p.load)
+        for p in v.springs:
+            b.spring_damper(p.name, p.top, p.bottom, p.k, p.c, p.top_offset, p.bottom_offset)
+        for p in v.couplers:
+            b.coupler(p.name, p.front_car, p.rear_car, p.k, p.c)
+    except (TypeError, ValueError, AttributeError, OverflowError) as e:
+        raise ModelError(f"vehicle '{name}': a part is not what the builder makes ({type(e).__name__}: {e})") from None
+    _check(b)
+    return b.build_checked()
 
 
 def _check(b: VehicleBuilder) -> None:

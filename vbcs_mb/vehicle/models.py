@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..errors import ModelError, ScenarioError
 from ..params import KINDS, RULES, Param, check_value
-from .builder import Vehicle
+from .builder import Vehicle, normalised
 from .presets import PRESETS
 
 PRESET_SOURCE = "vbcs_mb.vehicle.presets"
@@ -54,7 +54,12 @@ class Model:
         if not isinstance(v, Vehicle):
             raise self._error(scenario, f"build() returned {_what(v)}, expected a Vehicle (return b.build() of a "
                                         "VehicleBuilder)")
-        return v
+        if self.source == PRESET_SOURCE:
+            return v  # made by the builder
+        try:  # checked and normalised like what the builder builds, however the script made it
+            return normalised(v)
+        except ModelError as e:
+            raise self._error(scenario, f"build() returned a vehicle the builder would refuse: {e}") from None
 
     def _error(self, scenario, message) -> ScenarioError:
         return ScenarioError(scenario, "vehicle.model", f"model script {self.source}: {message}")

@@ -1,7 +1,9 @@
 """The lab link's key: the key file shared by client and lab, and the keys derived from it.
 
 A key file holds one line of at least 64 hex digits (256 bits) and is readable by its owner
-only (mode 0600); ``vbcs lab --make-key FILE`` writes one. Every datagram of the link carries
+only (mode 0600); ``vbcs lab --make-key FILE`` writes one (256 bits from the OS's random source).
+A key anyone could guess is refused (:func:`weakness`): one published in the docs, all one byte,
+a repeated pattern, a counting sequence, few distinct bytes, or the hex of text. Every datagram of the link carries
 an HMAC-SHA256 tag (``docs/protocol.md``) under one of three keys, all derived from the file's:
 
 * ``K``, the file's key: HELLO (client -> lab);
@@ -90,6 +92,40 @@ def nonce() -> bytes:
     return secrets.token_bytes(NONCE_BYTES)
 
 
+#: keys printed in docs/protocol.md (its test vector and the keys derived there): known to everyone
+KNOWN = {bytes(range(32)), bytes.fromhex("f82c12b8ffa74767b4c4b49e48a25d12d57f29640111b21dfdb9fca29de5dc12"),
+         bytes.fromhex("efa2e6f3ec913df132f27b0945ccd6396cda7c1de1134c7875bbdb336e4db48f")}
+MIN_DISTINCT = 16  # distinct byte values (and successive differences) in a key: a random 32-byte one has ~30
+
+
+def weakness(secret: bytes) -> str:
+    """Why ``secret`` is a key anyone could guess, or "". Random 32 bytes pass every test but with a
+    probability below 1e-13 (they hold ~30 distinct values and ~30 distinct steps between neighbours;
+    all 32 printable: (95/256)^32 = 2e-14).
+
+    >>> weakness(bytes(32)), weakness(bytes(range(32))), weakness(b"abcd" * 8)
+    ('all its bytes are 0x00', 'it is the test-vector key printed in docs/protocol.md', 'it repeats a 4-byte pattern')
+    >>> weakness(secrets.token_bytes(32))
+    ''
+    """
+    b = bytes(secret)
+    if b in KNOWN or b[:32] in KNOWN:
+        return "it is the test-vector key printed in docs/protocol.md"
+    if len(set(b)) == 1:
+        return f"all its bytes are 0x{b[0]:02x}"
+    period = next((p for p in range(1, len(b) // 2 + 1) if b == (b[:p] * (len(b) // p + 1))[:len(b)]), 0)
+    if period:
+        return f"it repeats a {period}-byte pattern"
+    steps = {(y - x) % 256 for x, y in zip(b, b[1:])}
+    if len(steps) < MIN_DISTINCT:
+        return f"it is a regular sequence (only {len(steps)} distinct steps between its bytes)"
+    if len(set(b)) < MIN_DISTINCT:
+        return f"it has only {len(set(b))} distinct byte values"
+    if all(0x20 <= x < 0x7F for x in b):
+        return "it is the hex of text (a passphrase), not random bytes"
+    return ""
+
+
 def read_key_file(path, where: str = "--key") -> Key:
     """The key in ``path``; KeyFileError naming ``where`` (the option or scenario key) if unusable."""
     p = Path(path)
@@ -118,6 +154,10 @@ def read_key_file(path, where: str = "--key") -> Key:
     if len(secret) < MIN_KEY_BYTES:
         raise KeyFileError(f"{head}: a {8 * len(secret)}-bit key is too short: expected at least "
                            f"{2 * MIN_KEY_BYTES} hex digits ({8 * MIN_KEY_BYTES} bits)")
+    why = weakness(secret)
+    if why:
+        raise KeyFileError(f"{head}: a key anyone could guess ({why}): expected random bytes; make one with "
+                           f"vbcs lab --make-key FILE")
     return Key.from_secret(secret)
 
 
@@ -125,6 +165,8 @@ def make_key_file(path) -> Key:
     """Write a new random key to ``path`` (mode 0600); refuse to overwrite an existing file."""
     p = Path(path)
     secret = secrets.token_bytes(KEY_BYTES)
+    while weakness(secret):  # (never seen: below 1e-13)
+        secret = secrets.token_bytes(KEY_BYTES)
     try:
         fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:

@@ -77,13 +77,21 @@ def run(args, site_for) -> int:
     def on_signal(signum, frame):  # Ctrl-C or SIGTERM: stop serving; the open session is ramped to rest
         caught.append(signal.Signals(signum).name)
         stop.set()
+        if len(caught) == 2:
+            print("vbcs: ramping the lab's actuators to rest; Ctrl-C or SIGTERM again forces exit (they then hold "
+                  "their last set-point)", file=sys.stderr, flush=True)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        run_lab(args.listen, lambda: site_for(scenario), stop, log=lambda msg: print(msg, flush=True), **options)
+        out = run_lab(args.listen, lambda: site_for(scenario), stop, log=lambda msg: print(msg, flush=True),
+                      should_abort=lambda: len(caught) >= 3, **options)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
+    if out["unsafe"]:  # never "at rest" unless every ramp to rest completed
+        why = "; ".join(out["unsafe"])
+        raise VbcsError(f"the lab stopped{f' ({caught[0]})' if caught else ''} but its actuators are NOT at rest: "
+                        f"{why}")
     if caught:
         print(f"vbcs: interrupted ({caught[0]}); the lab's actuators are at rest", file=sys.stderr)
         return 130

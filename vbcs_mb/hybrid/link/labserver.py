@@ -34,9 +34,10 @@ import time
 
 
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
-from .auth import as_key, hello_key, nonce, session_key
-from .labsession import LabSession, Refusal
+from .auth import as_key, hello_key, nonce, session_key, weakness
+from .labsession import LabSession, Refusal, layout_mismatch
 from .limits import Envelope
+from .ratelimit import Console, TokenBucket
 from .protocol import (VERSION, Code, Flag, LabLinkError, MsgType, ProtocolError, pack_bye, pack_error,
                        pack_hello_ack, pack_v1_error, read_header, unpack)
 
@@ -45,21 +46,6 @@ __all__ = ["LabServer", "run_lab", "serve", "layout_mismatch", "check_listen"]
 RCVBUF = 1 << 22  # bytes of receive buffer asked for: a burst of junk must not push out the session's datagrams
 NONCES = 65536  # client nonces remembered (16 bytes each): a HELLO carrying one of them is a replay
 ENDED = 8  # ended sessions remembered, to tell their client why (ERROR NO_SESSION)
-
-
-class TokenBucket:
-    """At most ``rate`` events per second on average, ``burst`` at once."""
-
-    def __init__(self, rate: float, burst: float):
-        self.rate, self.burst, self.tokens, self.t = float(rate), float(burst), float(burst), time.monotonic()
-
-    def take(self, now: float) -> bool:
-        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
-        self.t = now
-        if self.tokens < 1.0:
-            return False
-        self.tokens -= 1.0
-        return True
 
 
 class LabServer:
@@ -76,21 +62,25 @@ class LabServer:
             raise LabLinkError(f"the lab listens on udp://HOST:PORT, not {listen!r}")
         self.key, self.envelope = as_key(key), envelope or Envelope()
         self.hold_timeout, self.ramp_time = float(hold_timeout), float(ramp_time)
+        if not (0 < self.hold_timeout <= 3600 and 0 < self.ramp_time <= 60):  # as lab.hold_timeout, lab.ramp_time
+            raise LabLinkError(f"expected 0 < hold_timeout <= 3600 s and 0 < ramp_time <= 60 s, got {hold_timeout!r}, "
+                               f"{ramp_time!r}")
         self.max_gap, self.poll = int(max_gap), float(poll)
-        self.log = log or (lambda msg: None)
+        self.log = Console(log or (lambda msg: None))
         self.url = str(self.listen)
         self.session = self.offer = None
         self._ended = collections.OrderedDict()  # session id -> ended _Session
         self._nonces = collections.OrderedDict()
         self._hellos = TokenBucket(hello_rate, max(1.0, hello_rate))
-        self._noted = {}
+        self.should_abort = lambda: False  # run_lab: a forced exit (a third Ctrl-C or SIGTERM)
+        self.unsafe = []  # sessions whose ramp to rest did not complete: why
         self._sock = None
         self._thread = None
         self._stop = threading.Event()
         self.counts = dict.fromkeys(
             ("sessions offers trials steps replays stale filled errors refused ramps ramp_steps expired withdrawn "
              "malformed unauthenticated unknown_session wrong_source rate_limited replayed_hello old_version "
-             "ignored").split(), 0)
+             "ignored too_old").split(), 0)
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def bind(self) -> str:
@@ -151,12 +141,19 @@ class LabServer:
                     return
                 data = None
             now = time.monotonic()
+            self.watchdog(now)  # before the datagram: one queued while the lab stalled must not count as heard
             if data is not None:
                 self.handle(data, addr, now)
-            for s in (self.session, self.offer):
-                if s is not None and now - s.rx > self.hold_timeout:
-                    self.counts["expired" if s.started else "withdrawn"] += 1
-                    self._end(s, f"no datagram for {self.hold_timeout:g} s (the lab's watchdog)")
+            if self.should_abort():  # a forced exit during a ramp: stop serving
+                return
+
+    def watchdog(self, now: float) -> None:
+        """End the session (or withdraw the offer) not heard from for ``hold_timeout`` s: ramp to rest."""
+        for s in (self.session, self.offer):
+            if s is not None and now - s.rx > self.hold_timeout:
+                self.counts["expired" if s.started else "withdrawn"] += 1
+                self._end(s, f"no datagram for {now - s.rx:.3g} s, more than {self.hold_timeout:g} s (the lab's "
+                             f"watchdog)")
 
     def stats(self) -> dict:
         return dict(self.counts)
@@ -194,6 +191,12 @@ class LabServer:
                                                                    f"connect again", s.key, m.k, m.t)
             elif m.type == MsgType.BYE:
                 self._send(s.addr, pack_bye(s.id, m.seq, key=s.key))
+            return
+        age = s.age(m.send_ns, now)
+        if age > self.hold_timeout:  # sent longer ago than the watchdog allows: stale, whatever its arrival
+            self.counts["too_old"] += 1
+            self._end(s, f"a {m.type.name} sent {age:.3g} s ago, more than {self.hold_timeout:g} s (the lab's "
+                         f"watchdog): not applied")
             return
         s.rx = now
         if m.type == MsgType.TRIAL:
@@ -266,7 +269,8 @@ class LabServer:
             return
         sid, lab_nonce = self._fresh_id(), nonce()
         s = LabSession(sid, session_key(self.key, m.nonce, lab_nonce, sid), m.nonce, addr, site, daq.disp, daq.force,
-                     now)
+                       now)
+        s.age(m.send_ns, now)  # the client's clock against the lab's, from the HELLO on
         s.ack = pack_hello_ack(sid, m.seq, lab_nonce, s.rest_disp, s.rest_force, key=hkey)
         s.ack_replay = pack_hello_ack(sid, m.seq, lab_nonce, s.rest_disp, s.rest_force, key=hkey, flags=Flag.REPLAY)
         self.offer = s
@@ -293,10 +297,11 @@ class LabServer:
         if s is self.offer:
             self.offer = None
         try:
-            steps = s.ramp_to_rest(self.envelope, self.ramp_time, self.counts)
+            steps = s.ramp_to_rest(self.envelope, self.ramp_time, self.counts, self.should_abort)
             ramp = f" (ramped to rest in {steps} steps)" if steps else ""
-        except Exception as e:
-            ramp = f" (the ramp to rest failed: {e})"
+        except Exception as e:  # noqa: BLE001 - the site failed (or a forced exit): say so, never "at rest"
+            self.unsafe.append(f"session {s.id:#010x}: the ramp to rest failed: {type(e).__name__}: {e}")
+            ramp = f" (the ramp to rest failed: {type(e).__name__}: {e}; NOT at rest)"
         _close(s.site)
         s.site, s.ended = None, why
         self._ended[s.id] = s
@@ -326,15 +331,17 @@ class LabServer:
                                            Code.BAD_VERSION, f"this lab speaks protocol version {VERSION}, the "
                                                              f"HELLO version {version}"))
 
-    def _note(self, kind: str, msg: str, now: float) -> None:
-        """Log at most one line of a kind per 5 s (a flood must not flood the console)."""
-        if now - self._noted.get(kind, -1e9) >= 5.0:
-            self._noted[kind] = now
-            self.log(msg)
+    def _note(self, kind: str, msg: str, now: float, every: float = 5.0) -> None:
+        """Log at most one line of a kind per ``every`` s (a flood must not flood the console)."""
+        self.log.note(kind, msg, now, every)
 
     def _error(self, addr, sid, seq, code, reason, key, k=0, t=0.0) -> None:
         self.counts["errors"] += 1
-        self.log(f"lab: ERROR to {_where(addr)} [{Code(code).name}]: {reason}")
+        line = f"lab: ERROR to {_where(addr)} [{Code(code).name}]: {reason}"
+        if code in (Code.ENVELOPE, Code.LAB_FAULT):  # each ends a session: always shown
+            self.log(line)
+        else:  # NO_SESSION to replays, BUSY to HELLOs, ...: one a second of each
+            self._note(f"error {int(code)}", line, time.monotonic(), every=1.0)
         self._send(addr, pack_error(sid, seq, code, reason, key=key, k=k, t=t))
 
     def _send(self, addr, data: bytes) -> None:
@@ -348,23 +355,14 @@ def check_listen(listen, key):
     """(family, sockaddr) to listen on; LabLinkError if it is off loopback and there is no key."""
     url = parse_site_url(listen) if isinstance(listen, str) else listen
     family, addr = resolve(url)
-    if not as_key(key).keyed and not is_loopback(addr):
+    key = as_key(key)
+    if not is_loopback(addr) and not key.keyed:
         raise LabLinkError(f"{url}: not a loopback address: a lab on the network needs a key (--key FILE; make one "
                            f"with vbcs lab --make-key FILE)")
+    if not is_loopback(addr) and weakness(key.secret):
+        raise LabLinkError(f"{url}: not a loopback address: a lab on the network needs a key no one can guess, this "
+                           f"one is weak ({weakness(key.secret)}); make one with vbcs lab --make-key FILE")
     return family, addr
-
-
-def layout_mismatch(dt, actuators, lab_dt, lab_actuators) -> str:
-    """Why a HELLO's (dt, actuators) do not fit the lab's, or "" if they do (names are not compared)."""
-    if not abs(dt - lab_dt) <= 1e-9 * lab_dt:
-        return f"dt {dt * 1e3:g} ms in HELLO, {lab_dt * 1e3:g} ms at the lab"
-    if len(actuators) != len(lab_actuators):
-        return f"{len(actuators)} actuators in HELLO, {len(lab_actuators)} at the lab"
-    for i, (a, b) in enumerate(zip(actuators, lab_actuators)):
-        if (a.kind, a.control) != (b.kind, b.control):
-            return (f"actuator {i} ({a.name}): {a.kind}/{a.control} in HELLO, {b.kind}/{b.control} at the lab "
-                    f"({b.name})")
-    return ""
 
 
 def _close(site) -> None:
@@ -378,10 +376,15 @@ def _where(addr) -> str:
     return f"{addr[0]}:{addr[1]}"
 
 
-def run_lab(url: str, site_factory, stop_event: threading.Event | None = None, *, log=None, **options) -> dict:
-    """Serve the lab on ``url`` in this thread until ``stop_event`` is set (or Ctrl-C); returns the counters.
+def run_lab(url: str, site_factory, stop_event: threading.Event | None = None, *, log=None, should_abort=None,
+            **options) -> dict:
+    """Serve the lab on ``url`` in this thread until ``stop_event`` is set (or Ctrl-C); returns the counters
+    and ``unsafe``: the sessions whose ramp to rest did not complete (empty: every actuator is at rest).
+    ``should_abort()``: a forced exit, asked before each step of a ramp to rest (and then serving stops).
     ``options``: :class:`LabServer`'s (key, envelope, hold_timeout, ramp_time, max_gap, poll, hello_rate)."""
     server = LabServer(site_factory, url, log=log, **options)
+    if should_abort is not None:
+        server.should_abort = should_abort
     where = server.bind()
     keyed = f"key id {server.key.id:#010x}" if server.key.keyed else "NO KEY: not authenticated"
     (log or (lambda msg: None))(f"lab: listening on {where} (protocol version {VERSION}, {keyed}; envelope: "
@@ -390,7 +393,7 @@ def run_lab(url: str, site_factory, stop_event: threading.Event | None = None, *
         server.serve_forever(stop_event)
     finally:
         server.stop()
-    return server.stats()
+    return {**server.stats(), "unsafe": list(server.unsafe)}
 
 
 serve = run_lab  # serve(address, site_factory): the same

@@ -35,6 +35,17 @@ class LabSession:
         self.cache = collections.OrderedDict()  # seq -> (k, t, disp, force) of the last DAQs
         self.rx, self.started, self.ended = now, False, ""
         self.ack = self.ack_replay = b""
+        self.offset = None  # s: the least (lab's clock - client's send time) seen, for age()
+
+    def age(self, send_ns: int, now: float) -> float:
+        """How long ago (s) the client sent a datagram stamped ``send_ns`` (its own monotonic clock, ns), by
+        the lab's clock ``now``: (now - sent) less the least such difference of this session so far (the
+        fastest transit plus the clocks' offset), so a datagram that queued while the lab or the network
+        stalled is as old as it really is, whenever it arrives. The clocks' drift (ppm) adds ~0.1 ms a minute."""
+        d = now - send_ns * 1e-9
+        if self.offset is None or d < self.offset:
+            self.offset = d
+        return d - self.offset
 
     def trial(self, m, envelope, max_gap: int, counts: dict):
         """Step TRIAL ``m``: the DAQ datagram to send, a :class:`Refusal`, or None (a stale TRIAL, dropped)."""
@@ -54,10 +65,11 @@ class LabSession:
         if m.k - self.last_k - 1 > max_gap:
             return Refusal(Code.BAD_MESSAGE, f"step k={m.k} after k={self.last_k}: more than {max_gap} steps "
                                              f"missing; not applied")
-        if not np.isfinite(m.values).all():
-            return Refusal(Code.BAD_MESSAGE, f"command of step k={m.k} is not finite; not applied")
-        why = envelope.refuse(m.values, self.last_cmd, self.last_rate, dt, self.rest_cmd, acts,
-                              consecutive=self.last_k > 0 and m.k == self.last_k + 1)
+        if not np.isfinite(m.values).all() or not np.isfinite(m.t):
+            return Refusal(Code.BAD_MESSAGE, f"command or time of step k={m.k} is not finite; not applied")
+        held = m.k > self.last_k + 1  # the lab held the set-point through missing steps: at rest there
+        why = envelope.refuse(m.values, self.last_cmd, 0.0 * self.last_rate if held else self.last_rate, dt,
+                              self.rest_cmd, acts)
         if why:
             return _envelope(m.k, why)
         try:
@@ -80,19 +92,41 @@ class LabSession:
             self.cache.popitem(last=False)
         return pack_daq(self.id, m.seq, *entry, key=self.key)
 
-    def ramp_to_rest(self, envelope, ramp_time: float, counts: dict) -> int:
+    def ramp_to_rest(self, envelope, ramp_time: float, counts: dict, should_abort=None) -> int:
         """From the last command to rest within ``envelope`` (at least ``ramp_time`` s), if anything moved;
-        returns the steps of the ramp."""
+        returns the steps of the ramp. ``should_abort()``, asked before each step, ends it early: then
+        :class:`RampStopped` (the actuators hold the last command sent)."""
         if not self.started:
             return 0
-        dt = self.site.dt
-        rows = envelope.ramp(self.last_cmd, self.last_rate, self.rest_cmd, dt, self.site.actuators, ramp_time)
-        for i, row in enumerate(rows, start=1):
+        dt, steps = self.site.dt, 0
+        plan = envelope.ramp(self.last_cmd, self.last_rate, self.rest_cmd, dt, self.site.actuators, ramp_time)
+        for i, row in enumerate(plan, start=1):
+            if should_abort is not None and should_abort():
+                raise RampStopped(f"stopped after {steps} of at most {plan.max_steps} steps; the actuators hold "
+                                  f"their last set-point")
             self.site.set_trial(self.last_k + i, self.last_t + i * dt, row)
             self.site.get_daq()
+            self.last_cmd, steps = row, i
             counts["ramp_steps"] += 1
         counts["ramps"] += 1
-        return len(rows)
+        return steps
+
+
+class RampStopped(Exception):
+    """The lab's ramp to rest was stopped before it reached rest (the lab was forced to exit)."""
+
+
+def layout_mismatch(dt, actuators, lab_dt, lab_actuators) -> str:
+    """Why a HELLO's (dt, actuators) do not fit the lab's, or "" if they do (names are not compared)."""
+    if not abs(dt - lab_dt) <= 1e-9 * lab_dt:
+        return f"dt {dt * 1e3:g} ms in HELLO, {lab_dt * 1e3:g} ms at the lab"
+    if len(actuators) != len(lab_actuators):
+        return f"{len(actuators)} actuators in HELLO, {len(lab_actuators)} at the lab"
+    for i, (a, b) in enumerate(zip(actuators, lab_actuators)):
+        if (a.kind, a.control) != (b.kind, b.control):
+            return (f"actuator {i} ({a.name}): {a.kind}/{a.control} in HELLO, {b.kind}/{b.control} at the lab "
+                    f"({b.name})")
+    return ""
 
 
 def _envelope(k, why, applied=False) -> Refusal:

@@ -8,9 +8,12 @@ session opened), dt the lab's step:
 * stroke: |c_k - r| <= stroke;
 * velocity: |c_k - c_{k-1}| / dt <= velocity (the jump the actuator really makes in one step: after
   missing steps the lab has held c_{k-1} through them);
-* acceleration: |(c_k - c_{k-1}) / dt - (c_{k-1} - c_{k-2}) / dt| / dt <= acceleration, over three
-  consecutive commands of the client (not at the first step, whose rate from rest is the test's own
-  start, nor across missing steps, where the held set-point has already stopped the actuator).
+* acceleration: |(c_k - c_{k-1}) / dt - v_{k-1}| / dt <= acceleration at every step the lab applies,
+  v_{k-1} the rate the actuator had: the last step's, or 0 at the first step (it starts at rest)
+  and after missing steps (the lab held the set-point through them: the actuator is at rest there);
+* braking: |c_k - r + v_k |v_k| / (2 BRAKE acceleration)| <= stroke, v_k = (c_k - c_{k-1}) / dt: from
+  every command it applies the lab can still stop inside its stroke (the client gate's braking
+  envelope, :mod:`vbcs_mb.hybrid.gate`), so its ramp to rest never leaves the stroke.
 
 Per force-controlled actuator: |c_k| <= force. Per actuator, measured: |f_k - f_rest| <= force.
 
@@ -20,6 +23,8 @@ Per force-controlled actuator: |c_k| <= force. Per actuator, measured: |f_k - f_
 ''
 >>> env.refuse([0.002], [0.0], [0.0], 1e-3, [0.0], acts)
 "act1 command rate 2 m/s is beyond this lab's velocity limit 1 m/s"
+>>> Envelope(stroke=0.1, velocity=1.0, acceleration=250.0).refuse([0.0009], [0.0], [0.0], 1e-3, [0.0], acts)
+"act1 command acceleration 900 m/s^2 is beyond this lab's acceleration limit 250 m/s^2"
 """
 
 from __future__ import annotations
@@ -29,10 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..gate import BRAKE, Limits, RampPlan
 from ..site import ActuatorSpec
 
 INF = math.inf
-BRAKE_STEPS = 100_000  # at most, then the actuators are stopped where they are
 
 
 @dataclass(frozen=True)
@@ -52,26 +57,31 @@ class Envelope:
                  f"acceleration {self.acceleration:g} m/s^2", f"force {self.force:g} N"]
         return ", ".join(p for p in parts if "inf" not in p) or "none"
 
-    def refuse(self, cmd, last, last_rate, dt, rest, acts: tuple[ActuatorSpec, ...],
-               consecutive: bool = True) -> str:
-        """Why command ``cmd`` after ``last`` (applied at rate ``last_rate``, m/s) is outside, or ""."""
+    def refuse(self, cmd, last, last_rate, dt, rest, acts: tuple[ActuatorSpec, ...]) -> str:
+        """Why command ``cmd`` after ``last`` (reached at rate ``last_rate``, m/s: 0 at rest, after a
+        held set-point) is outside, or ""."""
         for a, act in enumerate(acts):
             c = float(cmd[a])
             if act.control != "disp":
                 if abs(c) > self.force:
                     return f"{act.name} force command {c:.6g} N is beyond this lab's force limit {self.force:g} N"
                 continue
-            if abs(c - rest[a]) > self.stroke:
-                return (f"{act.name} command {c:.6g} m is {abs(c - rest[a]):.4g} m from rest, beyond this lab's "
+            x = c - rest[a]
+            if abs(x) > self.stroke:
+                return (f"{act.name} command {c:.6g} m is {abs(x):.4g} m from rest, beyond this lab's "
                         f"stroke limit {self.stroke:g} m")
             rate = (c - last[a]) / dt
             if abs(rate) > self.velocity:
                 return (f"{act.name} command rate {abs(rate):.4g} m/s is beyond this lab's velocity limit "
                         f"{self.velocity:g} m/s")
             acc = (rate - last_rate[a]) / dt
-            if consecutive and abs(acc) > self.acceleration:
+            if abs(acc) > self.acceleration:
                 return (f"{act.name} command acceleration {abs(acc):.4g} m/s^2 is beyond this lab's acceleration "
                         f"limit {self.acceleration:g} m/s^2")
+            if abs(x + rate * abs(rate) / (2 * BRAKE * self.acceleration)) > self.stroke:
+                return (f"{act.name} command {c:.6g} m at {rate:.4g} m/s cannot stop within this lab's stroke "
+                        f"limit {self.stroke:g} m braking at {BRAKE:g} x its acceleration limit "
+                        f"{self.acceleration:g} m/s^2")
         return ""
 
     def refuse_measurement(self, force, rest_force, acts) -> str:
@@ -81,28 +91,13 @@ class Envelope:
                         f"its rest value, beyond this lab's force limit {self.force:g} N")
         return ""
 
-    def ramp(self, start, rate, rest, dt, acts, min_time: float) -> np.ndarray:
-        """Commands (rows: steps) from ``start``, moving at ``rate`` (m/s), to ``rest``, within the envelope:
-        displacement-controlled actuators first brake at the acceleration limit, then all follow a cosine
-        ramp long enough for the velocity and acceleration limits (and at least ``min_time``). Braking may
-        overshoot ``start`` by rate^2 / (2 acceleration)."""
-        x = np.array(start, dtype=float)
-        v = np.where([a.control == "disp" for a in acts], np.asarray(rate, dtype=float), 0.0)
-        rows = []
-        if math.isfinite(self.acceleration):
-            for _ in range(BRAKE_STEPS):
-                if not np.any(v != 0.0):
-                    break
-                dv = np.minimum(np.abs(v), self.acceleration * dt)
-                v = v - np.sign(v) * dv
-                x = x + v * dt * np.array([a.control == "disp" for a in acts])
-                rows.append(x.copy())
-        rest = np.asarray(rest, dtype=float)
-        span = max([abs(rest[i] - x[i]) for i, a in enumerate(acts) if a.control == "disp"] or [0.0])
-        t = max(min_time, math.pi * span / (2 * self.velocity) if math.isfinite(self.velocity) else 0.0,
-                math.pi * math.sqrt(span / (2 * self.acceleration)) if math.isfinite(self.acceleration) else 0.0)
-        n = max(1, math.ceil(t / dt - 1e-9))
-        s = 0.5 - 0.5 * np.cos(np.pi * np.arange(1, n + 1) / n)
-        rows.extend(x + si * (rest - x) for si in s)
-        rows[-1] = rest.copy()  # exactly at rest
-        return np.array(rows)
+    def ramp(self, start, rate, rest, dt, acts, min_time: float) -> RampPlan:
+        """The commands (one row per step, planned lazily) from ``start``, moving at ``rate`` (m/s), to
+        ``rest`` within the envelope: the client's safe ramp (:class:`~vbcs_mb.hybrid.gate.RampPlan`,
+        at 0.4 x the velocity and acceleration limits, braking harder, up to 0.95 x, where the stroke
+        needs it) over ``min_time`` at least; ``len``: at most ``.max_steps`` rows."""
+        disp = np.array([a.control == "disp" for a in acts])
+        start = np.asarray(start, dtype=float)
+        prev = np.where(disp, start - np.asarray(rate, dtype=float) * dt, start)
+        return RampPlan(start, prev, rest, disp, Limits(self.stroke, self.velocity, self.acceleration, self.force),
+                        dt, min_time)

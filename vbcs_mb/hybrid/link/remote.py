@@ -87,8 +87,10 @@ class UdpSite:
         self.max_hold, self.resend, self.link_timeout = int(max_hold), int(resend), float(link_timeout)
         self.connect_timeout, self.connect_attempts = float(connect_timeout), max(1, int(connect_attempts))
         self.close_timeout = float(close_timeout)
-        if self.step_timeout <= 0 or self.link_timeout <= 0 or self.max_hold < 0 or self.resend < 0:
-            raise VbcsError(f"UdpSite {self.url}: step_timeout and link_timeout must be > 0, max_hold and resend >= 0")
+        if not (0 < self.step_timeout <= 10 and 0 < self.link_timeout <= 3600 and 0 < self.connect_timeout <= 3600
+                and 0 <= self.max_hold <= 100_000 and 0 <= self.resend <= 1000):  # socket timeouts: bounded (OverflowError)
+            raise VbcsError(f"UdpSite {self.url}: expected 0 < step_timeout <= 10 s, 0 < link_timeout and "
+                            f"connect_timeout <= 3600 s, 0 <= max_hold <= 100000 and 0 <= resend <= 1000")
         self.n = len(self.actuators)
         self.held = False  # whether the last get_daq() returned a held measurement
         self._sock = None
