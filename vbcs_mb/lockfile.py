@@ -87,19 +87,30 @@ def _read(fd) -> str:
 
 
 class signals_held:
-    """SIGINT and SIGTERM held back (delivered on leaving) for a few system calls that must not be split."""
+    """SIGINT and SIGTERM held back while a few system calls must not be split (a result moved into place),
+    then handled as they would have been. Their Python handlers are swapped for ones that only note them
+    (in the main thread: where Python runs every signal handler, whichever thread the kernel chose; a
+    thread mask would not do, since the kernel may deliver a process's signal to any of its threads)."""
 
     def __enter__(self):
         import signal
+        import threading
 
-        self.mask = None
-        if hasattr(signal, "pthread_sigmask"):
-            self.mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        self.caught, self.old = [], {}
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self.old[s] = signal.signal(s, lambda signum, frame: self.caught.append(signum))
         return self
 
     def __exit__(self, *exc):
         import signal
 
-        if self.mask is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, self.mask)
+        for s, handler in self.old.items():
+            signal.signal(s, handler)
+        for signum in self.caught:  # as if they came now
+            handler = self.old[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)
         return False

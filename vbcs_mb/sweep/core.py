@@ -89,8 +89,10 @@ def plan(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="resu
 
     ``keep`` keeps each point's loaded :class:`~vbcs_mb.scenario.loader.Scenario` in
     ``Plan.scenarios`` (the fast path builds its set-ups from them)."""
+    from ..resultfolder import check_destination
     from ..scenario.loader import load, parse_override
 
+    check_destination(Path(out), "sweep")  # at once: an --out a sweep must not write into (run_sweep locks it)
     scenario = Path(scenario).resolve()
     keys = [k for k, _ in axes]
     if len(set(keys)) != len(keys):
