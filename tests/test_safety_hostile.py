@@ -479,3 +479,20 @@ def test_h34_every_new_module_s_examples_hold():
     for m in (resultfolder, lockfile, ratelimit, limits, auth):
         r = doctest.testmod(m)
         assert r.failed == 0 and r.attempted > 0, m.__name__
+
+
+def test_h35_a_result_of_a_vbcs_before_markers_is_replaced_only_if_it_holds_nothing_else(tmp_path, capsys):
+    old = tmp_path / "r"
+    (old / "reference").mkdir(parents=True)
+    for d in (old, old / "reference"):
+        (d / "summary.json").write_text(json.dumps({"status": "complete", "scenario_sha256": "ab", "versions": {}}))
+        (d / "timeseries.csv").write_text("t\n0\n")
+    assert cli(capsys, "run", CASE1, "--out", old, "--set", "run.t_end=0.1")[0] == 0
+    assert read_marker(old)["vbcs"] != "before markers" and not (old / "reference").exists()
+    mine = tmp_path / "m"
+    mine.mkdir()
+    (mine / "summary.json").write_text(json.dumps({"status": "complete", "scenario_sha256": "ab", "versions": {}}))
+    (mine / "thesis.tex").write_text("x")
+    code, o, err = cli(capsys, "run", CASE1, "--out", mine)
+    assert code == 2 and "the folder exists and is not a vbcs result" in one_line(err)
+    assert sorted(p.name for p in mine.iterdir()) == ["summary.json", "thesis.tex"]

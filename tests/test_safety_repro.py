@@ -296,7 +296,7 @@ def test_6_the_watchdog_fires_before_a_queued_datagram_is_acted_on():
     lab.server.watchdog(lab.t0 + 25.0)  # what serve_forever does first, when it reads the queue 25 s later
     lab.trial(2, [2e-7, 0.0, 0.0], now=25.0, send_ns=2_000_000)
     assert all(c[0] != 2e-7 for _, c in lab.applied()) and lab.server.counts["expired"] == 1
-    assert "no datagram for 25 s, more than 10 s (the lab's watchdog)" in lab.server._ended[lab.session.id].ended
+    assert "no datagram for 10 s (the lab's watchdog)" in lab.server._ended[lab.session.id].ended
 
 
 def test_6_a_stopped_lab_applies_no_queued_trial_when_it_resumes(tmp_path):
@@ -332,8 +332,8 @@ def test_6_a_stopped_lab_applies_no_queued_trial_when_it_resumes(tmp_path):
         os.kill(p.pid, signal.SIGSTOP)
         site.set_trial(21, 21 * DT, rest)  # queued (and re-sent) while the lab is stopped
         threading.Timer(6.0, lambda: os.kill(p.pid, signal.SIGCONT)).start()
-        with pytest.raises(LabLinkError, match=r"has ended: no datagram for ([6-9]|1\d)\.\d+ s, more than 3 s \(the "
-                                               r"lab's watchdog\); connect again \[NO_SESSION\]"):
+        with pytest.raises(LabLinkError, match=r"has ended: no datagram for 3 s \(the lab's watchdog\); connect "
+                                               r"again \[NO_SESSION\]"):
             site.get_daq()
         site._abort()
     finally:

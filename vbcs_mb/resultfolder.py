@@ -100,15 +100,34 @@ def check_destination(dest, kind: str = "run") -> dict | None:
 
 
 def read_marker(folder) -> dict | None:
-    """The marker of a vbcs result folder, or None (no marker, or not one vbcs wrote)."""
+    """The marker of a vbcs result folder, or None (no marker, or not one vbcs wrote). A result of a vbcs
+    before markers (a ``summary.json`` with its ``scenario_sha256`` and nothing but files of the names
+    vbcs writes, :data:`LEGACY`) counts as marked, listing those files."""
     p = Path(folder) / MARKER
     try:
         if p.is_symlink() or not p.is_file() or p.stat().st_size > 1 << 24:
-            return None
+            return _legacy(folder)
         m = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError, UnicodeDecodeError):
         return None
     return m if isinstance(m, dict) and m.get("vbcs") and isinstance(m.get("files", []), list) else None
+
+
+#: the files a result folder of an earlier vbcs holds (at its top, or one folder down: reference/, an engine's)
+LEGACY = {"summary.json", "timeseries.csv", "commands.csv", "report.md", "overlay.png", "point.json", "error.txt"}
+
+
+def _legacy(folder) -> dict | None:
+    folder = Path(folder)
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        files = listing(folder)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    ours = isinstance(summary, dict) and "scenario_sha256" in summary and "versions" in summary
+    if ours and all(Path(f).name in LEGACY and len(Path(f).parts) <= 2 for f in files):
+        return {"vbcs": "before markers", "kind": "run", "files": files}
+    return None
 
 
 def listing(folder) -> list:

@@ -152,8 +152,7 @@ class LabServer:
         for s in (self.session, self.offer):
             if s is not None and now - s.rx > self.hold_timeout:
                 self.counts["expired" if s.started else "withdrawn"] += 1
-                self._end(s, f"no datagram for {now - s.rx:.3g} s, more than {self.hold_timeout:g} s (the lab's "
-                             f"watchdog)")
+                self._end(s, f"no datagram for {self.hold_timeout:g} s (the lab's watchdog)")
 
     def stats(self) -> dict:
         return dict(self.counts)
