@@ -43,8 +43,8 @@ class AppendFile:
         self.size = 0
         self.append(header)
 
-    def append(self, text: str) -> None:
-        data = text.encode("ascii")
+    def append(self, text) -> None:
+        data = text.encode("ascii") if isinstance(text, str) else bytes(text)
         done = 0
         try:
             while done < len(data):
@@ -85,12 +85,12 @@ class TimeseriesWriter:
 
     def write(self, block: np.ndarray) -> None:
         if len(block):
-            from .csvtext import rows  # "%.10g" per value, as Python's % formats it, compiled
+            from .csvtext import rows_bytes  # "%.10g" per value, as Python's % formats it, compiled
 
             if self.failed:
                 raise OutputError(self.failed)
             try:
-                self._f.append(rows(block))
+                self._f.append(rows_bytes(block))
             except OutputError as e:
                 self.failed = f"{e} (after {self.rows} rows)"
                 raise OutputError(self.failed) from None

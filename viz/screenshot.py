@@ -216,7 +216,7 @@ def seek(browser, target: float, t_end: float, tolerance=0.06, steps=60) -> floa
         if not playing(browser.image()):
             break
         browser.key(" ", "Space", 32)
-    now = None
+    now, last, toggles = None, None, 0
     for _ in range(steps):
         _, x0, x1, cur = time_bar(browser.image())
         if cur is None:
@@ -226,6 +226,10 @@ def seek(browser, target: float, t_end: float, tolerance=0.06, steps=60) -> floa
         print(f"seek: cursor at {now:.2f} s, target {target:g} s", file=sys.stderr, flush=True)
         if abs(gap) <= tolerance:
             break
+        if last is not None and abs(now - last) < 1e-3 and toggles < 3:
+            browser.key(" ", "Space", 32)  # the cursor did not move: the viewer still plays (or follows the data)
+            toggles += 1
+        last = now
         right = gap > 0
         big = abs(gap) >= 1.0
         browser.key("ArrowRight" if right else "ArrowLeft", "ArrowRight" if right else "ArrowLeft",
@@ -246,16 +250,37 @@ def recording_end(rrd) -> float:
     return t
 
 
-def screenshot(url: str, out, wait=15.0, size=(1600, 1000), chromium="chromium", at=None, t_end=None) -> Path:
-    """Open url in headless Chromium, wait ``wait`` s (real time), optionally seek to ``at`` s, save a PNG."""
+def loaded(browser, timeout, every=8.0) -> bool:
+    """Wait until the viewer has ingested its data: two captures ``every`` s apart that differ nowhere above the
+    time panel (a viewer still loading redraws its plots as data arrives); False after ``timeout`` s."""
+    import numpy as np
+
+    end, last = time.monotonic() + timeout, None
+    while time.monotonic() < end:
+        im = np.asarray(browser.image(), dtype=np.int16)[:-60]
+        if last is not None and last.shape == im.shape and np.abs(im - last).max(-1).mean() < 0.05:
+            return True
+        last = im
+        time.sleep(every)
+    print(f"screenshot: the viewer was still drawing after {timeout:g} s", file=sys.stderr, flush=True)
+    return False
+
+
+def screenshot(url: str, out, wait=15.0, size=(1600, 1000), chromium="chromium", at=None, t_end=None,
+               timeout=60.0, settle=0.0) -> Path:
+    """Open url in headless Chromium, wait ``wait`` s (real time), optionally seek to ``at`` s, save a PNG;
+    ``timeout``: s per DevTools call (a screenshot of a busy software-rendered viewer can take a minute);
+    ``settle``: up to this many s more until the viewer has stopped drawing new data (:func:`loaded`)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with Browser(url, size, chromium) as b:
+    with Browser(url, size, chromium, timeout=timeout) as b:
         time.sleep(wait)
         print(f"loaded {wait:g} s; waiting for the time panel", file=sys.stderr, flush=True)
         end = time.monotonic() + 60.0
         while time_bar(b.image())[0] is None and time.monotonic() < end:  # still loading (a busy machine)
             time.sleep(2.0)
+        if settle:
+            loaded(b, settle)
         if at is not None:
             got = seek(b, at, t_end)
             print(f"time cursor at {got:.2f} s" if got is not None else "time cursor not found", file=sys.stderr)
@@ -272,6 +297,8 @@ def main(argv=None) -> int:
     ap.add_argument("--size", default="1600x1000", help="window size WxH (default 1600x1000)")
     ap.add_argument("--time", type=float, default=None, metavar="T",
                     help="show the recording at sim_time T s (paused; to 0.1 s)")
+    ap.add_argument("--settle", type=float, default=0.0, metavar="S",
+                    help="wait up to S s more until the viewer has stopped drawing new data (a loaded machine)")
     a = ap.parse_args(argv)
     import signal
 
@@ -282,7 +309,7 @@ def main(argv=None) -> int:
     try:
         w, h = (int(v) for v in a.size.split("x"))
         t_end = recording_end(a.rrd) if a.time is not None else None
-        print(screenshot(url, a.png, a.wait, (w, h), at=a.time, t_end=t_end))
+        print(screenshot(url, a.png, a.wait, (w, h), at=a.time, t_end=t_end, settle=a.settle))
     finally:
         stop(server)
     return 0
