@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, partial_of
 from labkit import ACTS, DT, KEY, Lag, Recording, Spring
 
 from vbcs_mb.errors import ScenarioError, VbcsError
@@ -128,11 +128,12 @@ def test_2_a_full_disk_does_not_block_the_safe_ramp(tmp_path):
 
 def test_2_vbcs_run_under_a_full_disk_ends_in_one_line(tmp_path):
     code, out, err = vbcs("run", CASE1, "--out", tmp_path / "r", limit_bytes=12 * 1024)
+    partial = partial_of(tmp_path / "r")
     assert code == 2 and one_line(err) == (f"vbcs: error: cannot write {tmp_path}/r/timeseries.csv: File too large "
-                                           f"(after 0 rows): the run stopped at t = 0.5000 s")
-    s = json.loads((tmp_path / "r" / "summary.json").read_text())  # the summary says so: not a result
-    assert s["status"] == "failed" and "File too large" in s["reason"]
-    assert (tmp_path / "r" / "timeseries.csv").read_text().count("\n") == 1  # its header, whole
+                                           f"(after 0 rows): the run stopped at t = 0.5000 s; what was written is in "
+                                           f"{partial} (no summary)")
+    assert not (tmp_path / "r").exists()  # nothing that passes for a result
+    assert (partial / "timeseries.csv").read_text().count("\n") == 1  # its header, whole
 
 
 def test_2_the_audit_log_never_stops_the_ramp(tmp_path, monkeypatch):
@@ -366,7 +367,9 @@ def profile_rows(x0=-20.0, x1=80.0, dx=0.05, seed=3):
 
 
 def test_7_a_profile_is_rated_over_the_track_it_runs_on_per_metre(tmp_path):
-    from vbcs_mb.accuracy import check_step
+    # 400 000 zero rows added at x = -1e6 m once diluted the RMS over rows 160-fold: the a-priori step rule let
+    # run.dt = 1.75 ms through for a quarter car with CR (5.1 % off), where the unpadded file is refused
+    from vbcs_mb.accuracy import check_step, limits, roughness_scale, track_of
     from vbcs_mb.errors import StabilityError
 
     x, r = profile_rows()
@@ -374,17 +377,14 @@ def test_7_a_profile_is_rated_over_the_track_it_runs_on_per_metre(tmp_path):
     plain.write_text("x,r\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(x, r)))
     pad = (-1e6 + np.arange(400_000) * 1.0).tolist()  # 400 000 zero rows far away: the track is unchanged
     padded.write_text("x,r\n" + "".join(f"{a!r},0\n" for a in pad) + "".join(f"{a!r},{b!r}\n" for a, b in zip(x, r)))
-    sets = ['handcoded.integrator="cr"', "run.dt=0.00175"]
+    sets = ['handcoded.integrator="cr"', "run.dt=0.00175", 'run.verify="off"']  # the rule alone decides
     qc = with_vehicle(tmp_path, "qc", "quarter_car")
-    for f in (plain, padded):
-        setup = load(qc, sets + [f'roughness.file="{f}"']).to_setup()
-        with pytest.raises(StabilityError, match=r"too coarse for a 2 % accurate run on this roughness \(RMS "
-                                                 r"(\d+\.\d) mm"):
-            check_step(setup, "handcoded", "cr")
-    from vbcs_mb.accuracy import roughness_scale, track_of
-
     a, b = (load(qc, sets + [f'roughness.file="{f}"']).to_setup() for f in (plain, padded))
     assert roughness_scale(a.profile, track_of(a)) == pytest.approx(roughness_scale(b.profile, track_of(b)), rel=1e-12)
+    assert limits(a, "handcoded", "cr")["roughness"][0] == pytest.approx(limits(b, "handcoded", "cr")["roughness"][0])
+    for setup in (a, b):
+        with pytest.raises(StabilityError, match=r"too coarse for a 2 % accurate run: the roughness \(RMS "):
+            check_step(setup, "handcoded", "cr")
 
 
 # ------------------------------------------------------------------ 8 and 14: what a script's build() returns

@@ -271,13 +271,15 @@ class ResultFolder:
             raise
         return self.partial
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, exc, tb):
         try:
             if (self.partial / "summary.json").is_file():
                 self.commit()
             elif not listing(self.partial):
                 (self.partial / MARKER).unlink(missing_ok=True)
                 self.partial.rmdir()  # nothing was computed (e.g. the engine could not be built)
+            elif isinstance(exc, VbcsError) and exc.args and str(self.partial) not in str(exc):
+                exc.args = (f"{exc.args[0]}; what was written is in {self.partial} (no summary)",) + exc.args[1:]
         finally:
             self.lock.release()
         return False
