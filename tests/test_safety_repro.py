@@ -462,6 +462,39 @@ def test_9_sweep_resume_sees_an_edited_roughness_file_and_model_script(tmp_path)
     assert heavier.rows[0]["peak_midspan_disp"] != rougher.rows[0]["peak_midspan_disp"]
 
 
+def test_9_a_file_hashed_twice_in_one_clock_tick_is_read_again(tmp_path, monkeypatch):
+    """The digest's cache is keyed on size, times and inode; on a coarse file-system clock two same-size
+    writes inside one tick look alike, so a file changed in the last seconds is read again, and one left
+    alone longer is read once."""
+    from types import SimpleNamespace
+
+    from vbcs_mb.scenario import loader
+
+    prof = tmp_path / "p.csv"
+    real_stat, reads = os.stat, []
+    real_open = open
+
+    def counting_open(path, *a, **k):
+        reads.append(str(path))
+        return real_open(path, *a, **k)
+
+    def coarse(when):  # one stat for every version of the file, as a coarse clock would give
+        stat = lambda path: SimpleNamespace(st_size=real_stat(path).st_size, st_mtime_ns=when,  # noqa: E731
+                                            st_ctime_ns=when, st_ino=7)
+        return SimpleNamespace(stat=stat)  # the loader's os (only its stat is used)
+
+    monkeypatch.setattr(loader, "open", counting_open, raising=False)
+    monkeypatch.setattr(loader, "os", coarse(time.time_ns()))
+    prof.write_text("x,r\n0,1\n")
+    first = loader.file_sha256(prof)
+    prof.write_text("x,r\n0,2\n")  # same size, same (coarse) times and inode
+    assert loader.file_sha256(prof) != first
+    monkeypatch.setattr(loader, "os", coarse(time.time_ns() - 10 ** 10))  # left alone for 10 s
+    reads.clear()
+    assert loader.file_sha256(prof) == loader.file_sha256(prof) != first
+    assert reads == [str(prof)]  # read once, then from the cache
+
+
 # ------------------------------------------------------------------ 10-13, 16, 17: the result folder
 
 def test_10_an_out_that_is_not_a_vbcs_result_is_refused_and_untouched(tmp_path):

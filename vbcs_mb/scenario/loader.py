@@ -11,9 +11,12 @@ key and what was expected; an unknown name comes with a did-you-mean hint.
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import json
 import math
+import os
+import time
 import tomllib
 from dataclasses import dataclass, replace
 
@@ -229,7 +232,28 @@ def _cross_checks(values, path) -> None:
 
 
 def file_sha256(path) -> str:
-    """SHA-256 of a file's bytes, read in 1 MiB blocks ("unreadable: why" if it cannot be read)."""
+    """SHA-256 of a file's bytes, read in 1 MiB blocks ("unreadable: why" if it cannot be read); read once
+    per process while the file's size, times and inode stay (a sweep hashes its profile for every point).
+
+    A file changed less than ``_RACY_S`` (2 s) ago is read again every time, as git treats a "racily clean"
+    entry: where the file system's clock is coarse (a few ms before Linux 6.13), two writes of the same
+    size inside one tick leave size, times and inode alike, and a cached digest would resume the old
+    file's result."""
+    try:
+        st = os.stat(path)
+    except OSError as e:
+        return f"unreadable: {e.strerror or e}"
+    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+    if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) < _RACY_S * 1e9:
+        return _sha256.__wrapped__(*key)
+    return _sha256(*key)
+
+
+_RACY_S = 2.0
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256(path: str, size: int, mtime_ns: int, ctime_ns: int, ino: int) -> str:
     h = hashlib.sha256()
     try:
         with open(path, "rb") as f:
