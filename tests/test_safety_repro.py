@@ -591,12 +591,35 @@ def test_16_and_18_an_unwritable_out_names_the_real_cause(where, cause):
                                           f"{cause}", one_line(err))
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
-def test_16_an_out_in_a_folder_the_user_cannot_write(tmp_path):
+def as_a_user():
+    """A preexec_fn under which root writes only where its mode bits let it (CAP_DAC_OVERRIDE and
+    CAP_DAC_READ_SEARCH dropped from the bounding set: gone after exec), as any user; None if not root.
+    Skips the test where the capabilities cannot be dropped."""
+    if os.geteuid() != 0:
+        return None
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_capbset_drop, cap_dac_override, cap_dac_read_search = 24, 1, 2
+    if subprocess.run([sys.executable, "-c", "import ctypes, sys; sys.exit(ctypes.CDLL(None).prctl(24, 1, 0, 0, 0))"]
+                      ).returncode:
+        pytest.skip("root cannot drop CAP_DAC_OVERRIDE here (no CAP_SETPCAP): it writes anywhere")
+
+    def drop():
+        for cap in (cap_dac_override, cap_dac_read_search):
+            libc.prctl(pr_capbset_drop, cap, 0, 0, 0)
+    return drop
+
+
+@pytest.mark.parametrize("cmd", ["run", "hybrid"])
+def test_16_an_out_in_a_folder_the_user_cannot_write(tmp_path, cmd):
     ro = tmp_path / "ro"
     ro.mkdir(mode=0o500)
-    code, o, err = vbcs("run", CASE1, "--out", ro / "r", timeout=300)
-    assert code == 2 and one_line(err) == f"vbcs: error: --out {ro / 'r'}: cannot write in {ro}: Permission denied"
+    r = subprocess.run(VBCS + [cmd, str(CASE1), "--out", str(ro / "r")], capture_output=True, text=True, timeout=300,
+                       preexec_fn=as_a_user(), env={**os.environ, "MPLBACKEND": "Agg"})
+    assert r.returncode == 2 and one_line(r.stderr) == (f"vbcs: error: --out {ro / 'r'}: cannot write in {ro}: "
+                                                        f"Permission denied")
+    assert list(ro.iterdir()) == []
 
 
 @pytest.mark.parametrize("out", [".", "./", "/", "..", "../..", "sub/.."])
