@@ -20,7 +20,8 @@ from test_safety_repro import ENV, Lab, one_line, script_scenario, vbcs
 from vbcs_mb.cli import main
 from vbcs_mb.errors import ScenarioError, VbcsError
 from vbcs_mb.hybrid.link.limits import Envelope
-from vbcs_mb.hybrid.link.protocol import LabLinkError, pack_hello
+from vbcs_mb.errors import LabLinkError
+from vbcs_mb.hybrid.link.protocol import pack_hello
 from vbcs_mb.resultfolder import MARKER, ResultFolder, read_marker
 from vbcs_mb.scenario.loader import load
 
@@ -103,7 +104,8 @@ def test_h02_vbcs_hybrid_with_the_disk_full_from_any_write_on(tmp_path, capsys, 
 
 
 def test_h03_a_half_written_row_is_cut_back(tmp_path, monkeypatch):
-    from vbcs_mb.output import OutputError, TimeseriesWriter
+    from vbcs_mb.errors import OutputError
+    from vbcs_mb.output import TimeseriesWriter
 
     w = TimeseriesWriter(tmp_path / "t.csv", ["t", "x"])
     w.write(np.array([[0.0, 1.0]]))
@@ -121,7 +123,7 @@ def test_h04_a_summary_that_cannot_be_written_leaves_no_complete_looking_folder(
     # the run loop's summary lands, the test's (with its hybrid section) does not: nothing may pass for a result
     from vbcs_mb import api
     from vbcs_mb.hybrid import experiment
-    from vbcs_mb.output import OutputError
+    from vbcs_mb.errors import OutputError
 
     def failing(path, summary):
         raise OutputError(f"cannot write {path}: No space left on device")

@@ -303,7 +303,7 @@ def test_6_the_watchdog_fires_before_a_queued_datagram_is_acted_on():
 def test_6_a_stopped_lab_applies_no_queued_trial_when_it_resumes(tmp_path):
     # the real thing: `vbcs lab` SIGSTOPped for 2 s (its watchdog: 0.5 s) while the client re-sends its TRIAL
     from vbcs_mb.hybrid.experiment import lab_site
-    from vbcs_mb.hybrid.link.protocol import LabLinkError
+    from vbcs_mb.errors import LabLinkError
     from vbcs_mb.hybrid.link.remote import UdpSite
 
     key = tmp_path / "k.key"

@@ -21,12 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import VbcsError
+from .errors import OutputError
 from .resultfolder import ResultFolder, final_name  # noqa: F401 - ResultFolder: where it used to live
-
-
-class OutputError(VbcsError):
-    """A result file could not be written (a full disk, a file-size limit, a read-only folder)."""
 
 
 class AppendFile:

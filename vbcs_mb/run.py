@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import DivergedError, RunFailed, VbcsError
+from .errors import DivergedError, OutputError, RunFailed, VbcsError
 from .guard import Guard, roughness_bound, static_scale
-from .output import OutputError, TimeseriesWriter, write_summary
+from .output import TimeseriesWriter, write_summary
 from .pacing import Pacer, Signals, StopRun
 from .provenance import Provenance
 from .result import Result

@@ -41,7 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..output import AppendFile, OutputError
+from ..errors import OutputError
+from ..output import AppendFile
 from ..pacing import Pacer, StopRun
 
 OVERFLOW = 1e30  # a command beyond this is an overflow inside the controller
