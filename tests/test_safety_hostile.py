@@ -8,21 +8,19 @@ import os
 import re
 import signal
 import socket
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ROOT, partial_of
 from labkit import ACTS, DT, KEY
-from test_safety_repro import ENV, Lab, one_line, script_scenario, vbcs
+from test_safety_repro import ENV, Lab, one_line, script_scenario
 
 from vbcs_mb.cli import main
-from vbcs_mb.errors import ScenarioError, VbcsError
+from vbcs_mb.errors import LabLinkError, ScenarioError, VbcsError
 from vbcs_mb.hybrid.link.limits import Envelope
-from vbcs_mb.errors import LabLinkError
 from vbcs_mb.hybrid.link.protocol import pack_hello
-from vbcs_mb.resultfolder import MARKER, ResultFolder, read_marker
+from vbcs_mb.resultfolder import ResultFolder, read_marker
 from vbcs_mb.scenario.loader import load
 
 CASE1 = ROOT / "scenarios/case1.toml"

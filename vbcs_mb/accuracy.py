@@ -114,7 +114,7 @@ def roughness_scale(profile, track=None) -> float:
     if hasattr(profile, "amplitudes"):
         rms = np.sqrt(0.5 * np.sum(np.asarray(profile.amplitudes) ** 2))
     elif hasattr(profile, "r") and hasattr(profile, "x"):
-        x, r = np.asarray(profile.x, dtype=float), np.asarray(profile.r, dtype=float)
+        x = np.asarray(profile.x, dtype=float)
         x0, x1 = (x[0], x[-1]) if track is None else (float(track[0]), float(track[1]))
         knots = np.unique(np.concatenate([[x0, x1], x[(x > x0) & (x < x1)]]))
         a, b = knots[:-1], knots[1:]
