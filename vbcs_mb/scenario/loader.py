@@ -24,7 +24,7 @@ import numpy as np
 from pathlib import Path
 
 from ..bridge.spec import BridgeSpec
-from ..errors import ScenarioError
+from ..errors import ScenarioError, VbcsError
 from ..params import check_value
 from ..setup import Setup
 from ..vehicle.models import find_model, model_dirs
@@ -70,6 +70,19 @@ class Scenario:
         if source and Path(source).suffix == ".py":
             files["vehicle.model"] = Path(source)
         return files
+
+    def changes(self, skip=()) -> list:
+        """``section.key=value`` overrides (TOML values) of every key this scenario holds differently from its
+        file: what ``--set`` or :func:`vbcs_mb.api.load`'s keywords changed; keys in ``skip`` left out; [] when
+        the file cannot be read any more."""
+        from ..params import toml_literal
+
+        try:
+            base = load(self.path).values
+        except (VbcsError, OSError, TypeError):
+            return []
+        return [f"{sec}.{k}={toml_literal(v)}" for sec, table in self.values.items() for k, v in table.items()
+                if f"{sec}.{k}" not in skip and base.get(sec, {}).get(k, object()) != v]
 
     def bridge(self) -> BridgeSpec:
         return BridgeSpec(**self.values["bridge"])
