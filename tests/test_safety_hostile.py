@@ -496,3 +496,30 @@ def test_h35_a_result_of_a_vbcs_before_markers_is_replaced_only_if_it_holds_noth
     code, o, err = cli(capsys, "run", CASE1, "--out", mine)
     assert code == 2 and "the folder exists and is not a vbcs result" in one_line(err)
     assert sorted(p.name for p in mine.iterdir()) == ["summary.json", "thesis.tex"]
+
+
+def test_h36_a_sweep_of_a_scenario_built_in_code_writes_its_copy_only_where_a_sweep_may(tmp_path):
+    # the points of a sweep of a scenario with no file load a resolved copy, OUT/scenario.toml; it was written
+    # (mkdir + write) before the folder was checked: into a user's folder, and over the copy a running sweep reads
+    from vbcs_mb import api
+    from vbcs_mb.lockfile import Lock
+
+    sections = {"bridge": {"span_length": 20.0, "elements_per_span": 10}, "run": {"verify": "off", "t_end": 0.3},
+                "vehicle": {"model": "sdof"}, "roughness": {"class": "none"}}
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "scenario.toml").write_text("# my own\n")
+    with pytest.raises(VbcsError, match=r"the folder exists and is not a vbcs result"):
+        api.sweep(sections, [("run.speed_kmh", [100.0])], workers=0, out=mine)
+    assert [p.name for p in mine.iterdir()] == ["scenario.toml"] and (mine / "scenario.toml").read_text() == "# my own\n"
+    out = tmp_path / "s"
+    api.sweep(sections, [("run.speed_kmh", [100.0])], workers=0, out=out)
+    copy = (out / "scenario.toml").read_text()
+    assert "scenario.toml" in read_marker(out)["files"]  # a file vbcs wrote, listed as such
+    held = Lock(out).acquire()  # another vbcs is running this sweep now
+    try:
+        with pytest.raises(VbcsError, match=r"another vbcs is writing this result now"):
+            api.sweep({**sections, "bridge": {"span_length": 30.0}}, [("run.speed_kmh", [100.0])], workers=0, out=out)
+    finally:
+        held.release()
+    assert (out / "scenario.toml").read_text() == copy  # the running sweep's copy untouched

@@ -168,21 +168,28 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
     return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
 
 
-def _source(scenario, axes, seeds, out) -> tuple:
+def _source(scenario, axes, seeds, out, kind="sweep") -> tuple:
     """(the file a sweep's points load, the overrides that make it ``scenario``): a path as it is; a loaded
     scenario's own file and what was set on it; a scenario built in code (no file) written to
-    ``out``/scenario.toml, resolved."""
+    ``out``/scenario.toml, resolved, as a file of the sweep's folder: only into an ``out`` a sweep may write
+    (not a user's folder), never while another vbcs writes there, listed in the folder's marker."""
     if isinstance(scenario, dict):
         scenario = _scenario(scenario)
     if not hasattr(scenario, "to_setup"):
         return scenario, []
     if Path(scenario.path).is_file():
         return scenario.path, _given(scenario, axes, seeds)
+    from .errors import VbcsError
+    from .resultfolder import sweep_folder, write_into
     from .scenario.loader import to_toml
 
-    Path(out).mkdir(parents=True, exist_ok=True)
-    src = Path(out) / "scenario.toml"
-    src.write_text(to_toml(scenario), encoding="utf-8")
+    lock = sweep_folder(out, kind)  # refused as the sweep itself would be, before anything is written
+    try:
+        src = write_into(out, "scenario.toml", to_toml(scenario), kind)
+    except OSError as e:
+        raise VbcsError(f"--out {out}: cannot write scenario.toml: {e.strerror or e}") from None
+    finally:
+        lock.release()
     return src, []
 
 
@@ -201,5 +208,5 @@ def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", pro
     vehicle.model = "hslm"), a loaded scenario or one built in code (its values are kept, as in :func:`sweep`)."""
     from .sweep.envelope import SPEED, TRAIN, run as _envelope
 
-    path, given = _source(scenario, [(TRAIN, trains), (SPEED, speeds)], None, out)
+    path, given = _source(scenario, [(TRAIN, trains), (SPEED, speeds)], None, out, "envelope")
     return _envelope(path, trains, speeds, [*given, *overrides], out, progress, plots, design_speed)
