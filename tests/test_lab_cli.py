@@ -187,6 +187,24 @@ def test_off_real_time_a_lossy_slow_link_gives_the_local_result(tmp_path, local)
     assert link["resent"] >= r["to_lab"]["lost"]
 
 
+def test_a_realtime_test_against_a_freshly_started_lab_completes(tmp_path):
+    # a fresh lab's first step loads its compiled kernels (0.25-1.6 s measured): unarmed, six steps of 30 ms
+    # ran out before it answered ("link lost" at step 6); armed, the first 20 are each well inside 30 ms
+    lab = Lab()
+    try:
+        out = tmp_path / "rt"
+        code = main(["hybrid", str(CASE1), "--site", lab.url, "--realtime", "--no-reference", "--out", str(out),
+                     "--set", "run.t_end=0.1", "--set", "hybrid.step_timeout=0.03"])
+    finally:
+        lab.stop()
+    assert code == 0 and "paced: serving it under" in lab.rest
+    s = json.loads((out / "summary.json").read_text())
+    link = s["hybrid"]["link"]
+    assert s["status"] == "complete" and link["arm"]["pings_answered"] == 20
+    first = link["rtt_first_us"]
+    assert len(first) == 20 and None not in first and max(first) < 30e3, first
+
+
 def test_in_real_time_the_link_lost_message_names_the_keys_to_relax(tmp_path):
     scenario = load(CASE1, [])
     with LabServer(lambda: lab_site(scenario), key=KEY) as lab, \

@@ -92,7 +92,7 @@ def test_a_stranger_cannot_read_the_layout_from_error_replies(t):
                 t.stranger.sendto(pack_hello(1, dt, acts, os.urandom(16), key=WRONG), t.to_lab)
                 t.stranger.sendto(pack_hello(1, dt, acts, os.urandom(16), key=Key.from_secret(None)), t.to_lab)
         t.stranger.sendto(v1_hello(), t.to_lab)
-        t.stranger.sendto(b"VBHT\x02\x01" + os.urandom(90), t.to_lab)
+        t.stranger.sendto(b"VBHT\x03\x01" + os.urandom(90), t.to_lab)
         assert silent(t.stranger)
 
     t.run(probe)
@@ -199,7 +199,7 @@ import os, socket, struct, sys, time
 host, port, sid, kid, seconds = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 head = struct.Struct("<4sBBHIIQdQHHI")
-junk = [os.urandom(120), b"VBHT\x02\x03" + os.urandom(98),
+junk = [os.urandom(120), b"VBHT\x03\x03" + os.urandom(98),
         head.pack(b"VBHT", 2, 3, 0, sid, 2**32 - 1, 1, 0.0, 0, 3, 0, kid) + bytes(24) + os.urandom(32),
         head.pack(b"VBHT", 2, 1, 0, 0, 1, 0, 0.0, 0, 3, 0, kid) + bytes(96) + os.urandom(32)]
 n, t_end = 0, time.monotonic() + seconds

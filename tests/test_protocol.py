@@ -1,4 +1,4 @@
-"""The wire protocol, version 2: layout, authentication, the keys and the key file."""
+"""The wire protocol, version 3: layout, authentication, the keys and the key file."""
 
 import doctest
 import os
@@ -14,9 +14,9 @@ from labkit import ACTS, KEY
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid.link import auth, limits, protocol
 from vbcs_mb.hybrid.link.auth import Key, KeyFileError, hello_key, make_key_file, read_key_file, session_key
-from vbcs_mb.hybrid.link.protocol import (Code, Flag, MsgType, ProtocolError, clean_reason, pack_bye, pack_daq,
-                                          pack_error, pack_hello, pack_hello_ack, pack_trial, pack_v1_error, read_header,
-                                          unpack)
+from vbcs_mb.hybrid.link.protocol import (Code, Flag, MsgType, ProtocolError, clean_reason, pack_arm, pack_bye,
+                                          pack_daq, pack_error, pack_hello, pack_hello_ack, pack_ready, pack_trial,
+                                          pack_v1_error, read_header, unpack, v1_error_reason)
 
 EXAMPLES = int(os.environ.get("VBCS_HYPOTHESIS_EXAMPLES", "200"))
 NC, NL = bytes(range(16)), bytes(range(16, 32))
@@ -50,12 +50,35 @@ def test_round_trip_every_message_type():
     assert (m.type, m.code, m.k, m.reason) == (MsgType.ERROR, Code.ENVELOPE, 4, "pression perdue, vérin 2")
     m = unpack(pack_bye(7, 5, key=SK), SK)
     assert (m.type, m.session, m.seq, m.n) == (MsgType.BYE, 7, 5, 0)
+    b = pack_arm(7, 2, key=SK, flags=Flag.PACED | Flag.RESENT)
+    m = unpack(b, SK)
+    assert len(b) == 80 and (m.type, m.session, m.seq, m.n, m.flags) == (MsgType.ARM, 7, 2, 0, Flag.PACED | Flag.RESENT)
+    b = pack_ready(7, 2, vals[:3], vals[3:], key=SK, flags=Flag.REPLAY)
+    m = unpack(b, SK)
+    assert len(b) == 48 + 16 * 3 + 32 and (m.type, m.seq, m.k, m.t, m.n, m.flags) == (MsgType.READY, 2, 0, 0.0, 3,
+                                                                                        Flag.REPLAY)
+    assert m.disp.tobytes() == vals[:3].tobytes() and m.force.tobytes() == vals[3:].tobytes()
+
+
+def test_an_older_version_laid_out_alike_is_read_only_when_asked():
+    old = pack_error(0, 1, Code.BAD_VERSION, "this lab speaks protocol version 3, the HELLO version 2", key=HK,
+                     version=2)
+    assert old[4] == 2
+    with pytest.raises(ProtocolError, match="^protocol version 2, this end speaks version 3$"):
+        read_header(old)
+    h = read_header(old, versions=(2, 3))
+    m = unpack(old, HK, h)
+    assert (h.version, m.type, m.code, m.reason) == (2, MsgType.ERROR, Code.BAD_VERSION,
+                                                     "this lab speaks protocol version 3, the HELLO version 2")
+    assert v1_error_reason(old) is None
+    assert v1_error_reason(pack_v1_error(0, 1, Code.BAD_VERSION, "this lab speaks protocol version 2")) == \
+        "this lab speaks protocol version 2"
 
 
 def test_header_bytes_are_those_of_the_spec():
     b = pack_trial(0x01020304, 0x0A0B0C0D, 42, 0.5, [1.5, -2.0], key=SK, flags=Flag.RESENT, send_ns=0x1122334455667788)
     assert len(b) == 48 + 16 + 32
-    assert b[0:4] == b"VBHT" and b[4] == 2 and b[5] == 3  # magic, version, TRIAL
+    assert b[0:4] == b"VBHT" and b[4] == 3 and b[5] == 3  # magic, version, TRIAL
     assert struct.unpack_from("<HIIQdQHHI", b, 6) == (2, 0x01020304, 0x0A0B0C0D, 42, 0.5, 0x1122334455667788, 2, 0,
                                                       KEY.id)
     assert struct.unpack_from("<2d", b, 48) == (1.5, -2.0)
@@ -95,7 +118,8 @@ MALFORMED = [
     (GOOD[:7], "short", "short datagram: 7 bytes, the header and tag alone are 80"),
     (GOOD[:79], "short", "short datagram: 79 bytes, the header and tag alone are 80"),
     (b"XXXX" + GOOD[4:], "magic", "not a vbcs datagram: magic b'XXXX', expected b'VBHT'"),
-    (GOOD[:4] + b"\x01" + GOOD[5:], "version", "protocol version 1, this end speaks version 2"),
+    (GOOD[:4] + b"\x01" + GOOD[5:], "version", "protocol version 1, this end speaks version 3"),
+    (GOOD[:4] + b"\x02" + GOOD[5:], "version", "protocol version 2, this end speaks version 3"),
     (_patched(GOOD, 5, "<B", 9), "type", "unknown message type 9"),
     (GOOD[:-8], "length", "bad TRIAL datagram: 96 bytes for n=3, expected 104"),
     (GOOD + bytes(8), "length", "bad TRIAL datagram: 112 bytes for n=3, expected 104"),
@@ -160,7 +184,7 @@ def test_v1_error_reads_as_version_1_specified_it():
     assert b[:6] == b"VBHT\x01\x06" and len(b) == 48 + 34
     assert struct.unpack_from("<I", b, 44)[0] == zlib.crc32(b[48:], zlib.crc32(b[:44]))  # v1's CRC
     assert struct.unpack_from("<IIQdQHH", b, 8) == (0x55, 1, 0, 0.0, 0, 34, Code.BAD_VERSION)
-    with pytest.raises(ProtocolError, match="^protocol version 1, this end speaks version 2$"):
+    with pytest.raises(ProtocolError, match="^protocol version 1, this end speaks version 3$"):
         read_header(b)
 
 

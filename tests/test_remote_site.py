@@ -142,7 +142,7 @@ def test_versions_that_differ_are_named():
         b = old.recv(4096)
     assert b[:6] == b"VBHT\x01\x06" and struct.unpack_from("<I", b, 44)[0] == zlib.crc32(b[48:], zlib.crc32(b[:44]))
     assert struct.unpack_from("<II", b, 8) == (0x55, 1) and struct.unpack_from("<H", b, 42)[0] == Code.BAD_VERSION
-    assert b[48:].decode() == "this lab speaks protocol version 2, the HELLO version 1"
+    assert b[48:].decode() == "this lab speaks protocol version 3, the HELLO version 1"
     assert "lab: dropped a protocol version 1 datagram from 127.0.0.1:" in "\n".join(lines)
     with LabServer(make_local, key=KEY, log=lines.append) as keyed, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as old:  # a keyed lab answers nothing unauthenticated
@@ -163,7 +163,7 @@ def test_versions_that_differ_are_named():
         th.start()
         url = f"udp://127.0.0.1:{fake.getsockname()[1]}"
         with pytest.raises(LabLinkError, match=re.escape(f"{url}: the lab speaks protocol version 1, this client "
-                                                         f"version 2: run the same vbcs version at both ends")):
+                                                         f"version 3: run the same vbcs version at both ends")):
             site(url, connect_timeout=1.0).connect()
         th.join(2.0)
 
@@ -250,7 +250,7 @@ def test_run_lab_serves_until_stopped():
         stop.set()
         th.join(2.0)
     assert not th.is_alive()
-    assert lines[0] == (f"lab: listening on udp://127.0.0.1:{port} (protocol version 2, key id {KEY.id:#010x}; "
+    assert lines[0] == (f"lab: listening on udp://127.0.0.1:{port} (protocol version 3, key id {KEY.id:#010x}; "
                         f"envelope: none; hold 10 s)")
     with pytest.raises(LabLinkError, match=r"cannot listen on udp://127.0.0.1:\d+: Address already in use"):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

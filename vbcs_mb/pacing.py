@@ -52,13 +52,48 @@ class Signals:
         return False
 
 
+class RealTime:
+    """The calling thread in real time while active: the garbage collector paused (a collection stalls
+    for milliseconds) and, where the OS allows it, the thread under SCHED_FIFO (priority 10), so a
+    loaded machine's other work cannot keep it waiting for a time slice. ``enter()`` / ``leave()``
+    (idempotent) from the same thread; the paced loop (:class:`Pacer`) and the lab emulator's
+    paced session use it."""
+
+    PRIORITY = 10
+
+    def __init__(self):
+        self.active, self.scheduler, self._gc = False, "default", True
+
+    def enter(self) -> "RealTime":
+        if not self.active:
+            self.active, self._gc = True, gc.isenabled()
+            gc.disable()
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.PRIORITY))
+                self.scheduler = "SCHED_FIFO"
+            except (AttributeError, OSError):
+                self.scheduler = "default"
+        return self
+
+    def leave(self) -> None:
+        if self.active:
+            if self.scheduler == "SCHED_FIFO":
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            if self._gc:
+                gc.enable()
+            self.active = False
+
+    def describe(self) -> str:
+        return f"under {self.scheduler} scheduling, garbage collector paused"
+
+
 class Pacer:
     """Paces a loop to the wall clock at dt; records each step's latency and the overruns.
 
     Step k (from 1) is due at t0 + (k - 1) dt and overruns if it ends after t0 + k dt.
     It sleeps until 0.4 ms before a step is due and spins the rest (sleep wakes late by
-    tens of microseconds, more on a loaded machine); the loop runs with the garbage
-    collector paused and, where the OS allows it, under SCHED_FIFO.
+    tens of microseconds, more on a loaded machine); the loop runs in :class:`RealTime`
+    (the garbage collector paused and, where the OS allows it, under SCHED_FIFO).
     """
 
     spin = 4e-4
@@ -66,21 +101,18 @@ class Pacer:
     def __init__(self, dt: float, n: int):
         self.dt, self.latency, self.overruns = dt, np.zeros(n), 0
         self.t0 = None
-        self.scheduler = "default"
+        self._rt = RealTime()
+
+    @property
+    def scheduler(self) -> str:
+        return self._rt.scheduler
 
     def __enter__(self):
-        gc.disable()
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-            self.scheduler = "SCHED_FIFO"
-        except (AttributeError, OSError):
-            pass
+        self._rt.enter()
         return self
 
     def __exit__(self, *exc):
-        if self.scheduler == "SCHED_FIFO":
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        gc.enable()
+        self._rt.leave()
 
     def wait(self, k: int) -> float:
         """Wait until step k is due; return the start time of its work."""

@@ -134,6 +134,12 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
     options = {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
     site = open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
     site.connect()
+    if hasattr(site, "arm"):  # ready to answer the first command in time (a fresh lab's first step is slow)
+        try:
+            site.arm()
+        except BaseException:
+            site.close()
+            raise
     n = len(xs.actuators)
     controller = LoopController(n, cfg, setup.dt, actuator_bank(cfg, setup.dt, n).lag)
     gate = CommandGate(xs.actuators, limits(cfg), setup.dt)

@@ -58,6 +58,10 @@ class Site(Protocol):
     def connect(self) -> None:
         """Open the site; raise VbcsError at once if it cannot be reached."""
 
+    def arm(self) -> None:
+        """Optional: make the site ready to answer every trial within a step (nothing moves); the
+        loop calls it after :meth:`connect`, before the first command."""
+
     def set_trial(self, k: int, t: float, command: np.ndarray) -> None:
         """Send the commands of step k (time t, s) to the actuators."""
 

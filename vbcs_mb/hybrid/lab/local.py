@@ -69,6 +69,9 @@ class Chain:
         return self.specimen.step(self.bank.step(np.asarray(command, dtype=float)), self.dt)
 
 
+REHEARSAL = 20  # steps LocalSite.arm() runs at rest before the test
+
+
 class LocalSite:
     """The virtual lab, in process: a :class:`Plant`, or an actuator bank and a specimen (a :class:`Chain`)."""
 
@@ -81,6 +84,20 @@ class LocalSite:
     def connect(self) -> None:
         disp, force = self.plant.reset()
         self._daq = Daq(0, 0.0, disp, force)
+
+    def arm(self, steps: int = REHEARSAL) -> None:
+        """Rehearse ``steps`` steps holding the rest position, then reset to rest (:meth:`connect`): the
+        first use of what a step runs (compiled kernels loaded, the integrator built, caches filled:
+        0.3-1.5 s in a fresh process on a loaded machine) happens now, not in the test's first step.
+        The plant's reset restores its state exactly, so an armed site gives the same results, bit
+        for bit (tests/test_start_ramp.py)."""
+        if self._daq is None:
+            self.connect()
+        force = np.array([a.control == "force" for a in self.actuators])
+        rest = np.where(force, self._daq.force, self._daq.disp)
+        for _ in range(int(steps)):
+            self.plant.step(rest)
+        self.connect()
 
     def set_trial(self, k: int, t: float, command: np.ndarray) -> None:
         disp, force = self.plant.step(np.asarray(command, dtype=float))

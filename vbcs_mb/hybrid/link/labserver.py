@@ -33,11 +33,12 @@ import threading
 import time
 
 
+from ...pacing import RealTime
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
 from .auth import as_key, hello_key, nonce, session_key
 from .labsession import LabSession, Refusal
 from .limits import Envelope
-from .protocol import (VERSION, Code, Flag, LabLinkError, MsgType, ProtocolError, pack_bye, pack_error,
+from .protocol import (SAME_LAYOUT, VERSION, Code, Flag, LabLinkError, MsgType, ProtocolError, pack_bye, pack_error,
                        pack_hello_ack, pack_v1_error, read_header, unpack)
 
 __all__ = ["LabServer", "run_lab", "serve", "layout_mismatch", "check_listen"]
@@ -87,10 +88,11 @@ class LabServer:
         self._sock = None
         self._thread = None
         self._stop = threading.Event()
+        self.realtime = RealTime()  # while a paced session is open (ARM with flag PACED)
         self.counts = dict.fromkeys(
             ("sessions offers trials steps replays stale filled errors refused ramps ramp_steps expired withdrawn "
              "malformed unauthenticated unknown_session wrong_source rate_limited replayed_hello old_version "
-             "ignored").split(), 0)
+             "ignored arms").split(), 0)
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def bind(self) -> str:
@@ -155,7 +157,7 @@ class LabServer:
                 self.handle(data, addr, now)
             for s in (self.session, self.offer):
                 if s is not None and now - s.rx > self.hold_timeout:
-                    self.counts["expired" if s.started else "withdrawn"] += 1
+                    self.counts["expired" if s is self.session else "withdrawn"] += 1
                     self._end(s, f"no datagram for {self.hold_timeout:g} s (the lab's watchdog)")
 
     def stats(self) -> dict:
@@ -173,7 +175,8 @@ class LabServer:
             return
         if h.type == MsgType.HELLO:
             return self._hello(data, h, addr, now)
-        if h.type not in (MsgType.TRIAL, MsgType.BYE, MsgType.ERROR):  # HELLO_ACK, DAQ: not for a lab
+        if h.type not in (MsgType.TRIAL, MsgType.ARM, MsgType.BYE, MsgType.ERROR):  # HELLO_ACK, DAQ, READY: not
+            # for a lab
             self.counts["ignored"] += 1
             return
         s = self._lookup(h.session)
@@ -196,12 +199,16 @@ class LabServer:
                 self._send(s.addr, pack_bye(s.id, m.seq, key=s.key))
             return
         s.rx = now
+        if m.type in (MsgType.TRIAL, MsgType.ARM) and s is self.offer:  # the offer taken up: the session opens
+            self.offer, self.session = None, s
+            self.counts["sessions"] += 1
+            self.log(f"lab: session {s.id:#010x} from {_where(s.addr)} "
+                     f"{'armed' if m.type == MsgType.ARM else 'started'}")
         if m.type == MsgType.TRIAL:
-            if s is self.offer:
-                self.offer, self.session, s.started = None, s, True
-                self.counts["sessions"] += 1
-                self.log(f"lab: session {s.id:#010x} from {_where(s.addr)} started")
+            s.started = True
             self._trial(s, m)
+        elif m.type == MsgType.ARM:
+            self._arm(s, m)
         elif m.type == MsgType.BYE:
             self._end(s, "BYE")
             self._send(s.addr, pack_bye(s.id, m.seq, key=s.key))
@@ -285,6 +292,21 @@ class LabServer:
         elif out is not None:
             self._send(s.addr, out)
 
+    def _arm(self, s: LabSession, m) -> None:
+        """ARM: the site made ready (its first use is over before the test: :meth:`LabSession.arm`), then
+        READY; with flag PACED this thread runs the session in real time (:class:`~vbcs_mb.pacing.RealTime`)."""
+        out = s.arm(m, self.counts)
+        if isinstance(out, Refusal):
+            self._error(s.addr, s.id, m.seq, out.code, out.reason, s.key)
+            self._end(s, out.end)
+            return
+        if out is None:
+            return
+        if m.flags & Flag.PACED and not self.realtime.active:
+            self.realtime.enter()
+            self.log(f"lab: session {s.id:#010x} paced: serving it {self.realtime.describe()}")
+        self._send(s.addr, out)
+
     # -- helpers --------------------------------------------------------------------------------------------
     def _end(self, s: LabSession, why: str) -> None:
         """End a session or withdraw an offer: ramp to rest (if it moved anything), release the site, remember why."""
@@ -299,6 +321,7 @@ class LabServer:
             ramp = f" (the ramp to rest failed: {e})"
         _close(s.site)
         s.site, s.ended = None, why
+        self.realtime.leave()
         self._ended[s.id] = s
         if len(self._ended) > ENDED:
             self._ended.popitem(last=False)
@@ -320,11 +343,27 @@ class LabServer:
         self.counts["old_version"] += 1
         self._note("version", f"lab: dropped a protocol version {version} datagram from {_where(addr)}: this lab "
                               f"speaks version {VERSION}; run the same vbcs version at both ends", time.monotonic())
+        if version in SAME_LAYOUT and data[5] == MsgType.HELLO:  # laid out as ours: answer in its version,
+            return self._other_hello(data, addr, version)  # if it authenticates
         # only a lab without a key answers: it listens on loopback, where no one off this host can send
         if not self.key.keyed and len(data) >= 16 and data[5] == MsgType.HELLO:
             self._send(addr, pack_v1_error(int.from_bytes(data[8:12], "little"), int.from_bytes(data[12:16], "little"),
                                            Code.BAD_VERSION, f"this lab speaks protocol version {VERSION}, the "
                                                              f"HELLO version {version}"))
+
+    def _other_hello(self, data, addr, version) -> None:
+        """A HELLO of another version laid out as ours (SAME_LAYOUT), under this lab's key (at most
+        ``hello_rate`` a second are checked): ERROR BAD_VERSION in the HELLO's own version, under its K_h."""
+        try:
+            h = read_header(data, SAME_LAYOUT)
+            if h.key_id != self.key.id or not self._hellos.take(time.monotonic()):
+                return
+            m = unpack(data, self.key, h)
+        except ProtocolError:
+            return
+        self._send(addr, pack_error(0, m.seq, Code.BAD_VERSION, f"this lab speaks protocol version {VERSION}, the "
+                                                                 f"HELLO version {version}",
+                                    key=hello_key(self.key, m.nonce), version=version))
 
     def _note(self, kind: str, msg: str, now: float) -> None:
         """Log at most one line of a kind per 5 s (a flood must not flood the console)."""

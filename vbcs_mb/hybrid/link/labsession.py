@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .protocol import Code, Flag, pack_daq
+from .protocol import Code, Flag, pack_daq, pack_ready
 
 CACHE = 16  # DAQs kept for replay
 
@@ -32,7 +32,9 @@ class LabSession:
         self.rest_cmd = np.where(ctl, self.rest_force, self.rest_disp)
         self.last_seq, self.last_k, self.last_t = 0, 0, 0.0
         self.last_cmd, self.last_rate = self.rest_cmd.copy(), np.zeros(len(ctl))
+        self.last = (self.rest_disp, self.rest_force)  # the last measurement (at rest, or the last DAQ's)
         self.cache = collections.OrderedDict()  # seq -> (k, t, disp, force) of the last DAQs
+        self.armed, self.ready = False, collections.OrderedDict()  # seq -> (disp, force) of the last READYs
         self.rx, self.started, self.ended = now, False, ""
         self.ack = self.ack_replay = b""
 
@@ -75,10 +77,43 @@ class LabSession:
         if why:
             return _envelope(m.k, why, applied=True)
         entry = (m.k, m.t, np.asarray(daq.disp, dtype=float), np.asarray(daq.force, dtype=float))
+        self.last = entry[2:]
         self.cache[m.seq] = entry
         if len(self.cache) > CACHE:
             self.cache.popitem(last=False)
         return pack_daq(self.id, m.seq, *entry, key=self.key)
+
+    def arm(self, m, counts: dict):
+        """ARM ``m``: the READY datagram to send, a :class:`Refusal` (the site failed), or None (a stale ARM).
+
+        The first ARM makes the site ready (``site.arm()``, if it has one: the virtual lab rehearses a few
+        steps at rest and resets, so nothing is slow on first use during the test) and measures it again:
+        that is the rest the envelope is measured from. Each later ARM is a ping: READY at once with the
+        last measurement, nothing stepped. A repeated seq gets its READY again (flag REPLAY)."""
+        counts["arms"] += 1
+        hit = self.ready.get(m.seq)
+        if hit is not None:
+            counts["replays"] += 1
+            return pack_ready(self.id, m.seq, *hit, key=self.key, flags=Flag.REPLAY)
+        if m.seq <= self.last_seq:
+            counts["stale"] += 1
+            return None
+        if not self.armed and not self.started:
+            try:
+                if hasattr(self.site, "arm"):
+                    self.site.arm()
+                daq = self.site.get_daq()
+            except Exception as e:
+                return Refusal(Code.LAB_FAULT, f"the lab failed to arm: {e}", f"lab fault while arming: {e}")
+            ctl = np.array([a.control == "force" for a in self.site.actuators])
+            self.rest_disp, self.rest_force = np.array(daq.disp, dtype=float), np.array(daq.force, dtype=float)
+            self.rest_cmd = np.where(ctl, self.rest_force, self.rest_disp)
+            self.last_cmd, self.last = self.rest_cmd.copy(), (self.rest_disp, self.rest_force)
+        self.armed, self.last_seq = True, m.seq
+        self.ready[m.seq] = self.last
+        if len(self.ready) > CACHE:
+            self.ready.popitem(last=False)
+        return pack_ready(self.id, m.seq, *self.last, key=self.key)
 
     def ramp_to_rest(self, envelope, ramp_time: float, counts: dict) -> int:
         """From the last command to rest within ``envelope`` (at least ``ramp_time`` s), if anything moved;

@@ -1,9 +1,10 @@
-"""The remote-lab wire protocol, version 2: one UDP datagram per message, authenticated (``docs/protocol.md``).
+"""The remote-lab wire protocol, version 3: one UDP datagram per message, authenticated (``docs/protocol.md``).
 
 Every datagram is a fixed 48-byte little-endian header, a payload whose length follows from
 the message type and ``n``, and a 32-byte HMAC-SHA256 tag over everything before it, under a
 key derived from the link's key file (:mod:`vbcs_mb.hybrid.link.auth`). The client says HELLO
 (with a fresh nonce), the lab answers HELLO_ACK with a session id of its choosing (or ERROR);
+before the test ARM -> READY (the lab makes itself ready to answer a TRIAL within a step: version 3);
 then, once per step, TRIAL (n commands) -> DAQ (n displacements then n forces), the DAQ
 echoing the TRIAL's ``seq``, ``k`` and ``t``; BYE ends the session.
 
@@ -14,7 +15,7 @@ Reading is two steps, so a receiver can drop most junk before computing a tag:
 >>> key = Key.from_secret(bytes(32))
 >>> b = pack_trial(7, 3, 1, 1e-3, [0.002, -0.001], key=key, send_ns=0)
 >>> len(b), b[:4], b[4]
-(96, b'VBHT', 2)
+(96, b'VBHT', 3)
 >>> m = unpack(b, key)
 >>> m.type.name, m.session, m.seq, m.k, m.t, m.values.tolist()
 ('TRIAL', 7, 3, 1, 0.001, [0.002, -0.001])
@@ -41,7 +42,8 @@ from ..site import ActuatorSpec
 from .auth import NONCE_BYTES, Key
 
 MAGIC = b"VBHT"  # bytes 0-3 of every datagram, in every version
-VERSION = 2  # byte 4
+VERSION = 3  # byte 4 (3: ARM and READY; 2: the same datagrams without them)
+SAME_LAYOUT = (2, 3)  # versions whose header, HELLO and ERROR are laid out alike: an end can answer the other
 HEADER = struct.Struct("<4sBBHIIQdQHHI")  # magic version type flags session seq k t send_ns n code key_id
 HEADER_SIZE = HEADER.size  # 48
 _KTS = struct.Struct("<QdQ")  # k t send_ns, at offset 16
@@ -59,11 +61,14 @@ class MsgType(enum.IntEnum):
     DAQ = 4  # lab -> client: measurements of step k (2n), echoing the TRIAL's seq
     BYE = 5  # client -> lab: bring the actuators to rest, end; lab -> client: done
     ERROR = 6  # either way: a refusal or a fault, UTF-8 reason (n bytes)
+    ARM = 7  # client -> lab: get ready to answer every TRIAL within a step (no payload); a repeat: a ping
+    READY = 8  # lab -> client: ready, echoing the ARM's seq; the measurement at rest (2n)
 
 
 class Flag(enum.IntFlag):
     REPLAY = 1  # lab: this DAQ / HELLO_ACK answers a repeated seq; the lab did not step again
-    RESENT = 2  # client: a re-send of a TRIAL / HELLO with the same seq
+    RESENT = 2  # client: a re-send of a TRIAL / HELLO / ARM with the same seq
+    PACED = 4  # client, in ARM: the test will be paced to the wall clock (--realtime)
 
 
 class Code(enum.IntEnum):
@@ -105,13 +110,15 @@ class Header(NamedTuple):
     n: int
     code: int
     key_id: int
+    version: int = VERSION
 
 
 @dataclass(frozen=True)
 class Message:
     """One decoded, authenticated datagram. ``values``: TRIAL n commands; DAQ and HELLO_ACK 2n values, the n
     displacements (m) then the n forces (N). ``nonce``: HELLO the client's, HELLO_ACK the lab's; ``dt`` and
-    ``actuators``: HELLO only; ``reason``: ERROR only, printable and at most SHOWN_REASON characters."""
+    ``actuators``: HELLO only; ``reason``: ERROR only, printable and at most SHOWN_REASON characters.
+    READY carries 2n values like a DAQ."""
 
     type: MsgType
     session: int
@@ -138,7 +145,8 @@ class Message:
 
 
 _SIZES = {MsgType.HELLO: (8 + NONCE_BYTES, ACTUATOR.size), MsgType.HELLO_ACK: (NONCE_BYTES, 16),
-          MsgType.TRIAL: (0, 8), MsgType.DAQ: (0, 16), MsgType.BYE: (0, 0), MsgType.ERROR: (0, 1)}
+          MsgType.TRIAL: (0, 8), MsgType.DAQ: (0, 16), MsgType.BYE: (0, 0), MsgType.ERROR: (0, 1),
+          MsgType.ARM: (0, 0), MsgType.READY: (0, 16)}
 _TYPES = {int(t): t for t in MsgType}
 
 
@@ -158,13 +166,14 @@ def clean_reason(text: str, limit: int = SHOWN_REASON) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _frame(mtype, session, seq, k, t, send_ns, n, payload: bytes, key: Key, flags=0, code=0) -> bytes:
+def _frame(mtype, session, seq, k, t, send_ns, n, payload: bytes, key: Key, flags=0, code=0,
+           version=VERSION) -> bytes:
     if not 0 <= n <= (MAX_REASON if mtype == MsgType.ERROR else MAX_N):
         raise ProtocolError("length", f"cannot pack {MsgType(mtype).name}: n={n} is out of range")
     if k < 0:
         raise ProtocolError("length", f"cannot pack {MsgType(mtype).name}: step k={k} is negative")
     send_ns = time.monotonic_ns() if send_ns is None else send_ns
-    head = HEADER.pack(MAGIC, VERSION, int(mtype), int(flags), session & 0xFFFFFFFF, seq & 0xFFFFFFFF, int(k),
+    head = HEADER.pack(MAGIC, version, int(mtype), int(flags), session & 0xFFFFFFFF, seq & 0xFFFFFFFF, int(k),
                        float(t), int(send_ns), n, int(code), key.id)
     body = head + payload
     return body + key.tag(body)
@@ -220,23 +229,38 @@ def pack_bye(session: int, seq: int, *, key: Key, send_ns: int | None = None) ->
     return _frame(MsgType.BYE, session, seq, 0, 0.0, send_ns, 0, b"", key)
 
 
+def pack_arm(session: int, seq: int, *, key: Key, flags: int = 0, send_ns: int | None = None) -> bytes:
+    """Client -> lab, before the first TRIAL: get ready to answer every TRIAL within a step (flag PACED: the
+    test will be paced to the wall clock); the same seq again is a re-send, a new seq once ready a ping."""
+    return _frame(MsgType.ARM, session, seq, 0, 0.0, send_ns, 0, b"", key, flags)
+
+
+def pack_ready(session: int, seq: int, disp, force, *, key: Key, flags: int = 0, send_ns: int | None = None) -> bytes:
+    """Lab -> client: ready (``seq`` echoes the ARM's); what it measures now, at rest (k = 0, t = 0)."""
+    n = len(disp)
+    return _frame(MsgType.READY, session, seq, 0, 0.0, send_ns, n,
+                  _f8(disp, n, "READY disp") + _f8(force, n, "READY force"), key, flags)
+
+
 def pack_error(session: int, seq: int, code: int, reason: str, *, key: Key, k: int = 0, t: float = 0.0,
-               send_ns: int | None = None) -> bytes:
-    """Either way: refuse the datagram (session, seq) with ``code`` and a one-line reason."""
+               send_ns: int | None = None, version: int = VERSION) -> bytes:
+    """Either way: refuse the datagram (session, seq) with ``code`` and a one-line reason. ``version``: one of
+    SAME_LAYOUT (to answer a peer of that version in its own)."""
     text = clean_reason(reason, MAX_REASON).encode("utf-8")[:MAX_REASON]
-    return _frame(MsgType.ERROR, session, seq, k, t, send_ns, len(text), text, key, code=code)
+    return _frame(MsgType.ERROR, session, seq, k, t, send_ns, len(text), text, key, code=code, version=version)
 
 
-def read_header(datagram) -> Header:
-    """The header of a datagram, checked for what costs nothing: length, magic, version, type, and the
-    length its type and n imply. Not authenticated: use it to choose the key, then :func:`unpack`."""
+def read_header(datagram, versions=(VERSION,)) -> Header:
+    """The header of a datagram, checked for what costs nothing: length, magic, version (one of ``versions``),
+    type, and the length its type and n imply. Not authenticated: use it to choose the key, then
+    :func:`unpack`."""
     b = datagram
     if len(b) < 8:
         raise ProtocolError("short", f"short datagram: {len(b)} bytes, the header and tag alone are "
                                      f"{HEADER_SIZE + TAG_SIZE}")
     if b[:4] != MAGIC:
         raise ProtocolError("magic", f"not a vbcs datagram: magic {bytes(b[:4])!r}, expected {MAGIC!r}")
-    if b[4] != VERSION:
+    if b[4] not in versions:
         raise ProtocolError("version", f"protocol version {b[4]}, this end speaks version {VERSION}", b[4])
     if len(b) < HEADER_SIZE + TAG_SIZE:
         raise ProtocolError("short", f"short datagram: {len(b)} bytes, the header and tag alone are "
@@ -249,8 +273,8 @@ def read_header(datagram) -> Header:
     want = HEADER_SIZE + payload_size(mtype, min(n, limit)) + TAG_SIZE
     if n > limit or len(b) != want:
         raise ProtocolError("length", f"bad {mtype.name} datagram: {len(b)} bytes for n={n}, expected {want}"
-                                      + (f" (n is at most {limit})" if n > limit else ""), VERSION)
-    return Header(mtype, flags, session, seq, n, code, key_id)
+                                      + (f" (n is at most {limit})" if n > limit else ""), b[4])
+    return Header(mtype, flags, session, seq, n, code, key_id, b[4])
 
 
 def authentic(datagram, key: Key) -> bool:
@@ -268,7 +292,7 @@ def unpack(datagram, key: Key, head: Header | None = None) -> Message:
                                     f"header, this end's {key.id:#010x})", VERSION)
     k, t, send_ns = _KTS.unpack_from(b, 16)
     at = HEADER_SIZE
-    if h.type == MsgType.TRIAL or h.type == MsgType.DAQ:  # the hot path: positional, no copies but one
+    if h.type in (MsgType.TRIAL, MsgType.DAQ, MsgType.READY):  # the hot path: positional, no copies but one
         count = h.n if h.type == MsgType.TRIAL else 2 * h.n
         return Message(h.type, h.session, h.seq, k, t, send_ns, h.flags, h.code, h.n,
                        np.frombuffer(b, "<f8", count, at).copy())
@@ -296,6 +320,17 @@ def unpack(datagram, key: Key, head: Header | None = None) -> Message:
 
 # -- version 1, for one purpose: telling an old peer on loopback which version this end speaks -------------------
 V1_HEADER = struct.Struct("<4sBBHIIQdQHHI")  # as HEADER, the last field a CRC-32 of the rest
+
+
+def v1_error_reason(datagram) -> str | None:
+    """The reason of a version-1 ERROR whose CRC checks (printable), else None: an older lab on loopback
+    says in it which version it speaks."""
+    b = bytes(datagram)
+    if len(b) < 48 or b[:6] != MAGIC + bytes([1, MsgType.ERROR]):
+        return None
+    if struct.unpack_from("<I", b, 44)[0] != zlib.crc32(b[48:], zlib.crc32(b[:44])):
+        return None
+    return clean_reason(b[48:].decode("ascii", "replace"))
 
 
 def pack_v1_error(session: int, seq: int, code: int, reason: str) -> bytes:

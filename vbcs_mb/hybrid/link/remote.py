@@ -5,6 +5,8 @@ Lock-step, one TRIAL and one DAQ per step, every datagram authenticated (protoco
 :mod:`vbcs_mb.hybrid.link.protocol`, ``docs/protocol.md``). The policy when the network misbehaves:
 
 * unreachable lab, refused HELLO, busy lab -> :class:`LabLinkError` from ``connect()``, before the test starts;
+* ``arm()`` (the loop calls it after ``connect()``): ARM until READY, so the lab's first use of its site is
+  over before the first TRIAL, then ``pings`` ARMs paced at dt measure the link's round trip;
 * off real time (``realtime=False``, a run without ``--realtime``): the loop is not bound to the wall clock,
   so a step waits for its DAQ, re-sending its TRIAL (same seq: the lab never steps twice) with a growing
   interval, at most ``MAX_RESENDS`` times and ``link_timeout`` s in all; then :class:`LabLinkError`;
@@ -25,6 +27,7 @@ measurement and go on, which only datagrams allow.
 from __future__ import annotations
 
 import array
+import re
 import socket
 import time
 
@@ -33,8 +36,8 @@ import numpy as np
 from ...errors import VbcsError
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
 from .auth import NO_KEY, as_key, hello_key, link_key, nonce, session_key
-from .protocol import (Code, Flag, LabLinkError, MsgType, ProtocolError, VERSION, pack_bye, pack_hello,
-                       pack_trial, read_header, unpack)
+from .protocol import (Code, Flag, LabLinkError, MsgType, ProtocolError, VERSION, pack_arm, pack_bye, pack_hello,
+                       pack_trial, read_header, unpack, v1_error_reason)
 from ..site import Daq
 
 __all__ = ["SiteUrl", "UdpSite", "open_site", "parse_site_url", "LabLinkError", "link_key", "site_options"]
@@ -42,6 +45,10 @@ __all__ = ["SiteUrl", "UdpSite", "open_site", "parse_site_url", "LabLinkError", 
 MAX_RESENDS = 64  # re-sends of one TRIAL off real time (the interval doubles from step_timeout up to 0.25 s)
 MAX_RESEND_INTERVAL = 0.25  # s
 RCVBUF = 1 << 21  # bytes of socket receive buffer asked for (a burst of junk must not push out the DAQs)
+ARM_RESEND = 0.25  # s between re-sends of an unanswered ARM (the lab may take seconds to get ready)
+PINGS = 20  # ARMs after READY, paced at dt: the link's round trip before the test
+PING_WAIT = 0.25  # s, the most one ping waits for its READY
+FIRST = 20  # round trips of the session's first TRIALs kept for stats() ("rtt_first_us", None if held)
 
 
 def open_site(url: str, actuators, dt: float, local_factory=None, **options):
@@ -164,6 +171,55 @@ class UdpSite:
                           f"lab answers only a HELLO under its own key: check --key / hybrid.key_file at both ends")
         raise LabLinkError(f"{self.url}: lab unreachable: {why}")
 
+    def arm(self, pings: int = PINGS) -> None:
+        """ARM (flag PACED in real time) until READY, re-sent every ARM_RESEND s for at most ``link_timeout``:
+        the lab gets ready to answer every TRIAL within a step (a fresh lab's first step is otherwise late
+        by 0.3-1.5 s). READY's measurement is the start. Then ``pings`` ARMs paced at dt, each answered at
+        once: their round trips (``stats()["arm"]``) are the link's before the test. LabLinkError if the
+        lab does not get ready or refuses."""
+        if self._sock is None or not self.session:
+            raise LabLinkError(f"{self.url}: arm() before connect()")
+        flags = Flag.PACED if self.realtime else 0
+        seq, t0 = self._next_seq(), time.monotonic()
+        t_end, sent = t0 + self.link_timeout, 0
+        while True:
+            self._send(pack_arm(self.session, seq, key=self._skey, flags=flags | (Flag.RESENT if sent else 0)))
+            sent += 1
+            m = self._ready(seq, min(t_end, time.monotonic() + ARM_RESEND))
+            if m is not None:
+                break
+            if time.monotonic() >= t_end:
+                raise LabLinkError(f"{self.url}: the lab did not get ready: no READY to {sent} ARMs in "
+                                   f"{self.link_timeout:g} s (hybrid.link_timeout)")
+        ready = time.monotonic() - t0
+        self._last = Daq(0, 0.0, m.disp.copy(), m.force.copy())
+        rtt, start = [], time.perf_counter()
+        for i in range(pings):
+            time.sleep(max(0.0, start + i * self.dt - time.perf_counter()))
+            seq, sent_ns = self._next_seq(), time.monotonic_ns()
+            self._send(pack_arm(self.session, seq, key=self._skey, flags=flags))
+            if self._ready(seq, time.monotonic() + PING_WAIT) is not None:
+                rtt.append((time.monotonic_ns() - sent_ns) / 1e3)
+        self._arm = {"ready_s": ready, "arms_sent": sent, "pings": pings, "pings_answered": len(rtt),
+                     "ping_rtt_us": _percentiles(rtt)}
+
+    def _ready(self, seq, deadline):
+        """The READY of ARM ``seq`` before ``deadline``, or None; an ERROR from the lab is LabLinkError."""
+        self._overdue = 0
+        while True:
+            try:
+                m = self._recv(deadline, self._skey)
+            except ConnectionRefusedError:
+                self.counts["refused"] += 1
+                continue
+            if m is None:
+                return None
+            if m.type == MsgType.ERROR:
+                raise LabLinkError(f"{self.url}: the lab refused to arm: {m.reason} [{_code_name(m.code)}]")
+            if m.type == MsgType.READY and m.n == self.n and m.seq == seq:
+                return m
+            self.counts["duplicates" if m.type == MsgType.READY and m.seq < seq else "foreign"] += 1
+
     def set_trial(self, k: int, t: float, command) -> None:
         """Send TRIAL k; :meth:`get_daq` then waits for its DAQ."""
         if self._sock is None:
@@ -189,6 +245,8 @@ class UdpSite:
         seq, k, t = self._pending
         self._overdue = 0
         m = self._wait(seq, k, t) if not self.realtime else self._strict(seq, k, t)
+        if len(self._first) < FIRST:
+            self._first.append(round((time.monotonic_ns() - self._t_sent) / 1e3, 1) if m is not None else None)
         if m is not None:
             return self._accept(m, seq)
         # no DAQ in the window (real time)
@@ -243,13 +301,17 @@ class UdpSite:
         copy of one already had), ``reordered`` (those of them that came after a newer DAQ). ``lost``:
         trials whose DAQ never came. ``resent``: TRIAL re-sends. Dropped datagrams: ``malformed``,
         ``unauthenticated``, ``foreign`` (another session or an unexpected type). ``rtt_*_us``: TRIAL sent ->
-        DAQ received, accepted steps (off real time, re-sent steps included: the time until the DAQ came)."""
+        DAQ received, accepted steps (off real time, re-sent steps included: the time until the DAQ came);
+        ``rtt_first_us``: those of the first 20 TRIALs (None: held); ``arm``: what :meth:`arm` measured."""
         out = dict(self.counts)
         out["lost"] = len(self._missed)
         rtt = np.frombuffer(self._rtt, dtype=np.int64) if len(self._rtt) else np.zeros(0, np.int64)
         for name, q in (("p50", 50), ("p99", 99)):
             out[f"rtt_{name}_us"] = float(np.percentile(rtt, q)) / 1e3 if rtt.size else None
         out["rtt_max_us"] = float(rtt.max()) / 1e3 if rtt.size else None
+        out["rtt_first_us"] = list(self._first)
+        if self._arm is not None:
+            out["arm"] = dict(self._arm)
         return out
 
     # -- internals ----------------------------------------------------------------------------------------
@@ -260,7 +322,9 @@ class UdpSite:
         self._consecutive, self._top = 0, 0
         self._accepted, self._missed = set(), set()
         self._rtt = array.array("q")
+        self._first = []  # round trips (us) of the session's first FIRST TRIALs; None: held
         self._overdue = 0
+        self._arm = None
         self.counts = dict(sent=0, received=0, late=0, duplicates=0, reordered=0, held=0, resent=0, malformed=0,
                            unauthenticated=0, foreign=0, refused=0, max_consecutive_held=0)
 
@@ -357,8 +421,10 @@ class UdpSite:
             except ProtocolError as e:
                 if e.reason == "version" and connecting:
                     self._abort()
-                    raise LabLinkError(f"{self.url}: the lab speaks protocol version {e.version}, this client "
-                                       f"version {VERSION}: run the same vbcs version at both ends") from None
+                    said = re.search(r"speaks protocol version (\d+)", v1_error_reason(data) or "")
+                    raise LabLinkError(f"{self.url}: the lab speaks protocol version "
+                                       f"{said.group(1) if said else e.version}, this client version {VERSION}: run "
+                                       f"the same vbcs version at both ends") from None
                 self.counts["malformed"] += 1
                 continue
             if not connecting and head.session != self.session:
@@ -403,6 +469,13 @@ class UdpSite:
         if self._sock is not None:
             self._sock.close()
         self._sock, self._pending = None, None
+
+
+def _percentiles(us) -> dict:
+    """p50, p99 and max of round trips (us), or Nones."""
+    a = np.asarray(us, dtype=float)
+    return {"p50": float(np.percentile(a, 50)) if a.size else None,
+            "p99": float(np.percentile(a, 99)) if a.size else None, "max": float(a.max()) if a.size else None}
 
 
 def _code_name(code: int) -> str:
