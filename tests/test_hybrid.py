@@ -130,6 +130,13 @@ def test_realtime_reports_latency(tmp_path):
     assert {"dt", "steps", "overruns", "latency_p50_us", "latency_p99_us", "latency_max_us"} <= set(r)
     assert r["steps"] == 200 and 0 < r["latency_p50_us"] <= r["latency_p99_us"] <= r["latency_max_us"]
     assert s["timing"]["wall_time_total"] >= 0.2  # paced: at least the simulated time
+    # what was paced and how late; no real-time factor from compute time alone (a paced run reported 2.46)
+    assert set(s["timing"]) == {"wall_time_total", "realtime"}
+    assert r["elapsed_s"] >= 0.199 and r["pace"] == pytest.approx(0.2 / r["elapsed_s"])
+    assert 0 <= r["overrun_fraction"] == r["overruns"] / 200 and r["late_max_ms"] >= 0
+    assert (r["overruns"] == 0) == (r["late_max_ms"] == 0)
+    assert r["safe_ramp"]["steps"] == s["hybrid"]["safe_ramp"]["steps"] and "overruns" in r["safe_ramp"]
+    assert r["start_ramp"]["steps"] == 0 and "lab_round_trip" not in r  # the local site: on the track, no link
 
 
 @pytest.mark.parametrize("sets, reason", [

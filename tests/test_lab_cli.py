@@ -203,6 +203,9 @@ def test_a_realtime_test_against_a_freshly_started_lab_completes(tmp_path):
     assert s["status"] == "complete" and link["arm"]["pings_answered"] == 20
     first = link["rtt_first_us"]
     assert len(first) == 20 and None not in first and max(first) < 30e3, first
+    paced = s["timing"]["realtime"]  # the paced summary says it too, with no compute-time real-time factor
+    assert "real_time_factor" not in s["timing"] and paced["lab_round_trip"]["first_20_max_us"] == max(first)
+    assert paced["lab_round_trip"]["held"] == link["held"] and paced["steps"] == 100
 
 
 def test_in_real_time_the_link_lost_message_names_the_keys_to_relax(tmp_path):

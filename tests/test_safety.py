@@ -308,6 +308,15 @@ def lying_lab(monkeypatch, offset, after=0, delay=0):
         return (disp + offset if len(seen) > after else disp), force
 
     monkeypatch.setattr(specimen.VehicleSpecimen, "measure", measure)
+    from vbcs_mb.hybrid.lab.local import LocalSite
+
+    rehearse = LocalSite.arm
+
+    def arm(self, *a, **kw):  # measurements count from the test's start: the rest after the rehearsal is the 1st
+        rehearse(self, *a, **kw)
+        seen[:] = seen[-1:]
+
+    monkeypatch.setattr(LocalSite, "arm", arm)
 
 
 @pytest.mark.parametrize("offset, after, reason", [

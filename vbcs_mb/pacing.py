@@ -101,6 +101,7 @@ class Pacer:
     def __init__(self, dt: float, n: int):
         self.dt, self.latency, self.overruns = dt, np.zeros(n), 0
         self.t0 = None
+        self.late_max, self.end = 0.0, None  # s: the most a step ended after its deadline; the last step's end
         self._rt = RealTime()
 
     @property
@@ -129,11 +130,23 @@ class Pacer:
     def done(self, k: int, started: float) -> None:
         end = time.perf_counter()
         self.latency[k - 1] = end - started
-        if end > self.t0 + k * self.dt:
+        late = end - (self.t0 + k * self.dt)
+        if late > 0:
             self.overruns += 1
+            self.late_max = max(self.late_max, late)
+        self.end = end
 
     def report(self, steps: int) -> dict:
+        """What was paced and how late: ``steps`` at ``dt`` (s); ``overruns`` (steps that ended after their
+        deadline t0 + k dt) and their fraction; ``latency_*_us``: each step's work, from its due time (or
+        from when the previous one ended, if late) to its end; ``late_max_ms``: the most a step ended after
+        its deadline; ``elapsed_s``: the wall clock from the first step's due time to the last one's end
+        (at least (steps - 1) dt); ``pace``: simulated over elapsed time (about 1: it kept real time; 0.5: it
+        ran at half speed)."""
         lat = self.latency[:steps] * 1e6 if steps else np.zeros(1)
-        return {"dt": self.dt, "steps": steps, "overruns": self.overruns, "scheduler": self.scheduler,
+        elapsed = (self.end - self.t0) if steps and self.end is not None else 0.0
+        return {"dt": self.dt, "steps": steps, "overruns": self.overruns,
+                "overrun_fraction": self.overruns / steps if steps else 0.0, "scheduler": self.scheduler,
                 "latency_p50_us": float(np.percentile(lat, 50)), "latency_p99_us": float(np.percentile(lat, 99)),
-                "latency_max_us": float(lat.max())}
+                "latency_max_us": float(lat.max()), "late_max_ms": self.late_max * 1e3, "elapsed_s": elapsed,
+                "pace": steps * self.dt / elapsed if elapsed > 0 else None}

@@ -158,8 +158,8 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                    "real_time_factor": t_last / wall if wall > 0 and t_last > 0 else None},
         "versions": dict(prov.versions),
     }
-    if pacer:
-        summary["timing"]["realtime"] = pacer.report(steps)
+    if pacer:  # paced: the pacing says how fast it went; compute time alone is no real-time factor
+        summary["timing"] = {"wall_time_total": summary["timing"]["wall_time_total"], "realtime": pacer.report(steps)}
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
     if status in ("complete", "interrupted") and steps >= 2:
         from .analysis import summarize

@@ -89,8 +89,14 @@ def timing_line(s: dict) -> str:
     t = s["timing"]
     if "realtime" in t:
         r = t["realtime"]
-        return (f"{s['steps']} steps paced at {r['dt'] * 1e3:g} ms: latency p50 {r['latency_p50_us']:.0f} us, "
+        line = (f"{s['steps']} steps paced at {r['dt'] * 1e3:g} ms: latency p50 {r['latency_p50_us']:.0f} us, "
                 f"p99 {r['latency_p99_us']:.0f} us, max {r['latency_max_us']:.0f} us, {r['overruns']} overruns")
+        if r.get("overruns"):
+            line += f" ({r['overrun_fraction']:.1%}, the latest {r['late_max_ms']:.1f} ms late)"
+        lab = r.get("lab_round_trip")
+        if lab and lab.get("p50_us") is not None:
+            line += f"; lab round trip p50 {lab['p50_us']:.0f} us, p99 {lab['p99_us']:.0f} us, {lab['held']} held"
+        return line
     rtf = f"{t['real_time_factor']:.1f}x real time" if t["real_time_factor"] else "no steps"
     return (f"{s['steps']} steps of {s['dt'] * 1e3:g} ms in {t['wall_time']:.3f} s ({rtf}, "
             f"{t['us_per_step']:.1f} us/step)")

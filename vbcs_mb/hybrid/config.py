@@ -42,6 +42,7 @@ class HybridConfig:
     pid_kd: float  # s
     # the virtual lab's actuator: paper Eq. 15 (also the model the compensators invert)
     actuator: str  # eq15 | servo_hydraulic
+    lab_rest: str  # track | level: where the virtual lab's specimen rests before the test
     actuator_xi: float  # -
     actuator_w: float  # rad/s
     actuator_tau: float  # s
@@ -65,6 +66,7 @@ class HybridConfig:
     force_limit: float  # N
     tracking_limit: float  # m
     ramp_time: float  # s
+    start_ramp_time: float  # s, the start ramp (from the lab's rest to the test's start)
     # a remote site
     max_hold: int  # steps
     step_timeout: float  # s

@@ -84,12 +84,14 @@ def actuator_bank(cfg: HybridConfig, dt, n):
 
 
 def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> LocalSite:
-    """The removed carriage's own model (at rest on the roughness under it at t = 0), loaded by
-    the actuator model ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with
-    control-structure interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
+    """The removed carriage's own model, at rest on the roughness under it at t = 0
+    (``hybrid.lab_rest = "track"``) or with its contacts at 0 ("level"), loaded by the actuator model
+    ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with control-structure
+    interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
     _, own = setup.vehicle.without_car(exp_setup.car)
     acts = exp_setup.actuators
-    w0 = np.asarray(setup.profile(np.array([c.x for c in own.contacts])), dtype=float)
+    xs = np.array([c.x for c in own.contacts])
+    w0 = np.asarray(setup.profile(xs), dtype=float) if cfg.lab_rest == "track" else np.zeros(len(xs))
     specimen = VehicleSpecimen(own, acts, w0=w0)
     if cfg.actuator == "servo_hydraulic":
         from .lab.csi import ServoLab
@@ -175,6 +177,7 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
     with Signals() as sig:
         try:
             try:
+                exp.driver.start(exp.engine, exp.config.start_ramp_time, realtime, lambda: sig.first)
                 result = simulate(exp.engine, out, Provenance.of(exp.scenario), driver=exp.driver, realtime=realtime,
                                   summary_setup=exp.setup, on_step=on_step, signals=sig)
             except (DivergedError, RunFailed) as e:
@@ -195,6 +198,8 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
                 gate.audit.close()
         s = result.summary
         s["hybrid"] = _section(exp, ramp)
+        if "realtime" in s["timing"]:
+            s["timing"]["realtime"].update(_paced(s["hybrid"]))
         if result.status == "complete" and len(result.t) > 1:
             _report(exp, result, out, reference, sig)
         else:
@@ -260,6 +265,24 @@ def _safe_ramp(exp, sig, log, realtime) -> dict:
     return ramp
 
 
+def _paced(h: dict) -> dict:
+    """A paced test's timing beyond the test's steps: both ramps (paced too) and, for a remote site, the lab's
+    round trip (TRIAL sent -> DAQ received: the first 20, their worst, the percentiles, the measurements held,
+    and what arming measured)."""
+    out = {name: {k: h[name].get(k) for k in ("steps", "duration_s", "overruns")}
+           for name in ("start_ramp", "safe_ramp") if h.get(name)}
+    link = h.get("link")
+    if link:
+        first = [x for x in link.get("rtt_first_us", []) if x is not None]
+        arm = link.get("arm") or {}
+        out["lab_round_trip"] = {"p50_us": link.get("rtt_p50_us"), "p99_us": link.get("rtt_p99_us"),
+                                 "max_us": link.get("rtt_max_us"), "first_20_us": link.get("rtt_first_us"),
+                                 "first_20_max_us": max(first) if first else None, "held": link.get("held"),
+                                 "arm_ready_s": arm.get("ready_s"),
+                                 "ping_p50_us": (arm.get("ping_rtt_us") or {}).get("p50")}
+    return out
+
+
 def _section(exp, ramp) -> dict:
     cfg, site = exp.config, exp.site
     out = {"specimen_car": exp.exp_setup.car, "site": cfg.site, "compensation": cfg.compensation,
@@ -273,5 +296,6 @@ def _section(exp, ramp) -> dict:
         out["actuator"] = {"model": "eq15", "xi": cfg.actuator_xi, "w": cfg.actuator_w, "tau": cfg.actuator_tau}
     if hasattr(site, "stats"):
         out["link"] = site.stats()
+    out["start_ramp"] = exp.driver.start_ramp
     out["safe_ramp"] = ramp
     return out

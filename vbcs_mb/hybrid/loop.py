@@ -1,7 +1,8 @@
 """The hybrid loop: numerical substructure <-> controller -> gate -> site, once per step.
 
-For step k -> k+1 (explicit coupling: the command is known before its force is
-measured, as a real lab requires):
+Before step 1 the actuators are ramped from where the lab rests to the test's start, through the
+gate (:mod:`.startramp`: a lab knows nothing of the track). Then for step k -> k+1 (explicit
+coupling: the command is known before its force is measured, as a real lab requires):
 
 1. the engine predicts its contact displacements at t_{k+1} (exact for the
    explicit integrators, whose displacement update does not need the new forces);
@@ -24,6 +25,7 @@ import numpy as np
 from ..errors import VbcsError
 from ..pacing import StopRun
 from .gate import CommandGate
+from .startramp import ramp_to_start
 
 
 class HybridDriver:
@@ -48,10 +50,34 @@ class HybridDriver:
         self.gate.arm(self.cmd, self.force)
         w, wd, _ = engine.contact_state()
         self.expected0 = np.where(setup.force_controlled, self.force, setup.targets(w, *self._cars(engine), self.meas))
-        rate = np.where(setup.vertical, setup.mean() @ wd[setup.contacts], 0.0)
+        self.rate0 = np.where(setup.vertical, setup.mean() @ wd[setup.contacts], 0.0)
         if hasattr(controller, "prime"):
-            controller.prime(self.target, rate)
+            controller.prime(self.target, self.rate0)
         self._apply(engine)
+        self.k0, self.stopped, self.start_ramp = 0, None, None  # site steps of the start ramp; why it stopped
+
+    def start(self, engine, ramp_time: float, realtime=False, should_abort=None) -> dict:
+        """Before step 1: check the lab's rest against the numerical substructure's start (a trip sends
+        nothing), then ramp the actuators there (:mod:`.startramp`); a stop is raised at step 1
+        (:meth:`before_step`), so the run ends with its t = 0 row and the reason."""
+        try:
+            self.gate.check_measurement(engine.t, self.meas, self.force, self.expected0,
+                                        "the numerical substructure's start")
+        except StopRun as e:
+            self.stopped = str(e)
+            self.start_ramp = {"steps": 0, "duration_s": 0.0, "completed": False, "reason": self.stopped}
+            return self.start_ramp
+        self.start_ramp, daq, self.stopped = ramp_to_start(self.site, self.gate, self.expected0, ramp_time,
+                                                           should_abort, realtime)
+        self.k0 = self.start_ramp["steps"]
+        if daq is not None and self.stopped is None:  # at the start now: begin from there, as if at rest there
+            self.meas, self.force = np.array(daq.disp, dtype=float), np.array(daq.force, dtype=float)
+            self.cmd = self.gate.last.copy()
+            self.target = np.where(self.setup.force_controlled, self.force, self.cmd)
+            if hasattr(self.controller, "prime"):
+                self.controller.prime(self.target, self.rate0)
+            self._apply(engine)
+        return self.start_ramp
 
     def _cars(self, engine):
         return engine.car_state() if any(link is not None for link in self.setup.couplers) else (None, None)
@@ -62,15 +88,17 @@ class HybridDriver:
 
     def before_step(self, engine, k: int) -> None:
         t1 = engine.t + engine.setup.dt
-        if k == 1:  # the lab's start against the numerical substructure's, before anything is sent
+        if k == 1:  # the lab's start against the numerical substructure's, before the test's first command
+            if self.stopped is not None:  # the start ramp (or the check before it) stopped the test
+                raise StopRun(self.stopped)
             self.gate.check_measurement(engine.t, self.meas, self.force, self.expected0,
                                         "the numerical substructure's start")
         self.target = self.targets(engine)
         with np.errstate(all="ignore"):  # an overflow in the controller is a trip, not a warning
             cmd = self.controller.command(self.target, self.meas)
-        self.cmd = self.gate.admit(t1, k, "test", cmd)
+        self.cmd = self.gate.admit(t1, self.k0 + k, "test", cmd)
         try:
-            self.site.set_trial(k, t1, self.cmd)
+            self.site.set_trial(self.k0 + k, t1, self.cmd)
             daq = self.site.get_daq()
         except VbcsError as e:
             raise StopRun(f"lab link lost at t = {engine.t:.4f} s: {e}") from None

@@ -77,6 +77,11 @@ SECTIONS = {
                                        "load it) or \"servo_hydraulic\" (valve, oil column, inner loop, pushing the "
                                        "specimen: control-structure interaction; docs/actuator-csi.md)", "choice",
                           "eq15|servo_hydraulic"),
+        "lab_rest": Param("track", "-", "virtual lab: where its specimen's contacts rest before the test: "
+                                        "\"track\" (on the roughness under them at t = 0, where the test starts) or "
+                                        "\"level\" (at 0, as a lab that knows nothing of the track); the start ramp "
+                                        "brings the actuators from their rest to the test's start", "choice",
+                          "track|level"),
         "actuator_xi": Param(1.5, "-", "paper Eq. 15 damping ratio: the eq15 actuator, and the model the "
                                        "compensators invert (either actuator)", "float", "positive"),
         "actuator_w": Param(210.0, "rad/s", "paper Eq. 15 circular frequency (as actuator_xi)", "float", "positive"),
@@ -126,6 +131,10 @@ SECTIONS = {
                                 "float", "positive<=2"),
         "ramp_time": Param(0.5, "s", "safe stop: time to ramp the actuators back to their start", "float",
                            "positive"),
+        "start_ramp_time": Param(2.0, "s", "start ramp: time to bring the actuators from where the lab rests to "
+                                           "the test's start before step 1 (about 1.2 x this: its rate builds up "
+                                           "over a third of it, so a lightly damped specimen is left nearly at rest)",
+                                 "float", "positive"),
         "max_hold": Param(5, "-", "remote site: steps a lost measurement may be held before a safe stop", "int",
                           "nonneg"),
         "step_timeout": Param(0.0005, "s", "remote site: wait for a measurement per step (--realtime); off real time "
