@@ -173,3 +173,26 @@ def test_a_version_2_hello_gets_a_version_2_answer():
         m = protocol.unpack(b, hello_key(KEY, nc), h)
     assert (b[4], m.type, m.code) == (2, MsgType.ERROR, Code.BAD_VERSION)
     assert m.reason == "this lab speaks protocol version 3, the HELLO version 2"
+
+
+def test_an_older_lab_on_loopback_is_named_by_its_own_answer():
+    import threading
+
+    from vbcs_mb.hybrid.link.protocol import pack_v1_error
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as fake:  # a version-2 lab without a key, as it answered
+        fake.bind(("127.0.0.1", 0))
+        fake.settimeout(STRICT)
+
+        def answer():
+            _, addr = fake.recvfrom(4096)
+            fake.sendto(pack_v1_error(0, 1, Code.BAD_VERSION, "this lab speaks protocol version 2, the HELLO "
+                                                              "version 3"), addr)
+
+        th = threading.Thread(target=answer)
+        th.start()
+        url = f"udp://127.0.0.1:{fake.getsockname()[1]}"
+        with pytest.raises(LabLinkError, match=f"^{url}: the lab speaks protocol version 2, this client version 3: "
+                                               f"run the same vbcs version at both ends$"):
+            site(url, connect_timeout=1.0).connect()
+        th.join(2.0)
