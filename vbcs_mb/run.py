@@ -16,6 +16,7 @@ summary is written; ``diverged`` and ``failed`` then raise (:class:`DivergedErro
 
 from __future__ import annotations
 
+import inspect
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -42,7 +43,9 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     Without a driver, ``on_step`` or ``realtime``, an engine with ``advance`` is advanced a block
     at a time (its rows and checks are those of step-by-step stepping: tests/test_stepping.py).
 
-    ``on_step(engine, k)`` is called after every step (recordings). A ``driver`` (the hybrid
+    ``on_step(engine, k)`` is called after every step (recordings); a hook with a ``row`` parameter is
+    called ``on_step(engine, k, row=...)`` with the step's row as just recorded (the channels without
+    ``t``; a view of the run's rows: copy what you keep), so it need not sample it again. A ``driver`` (the hybrid
     loop) adds channels ``driver.names``: ``driver.before_step(engine, k)`` runs before step k
     (exchange with the lab; it may raise :class:`StopRun`) and ``driver.sample(engine)``
     returns its channel values. ``realtime`` paces the loop to the wall clock (a row per
@@ -71,6 +74,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     record(0)
     good, status, reason = _checked(guard, data, -1, 0, engine)  # a start that is not physical: no step
     blocks = driver is None and on_step is None and not realtime and hasattr(engine, "advance")
+    takes_row = on_step is not None and _takes_row(on_step)
 
     def checkpoint() -> bool:
         """Check the rows since the last check (the guard); write those that passed. False: stop."""
@@ -127,7 +131,10 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                     pacer.done(k, t0)
                 wall += time.perf_counter() - t0
                 if on_step is not None:
-                    on_step(engine, k)
+                    if takes_row:
+                        on_step(engine, k, row=data[k, 1:])
+                    else:
+                        on_step(engine, k)
                 if sig.count:
                     status, reason = "interrupted", sig.first
                     break
@@ -177,6 +184,14 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     if status == "failed":
         raise RunFailed(reason, result)
     return result
+
+
+def _takes_row(hook) -> bool:
+    """Whether ``hook`` has a parameter named ``row`` (then simulate hands it the step's row)."""
+    try:
+        return "row" in inspect.signature(hook).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def _describe(engine) -> dict:

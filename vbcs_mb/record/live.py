@@ -249,6 +249,18 @@ def _port_free(port: int) -> bool:
     return True
 
 
+def _yield_to_the_loop(niceness: int = 10) -> None:
+    """This process (the viewer's, or a file writer's) below the loop: nice +10, so on a busy machine the
+    test's process (and, without SCHED_FIFO, its loop) gets the CPU first; this one falls behind instead
+    (the ring then drops the oldest rows, counted)."""
+    import os
+
+    try:
+        os.nice(niceness)
+    except (AttributeError, OSError):
+        pass
+
+
 def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_name, geo_width, geo_cap, msgs, back):
     """The live process: serve, then every ``series_ms`` send what the rings hold that is new."""
     import queue as queues
@@ -256,6 +268,7 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
     import traceback
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the test; the parent then closes us
+    _yield_to_the_loop()
     try:
         import rerun as rr
 

@@ -213,8 +213,8 @@ class recording:
             return self.live.on_step
         rec, live = self.rec, self.live
 
-        def on_step(engine, k):
-            row = sample()
+        def on_step(engine, k, row=None):  # simulate hands over the row it recorded: it is not sampled again
+            row = sample() if row is None else row
             rec.on_step(engine, k, row)
             live.on_step(engine, k, row)
 
