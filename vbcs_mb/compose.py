@@ -53,6 +53,7 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
                  log=None, live=None, name=None):
     """:func:`vbcs_mb.api.run` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its recording)."""
     from .engines import make_engine
+    from .engines.jit import compiled_only
     from .estimate import check_resources
     from .record import recording
     from .run import simulate
@@ -62,7 +63,8 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
     named = {"name": name} if name else {}
     with folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
         announce(rec, log)
-        eng = make_engine(engine, setup)
+        with compiled_only(realtime):  # a cold cache: a paced run compiles first rather than step in Python
+            eng = make_engine(engine, setup)
         try:
             result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime)
         finally:
@@ -77,13 +79,15 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
     """:func:`vbcs_mb.api.hybrid` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its
     recording). A test that stops early raises :class:`~vbcs_mb.hybrid.experiment.HybridStopped`
     (its result pointed at ``out``)."""
+    from .engines.jit import compiled_only
     from .hybrid.experiment import HybridStopped, assemble, run_test
     from .record import recording
 
     try:
         with folder(out) as tmp:
-            exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
-                           out=out, allow_large=allow_large, log=log)
+            with compiled_only(realtime):  # a cold cache: a paced test compiles first rather than step in Python
+                exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
+                               out=out, allow_large=allow_large, log=log)
             started, stopped = False, None
             try:
                 names = list(exp.engine.channel_names) + list(exp.driver.names)

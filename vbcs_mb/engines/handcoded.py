@@ -23,11 +23,13 @@ from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
+from . import jit
+from .warm import first_run_in_python
 from .base import channel_names
 from .coupling import RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
 from .stability import critical_omega, modal_damping
-from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance, fill_row
+from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
 
@@ -110,6 +112,8 @@ class HandcodedEngine:
 
     def __init__(self, setup: Setup, integrator: str = "central_difference", modal_cutoff_hz="auto"):
         self.setup = setup
+        self.python = first_run_in_python(setup, integrator, COMPILED.get(integrator))
+        self._contact_forces, self._fill_row = jit.impl(contact_forces), jit.impl(fill_row)
         self.integrator_name = integrator
         self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup.dt), modal_cutoff_hz == "auto"
         self.beam = assemble(setup.bridge)
@@ -236,7 +240,7 @@ class HandcodedEngine:
         return self.vs.contact_x + self.setup.speed * t + np.where(has, q[np.maximum(self._cxdof, 0)], 0.0)
 
     def _force(self, t, x, v, out, w=None, wd=None, R=None):
-        contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
+        self._contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
                        self.R if R is None else R, out)
         if self._car_forces_on:
             out[self._car_xdof_ok] += self.car_f[self._car_has_x]
@@ -248,8 +252,8 @@ class HandcodedEngine:
         if self._method is None:
             self.integrator.step(self.state, self.t)
         else:
-            advance(self._method, self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
-                    self._smp, self._no_rows, False, self._guard.limits, 0)
+            self._advance(self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
+                          self._smp, self._no_rows, False, self._guard.limits, 0)
         if self.k % GUARD_EVERY == 0:
             self._check()
 
@@ -267,8 +271,8 @@ class HandcodedEngine:
                     raise
                 out[i, 0], out[i, 1:] = self.t, self.sample()
             return
-        done, bad = advance(self._method, self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
-                            self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
+        done, bad = self._advance(self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
+                                  self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
         self.k += done
         self.t = self.k * self.setup.dt
         if bad >= 0:
@@ -299,8 +303,9 @@ class HandcodedEngine:
         self._no_rows = np.empty((1, 1 + len(self.channel_names)))
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
-        advance(self._method, 0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
-                self._no_rows, False, self._guard.limits, 0)
+        self._advance = jit.impl(ADVANCE[self._method])
+        self._advance(0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
+                      self._no_rows, False, self._guard.limits, 0)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -390,7 +395,7 @@ class HandcodedEngine:
 
     def sample(self) -> np.ndarray:
         st = self.state
-        fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
+        self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
 

@@ -1,0 +1,65 @@
+"""Compile the hand-coded engine's kernels into numba's cache: ``python -m vbcs_mb.warmup [INTEGRATOR ...]``.
+
+Runs a tiny crossing (one coarse span, a sprung mass, rough track, 0.2 s) with each integrator's
+compiled loop (default: central differences) into a temporary folder: every kernel a run calls,
+with the argument types every run has, compiles and is cached, so later runs load them
+(docs/performance.md). The first small run on a machine starts it in the background
+(:func:`vbcs_mb.engines.warm.in_background`) while it steps in plain Python itself; it can also
+be run once after installing (an image's build, a cluster's set-up).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+SCENARIO = """\
+[bridge]
+elements_per_span = 6
+
+[vehicle]
+model = "sdof"
+
+[run]
+t_end = 0.2
+
+[roughness]
+class = "paper"
+
+[handcoded]
+integrator = "{integrator}"
+"""
+
+
+def warm(integrators=("central_difference",)) -> None:
+    """Run the tiny crossing with each integrator, compiled, into a temporary folder."""
+    os.environ["VBCS_KERNELS"] = "compiled"
+    from . import api
+
+    with tempfile.TemporaryDirectory(prefix="vbcs-warm-") as tmp:
+        for name in integrators:
+            path = Path(tmp) / f"warm_{name}.toml"
+            path.write_text(SCENARIO.format(integrator=name))
+            api.run(path, out=Path(tmp) / name)
+
+
+def main(argv=None) -> int:
+    from .engines.warm import pid_file
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        warm(tuple(argv) or ("central_difference",))
+    finally:
+        pid = pid_file()
+        try:
+            if pid is not None and pid.read_text().strip() == str(os.getpid()):
+                pid.unlink()
+        except OSError:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
