@@ -10,6 +10,12 @@
 >>> hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
 >>> vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
 
+A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.verify = "off"``:
+repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),
+the finest run reported on the grid asked for, notices in ``res.warnings`` (:mod:`vbcs_mb.verified`;
+docs/verification.md). A run whose error cannot be brought within ``run.tolerance`` raises
+:class:`~vbcs_mb.verified.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
+
 Every function takes a :class:`~vbcs_mb.scenario.loader.Scenario` or a path, and pins the
 numerical libraries to one thread (:func:`vbcs_mb.threads.pin`), so a script gets the
 numbers of the command line and of a sweep bit for bit. Files are
@@ -54,6 +60,7 @@ def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: boo
     from .compose import run_scenario
 
     result, rec = run_scenario(_scenario(scenario), engine, out, rerun, realtime, allow_large, log, live)
+    rec.linger(log)  # the live view stays up for late viewers, the results written
     rec.check()  # a failed recording: after the results are written
     return result
 
@@ -72,6 +79,7 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
 
     result, rec = hybrid_scenario(_scenario(scenario), engine, site, compensation, realtime, reference, out, rerun,
                                   key_file, site_options, allow_large, log, live)
+    rec.linger(log)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
 
@@ -101,7 +109,7 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
             recordings.append(rec)
         check = compare_engines(setup, results)
         if tmp is not None:
-            write_report(tmp, sc.path, check)
+            write_report(tmp, sc, check)
     if out is not None:
         check.path = Path(out)
         for name, r in results.items():
