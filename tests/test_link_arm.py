@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from labkit import ACTS, DT, KEY, STRICT, Lag, Spring, commands, lab_address, make_local, reference, run, silent
 
+from vbcs_mb.errors import LabLinkError
 from vbcs_mb.hybrid.lab.local import LocalSite
 from vbcs_mb.hybrid.link.auth import Key, hello_key, nonce
 from vbcs_mb.hybrid.link.labserver import LabServer
-from vbcs_mb.hybrid.link.protocol import (Code, Flag, LabLinkError, MsgType, pack_arm, pack_hello, read_header,
-                                          unpack)
+from vbcs_mb.hybrid.link.protocol import Code, Flag, MsgType, pack_arm, pack_hello, read_header, unpack
 from vbcs_mb.hybrid.link.remote import UdpSite
 
 FIRST_USE = 0.4  # s: the first step of a freshly built SlowFirst plant

@@ -33,11 +33,11 @@ import time
 
 import numpy as np
 
-from ...errors import VbcsError
+from ...errors import LabLinkError, VbcsError
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
 from .auth import NO_KEY, as_key, hello_key, link_key, nonce, session_key
-from .protocol import (Code, Flag, LabLinkError, MsgType, ProtocolError, VERSION, pack_arm, pack_bye, pack_hello,
-                       pack_trial, read_header, unpack, v1_error_reason)
+from .protocol import (Code, Flag, MsgType, ProtocolError, VERSION, pack_arm, pack_bye, pack_hello, pack_trial,
+                       read_header, unpack, v1_error_reason)
 from ..site import Daq
 
 __all__ = ["SiteUrl", "UdpSite", "open_site", "parse_site_url", "LabLinkError", "link_key", "site_options"]
