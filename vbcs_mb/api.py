@@ -1,14 +1,15 @@
 """The library API: what the command line does, from a script or a notebook.
 
->>> # doctest: +SKIP
->>> import vbcs_mb.api as vb
->>> sc = vb.load("scenarios/case1.toml", run={"speed_kmh": 140, "dt": 5e-4}, roughness={"class": "C"})
->>> res = vb.run(sc)                                   # in memory: no files
->>> res.summary["daf"], res["span1.mid.disp"].min()
->>> df = res.to_dataframe()                            # pandas, indexed by t
->>> hyb = vb.hybrid(sc, compensation="inverse")        # the virtual lab
->>> hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
->>> vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
+For example (a sketch, not a doctest: the README's copy runs in tests/test_readme.py)::
+
+    import vbcs_mb.api as vb
+    sc = vb.load("scenarios/case1.toml", run={"speed_kmh": 140, "dt": 5e-4}, roughness={"class": "C"})
+    res = vb.run(sc)                                   # in memory: no files
+    res.summary["daf"], res["span1.mid.disp"].min()
+    df = res.to_dataframe()                            # pandas, indexed by t
+    hyb = vb.hybrid(sc, compensation="inverse")        # the virtual lab
+    hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
+    vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
 
 A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.verify = "off"``:
 repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),
@@ -142,3 +143,18 @@ def _given(scenario, axes, seeds) -> list:
     return [f"{section}.{key}={toml_literal(value)}" for section, table in scenario.values.items()
             for key, value in table.items()
             if f"{section}.{key}" not in swept and base.get(section, {}).get(key, object()) != value]
+
+
+def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
+             design_speed=None):
+    """The EN 1991-2 high-speed check (``vbcs envelope``): every HSLM-A train in ``trains`` (e.g. ["A1", "A5"])
+    at every speed in ``speeds`` (km/h), each crossing solved exactly as modal oscillators. A sweep result
+    with ``envelope`` (per speed, the maximum over the trains and the train that sets it; envelope.csv) and
+    ``plots`` (envelope.png unless ``plots`` is false), written to ``out``. ``scenario``: a path (its
+    vehicle.model = "hslm") or a loaded scenario (its values are kept, as in :func:`sweep`)."""
+    from .sweep.envelope import SPEED, TRAIN, run as _envelope
+
+    if hasattr(scenario, "to_setup"):
+        overrides = [*_given(scenario, [(TRAIN, trains), (SPEED, speeds)], None), *overrides]
+        scenario = scenario.path
+    return _envelope(scenario, trains, speeds, overrides, out, progress, plots, design_speed)
