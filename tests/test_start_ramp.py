@@ -76,6 +76,13 @@ def test_remote_over_a_measured_profile_gives_the_local_result(tmp_path, profile
     assert lab["refused"] == 0 and lab["steps"] == s["hybrid"]["commands_sent"]  # inside the lab's envelope too
 
 
+def test_a_huge_start_ramp_time_is_refused_before_anything_is_planned(tmp_path):
+    # 1e6 s at 1 ms would be 1.2e9 planned commands (9.6 GB): refused in one line, nothing written
+    with pytest.raises(VbcsError, match=r"case1\.toml: hybrid\.start_ramp_time: expected at most 60 s, got 1000000.0$"):
+        hybrid(CASE1, SHORT + ["hybrid.start_ramp_time=1e6"], "handcoded", tmp_path / "run", reference=False)
+    assert not (tmp_path / "run" / "commands.csv").exists()
+
+
 def test_the_start_ramp_is_logged_inside_the_limits_and_ends_at_the_first_target(tmp_path, profile):
     out = tmp_path / "run"
     s = hybrid(CASE1, SHORT + [f"roughness.file={profile}", "hybrid.lab_rest=level"], "handcoded", out,

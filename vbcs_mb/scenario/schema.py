@@ -140,7 +140,7 @@ SECTIONS = {
         "start_ramp_time": Param(2.0, "s", "start ramp: time to bring the actuators from where the lab rests to "
                                            "the test's start before step 1 (about 1.2 x this: its rate builds up "
                                            "over a third of it, so a lightly damped specimen is left nearly at rest)",
-                                 "float", "positive"),
+                                 "float", "positive<=60"),
         "max_hold": Param(5, "-", "remote site: steps a lost measurement may be held before a safe stop", "int",
                           "nonneg"),
         "step_timeout": Param(0.0005, "s", "remote site: wait for a measurement per step (--realtime); off real time "
