@@ -21,7 +21,7 @@ import numpy as np
 from pathlib import Path
 
 from ..bridge.spec import BridgeSpec
-from ..errors import ScenarioError
+from ..errors import ScenarioError, VbcsError
 from ..params import check_value
 from ..setup import Setup
 from ..vehicle.models import find_model, model_dirs
@@ -51,6 +51,19 @@ class Scenario:
         values = {**self.values, "run": {k: v for k, v in self.values["run"].items()
                                          if k not in ("allow_large",)}}
         return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()
+
+    def changes(self, skip=()) -> list:
+        """``section.key=value`` overrides (TOML values) of every key this scenario holds differently from its
+        file: what ``--set`` or :func:`vbcs_mb.api.load`'s keywords changed; keys in ``skip`` left out; [] when
+        the file cannot be read any more."""
+        from ..params import toml_literal
+
+        try:
+            base = load(self.path).values
+        except (VbcsError, OSError, TypeError):
+            return []
+        return [f"{sec}.{k}={toml_literal(v)}" for sec, table in self.values.items() for k, v in table.items()
+                if f"{sec}.{k}" not in skip and base.get(sec, {}).get(k, object()) != v]
 
     def bridge(self) -> BridgeSpec:
         return BridgeSpec(**self.values["bridge"])
@@ -129,6 +142,39 @@ def decode(data: bytes, path) -> str:
     except UnicodeDecodeError as e:
         raise ScenarioError(path, None, f"expected UTF-8 text, got byte 0x{data[e.start]:02x} at offset {e.start}"
                             ) from None
+
+
+def from_dict(sections: dict, path=None) -> Scenario:
+    """A scenario built in code: ``{section: {key: value}}`` as a TOML file would hold it (keys left out take
+    their defaults), validated as a file is. ``path``: where it counts as being, for its relative files and
+    ``models/`` folders and in error messages (default ``<scenario>`` in the working directory).
+
+    >>> sc = from_dict({"bridge": {"span_length": 20.0}, "vehicle": {"model": "sdof", "mass": 4000.0}})
+    >>> sc["bridge.span_length"], sc["vehicle.mass"], sc["run.speed_kmh"]
+    (20.0, 4000.0, 100.0)
+    """
+    import copy
+
+    if not isinstance(sections, dict) or not all(isinstance(t, dict) for t in sections.values()):
+        raise ScenarioError(path or "<scenario>", None, "expected {section: {key: value}}, e.g. "
+                                                        "{\"run\": {\"speed_kmh\": 120}}")
+    return validate(copy.deepcopy(sections), Path(path) if path else Path.cwd() / "<scenario>")
+
+
+def to_toml(scenario: Scenario) -> str:
+    """The scenario's resolved values as a TOML file (every key, defaults included; relative files made absolute),
+    which :func:`load` reads back to the same scenario (the same digest)."""
+    from ..params import toml_literal
+
+    lines = []
+    for section, table in scenario.values.items():
+        lines.append(f"[{section}]")
+        for key, value in table.items():
+            if key.endswith("file") and isinstance(value, str) and value:
+                value = str(_file(scenario.path, value).resolve())
+            lines.append(f"{json.dumps(key) if '.' in key else key} = {toml_literal(value)}")
+        lines.append("")
+    return "\n".join(lines)
 
 
 def load_text(text: str, path, overrides=(), values=None) -> Scenario:
