@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import ROOT, hybrid
+from conftest import ROOT, hybrid, partial_of
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -210,7 +210,7 @@ def test_safe_stop_ramps_from_the_last_accepted_command_through_the_gate(tmp_pat
     s = json.loads((out / "summary.json").read_text())
     ramp = s["hybrid"]["safe_ramp"]
     assert s["status"] == "interrupted" and re.search(reason, s["reason"])
-    assert ramp["completed"] and ramp["steps"] == ramp["planned_steps"] > 0 and ramp["reason"] is None
+    assert ramp["completed"] and 0 < ramp["steps"] <= ramp["max_steps"] and ramp["reason"] is None
     header, k, t, phase, c = commands(out / "commands.csv")
     d = read_timeseries(out / "timeseries.csv")
     dt, start, n = s["dt"], d["act1.cmd"][0], s["steps"]
@@ -286,7 +286,7 @@ def test_an_unexpected_error_still_ramps_through_the_gate(tmp_path, monkeypatch)
     monkeypatch.setattr(LoopController, "command", broken)
     with pytest.raises(RuntimeError, match="a defect in the controller"):
         hybrid(CASE1, ['roughness.class="none"'], "handcoded", tmp_path / "run", reference=False)
-    _, k, _, phase, c = commands(tmp_path / "run.partial/commands.csv")  # no summary: the folder stays partial
+    _, k, _, phase, c = commands(partial_of(tmp_path / "run") / "commands.csv")  # no summary: it stays partial
     assert (phase == "test").sum() == 199 and (phase == "ramp").sum() > 0 and k.tolist() == list(range(1, len(k) + 1))
     assert c[198, 0] < -1e-4 and c[-1, 0] == 0.0  # from the loaded bridge back to the start (smooth road: 0)
 

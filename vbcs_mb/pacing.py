@@ -99,7 +99,8 @@ class Pacer:
     spin = 4e-4
 
     def __init__(self, dt: float, n: int):
-        self.dt, self.latency, self.overruns = dt, np.zeros(n), 0
+        # the latencies, grown as steps are done (n is at most the steps: a ramp's bound may be far more)
+        self.dt, self.latency, self.overruns = dt, np.zeros(min(max(int(n), 1), 1 << 16)), 0
         self.t0 = None
         self.late_max, self.end = 0.0, None  # s: the most a step ended after its deadline; the last step's end
         self._rt = RealTime()
@@ -129,6 +130,8 @@ class Pacer:
 
     def done(self, k: int, started: float) -> None:
         end = time.perf_counter()
+        if k > len(self.latency):
+            self.latency = np.concatenate([self.latency, np.zeros(max(k, 2 * len(self.latency)) - len(self.latency))])
         self.latency[k - 1] = end - started
         late = end - (self.t0 + k * self.dt)
         if late > 0:

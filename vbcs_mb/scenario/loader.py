@@ -11,9 +11,12 @@ key and what was expected; an unknown name comes with a did-you-mean hint.
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import json
 import math
+import os
+import time
 import tomllib
 from dataclasses import dataclass, replace
 
@@ -46,11 +49,27 @@ class Scenario:
         return dict(self.values.get(name, {}))
 
     def digest(self) -> str:
-        """SHA-256 of the resolved values: the same scenario hashes the same. ``run.allow_large`` and
-        ``run.tolerance`` (which, with verification, can change the step) stays in."""
+        """SHA-256 of the resolved values and of the contents of every file the run reads
+        (:meth:`input_files`): the same scenario hashes the same, and an edited roughness file or model
+        script hashes differently under the same names (a sweep then runs it again). ``run.allow_large``
+        is left out: it lets a run start, it does not change its result; ``run.tolerance`` (which, with
+        verification, can change the step) stays in."""
         values = {**self.values, "run": {k: v for k, v in self.values["run"].items()
                                          if k not in ("allow_large",)}}
+        values["input files"] = {key: file_sha256(path) for key, path in self.input_files().items()}
         return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()
+
+    def input_files(self) -> dict:
+        """{key: path} of the files a run of this scenario reads besides the scenario itself: the roughness
+        profile (``roughness.file``) and the vehicle's model script (``vehicle.model``; a preset is code of
+        the package). A new key that names an input file belongs here."""
+        files = {}
+        if self.values["roughness"]["file"]:
+            files["roughness.file"] = _file(self.path, self.values["roughness"]["file"])
+        source = getattr(self.model, "source", "")
+        if source and Path(source).suffix == ".py":
+            files["vehicle.model"] = Path(source)
+        return files
 
     def changes(self, skip=()) -> list:
         """``section.key=value`` overrides (TOML values) of every key this scenario holds differently from its
@@ -183,6 +202,9 @@ def load_text(text: str, path, overrides=(), values=None) -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(path, None, f"TOML syntax error: {e}") from None
+    except RecursionError:  # arrays or tables nested thousands deep: no scenario key is
+        raise ScenarioError(path, None, "TOML nested too deeply (no scenario value is more than a list of "
+                                        "numbers)") from None
     items = [parse_override(path, item) for item in overrides]
     for name, value in (values or {}).items():
         section, dot, key = str(name).partition(".")
@@ -206,7 +228,7 @@ def parse_override(path, item: str):
         raise ScenarioError(path, f"--set {item}", "expected section.key=value, e.g. run.speed_kmh=120")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         value = text.strip()
     return section, key, value
 
@@ -242,7 +264,8 @@ def _cross_checks(values, path) -> None:
     if r["n_upper"] <= r["n_lower"]:
         raise ScenarioError(path, "roughness.n_upper", f"expected more than n_lower = {r['n_lower']}, got {r['n_upper']}")
     if r["file"] and not _file(path, r["file"]).is_file():
-        raise ScenarioError(path, "roughness.file", f"file not found: {_file(path, r['file'])}")
+        what = "file not found" if not _file(path, r["file"]).exists() else "not a regular file"
+        raise ScenarioError(path, "roughness.file", f"{what}: {_file(path, r['file'])}")
     b = values["bridge"]
     if b["continuous"] and b["spans"] == 1:
         b["continuous"] = False
@@ -252,6 +275,39 @@ def _cross_checks(values, path) -> None:
         raise ScenarioError(path, "bridge", f"span_length = {b['span_length']:g} m, EI = {b['EI']:g} N m^2 and "
                                             f"mass_per_length = {b['mass_per_length']:g} kg/m give a first frequency of "
                                             f"{f1:g} Hz: expected a finite, positive frequency")
+
+
+def file_sha256(path) -> str:
+    """SHA-256 of a file's bytes, read in 1 MiB blocks ("unreadable: why" if it cannot be read); read once
+    per process while the file's size, times and inode stay (a sweep hashes its profile for every point).
+
+    A file changed less than ``_RACY_S`` (2 s) ago is read again every time, as git treats a "racily clean"
+    entry: where the file system's clock is coarse (a few ms before Linux 6.13), two writes of the same
+    size inside one tick leave size, times and inode alike, and a cached digest would resume the old
+    file's result."""
+    try:
+        st = os.stat(path)
+    except OSError as e:
+        return f"unreadable: {e.strerror or e}"
+    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+    if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) < _RACY_S * 1e9:
+        return _sha256.__wrapped__(*key)
+    return _sha256(*key)
+
+
+_RACY_S = 2.0
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256(path: str, size: int, mtime_ns: int, ctime_ns: int, ino: int) -> str:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as e:
+        return f"unreadable: {e.strerror or e}"
+    return h.hexdigest()
 
 
 def _file(scenario: Path, name: str):
