@@ -101,6 +101,7 @@ def vehicle_matrices(vehicle):
     nc = len(vehicle.contacts)
     R0 = np.array([ct.load for ct in vehicle.contacts], dtype=float)
     z0 = np.zeros(nd)
+    T0 = np.zeros(ns)
     if nd:
         Kv = B.T @ (k[:, None] * B)
         f = np.array([-G * M[i] if kind == "disp" else 0.0 for i, (_, kind) in enumerate(dofs)])
@@ -108,7 +109,7 @@ def vehicle_matrices(vehicle):
         T0 = k * (B @ z0)  # static tension (negative: springs compressed)
         on = spring_contact >= 0
         R0 = R0 - np.bincount(spring_contact[on], T0[on], minlength=nc)
-    return dict(dofs=dofs, M=M, B=B, spring_contact=spring_contact, k=k, c=c, R0=R0, z0=z0)
+    return dict(dofs=dofs, M=M, B=B, spring_contact=spring_contact, k=k, c=c, R0=R0, z0=z0, S0=-T0)
 
 
 # --------------------------------------------------------------------------- model
@@ -154,6 +155,7 @@ class Model:
         self.c2 = 2 * self.zeta * self.wq
         self.w2 = self.wq**2
         self.n_state = 2 * self.nd + 2 * self.nq
+        self.opened = np.zeros(self.B.shape[0])  # 1: a contact spring off the rail, carrying nothing (flight_reference)
         self.smooth = profile is None or isinstance(profile, _Smooth)
         self._zero = np.zeros(self.nc)
         # sparse rows of B: each spring touches at most 4 coordinates
@@ -204,7 +206,7 @@ class Model:
         _rhs(t, y, self.nd, self.nq, self.x0, self.v, seg["on"], seg["start"], seg["span"], self.base, self.nm,
              not self.continuous, self.kn, self.kq, self.coef, self.L, self.fac, self.c2, self.w2, self.Bi, self.Bv, self.k,
              self.c, self.spring_contact,
-             self.R0, self.M, r, rx, seg["phi"], dy, w, wd, R)
+             self.R0, self.M, r, rx, seg["phi"], dy, w, wd, R, self.opened, self.S0)
         return (dy, w, R, wd) if rates else (dy, w, R)
 
     def initial_state(self):
@@ -239,7 +241,7 @@ class Model:
 
 @njit(cache=True)
 def _rhs(t, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, fac, c2, w2, Bi, Bv, k, c, sc, R0, M,
-         r, rx, phi, dy, w, wd, R):
+         r, rx, phi, dy, w, wd, R, opened, S0):
     """The right-hand side (see the module docstring), loops compiled by numba.
 
     ``on``/``start``/``span``: contacts on the bridge in this time piece, their span's
@@ -247,7 +249,8 @@ def _rhs(t, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, 
     ``sine``: separate spans, phi_n = sin(kn[n] s), from the rotation recurrence (round-off
     ~ n eps); otherwise global modes ``coef`` (nq, J, 4) at wavenumbers ``kq``
     (continuous_modes). ``fac``: 1 / modal mass. ``phi`` scratch (len(on) x nm); outputs
-    dy, w, wd, R.
+    dy, w, wd, R. ``opened[s]``: spring s is off the rail (its total tension is zero: its dynamic
+    tension is minus its static one, ``S0`` its static compression).
     """
     for i in range(x0.size):
         w[i] = r[i]
@@ -300,7 +303,7 @@ def _rhs(t, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, 
         if sc[s] >= 0:
             e -= w[sc[s]]
             ed -= wd[sc[s]]
-        T = k[s] * e + c[s] * ed
+        T = S0[s] if opened[s] else k[s] * e + c[s] * ed
         for j in range(4):
             dy[nd + Bi[s, j]] -= Bv[s, j] * T
         if sc[s] >= 0:
@@ -373,12 +376,15 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP85
     return _channels(mdl, t, Y, seg_of, segs)
 
 
-def _channels(mdl, t, Y, seg_of, segs):
+def _channels(mdl, t, Y, seg_of, segs, opened=None):
+    """The output channels at the samples; ``opened``: each sample's open springs (flight_reference)."""
     nt = t.size
     acc = np.empty((nt, mdl.nq))
     W = np.empty((nt, mdl.nc))
     R = np.empty((nt, mdl.nc))
     for i in range(nt):
+        if opened is not None:
+            mdl.opened[:] = opened[i]
         dy, W[i], R[i] = mdl.evaluate(t[i], Y[i], segs[seg_of[i]])
         acc[i] = dy[2 * mdl.nd + mdl.nq :]
     nd, nq = mdl.nd, mdl.nq

@@ -108,8 +108,12 @@ def free_vibration_tail(bridge, fc=30.0) -> float:
     return 1.0 / bridge.frequency(1) + settle_time(fc)
 
 
-def summarize(setup, data: dict) -> dict:
-    """Peaks, DAF, filtered deck acceleration and contact-force extremes of a run."""
+def summarize(setup, data: dict, flights=None) -> dict:
+    """Peaks, DAF, filtered deck acceleration, contact-force extremes and the wheels' contact
+    (:func:`vbcs_mb.wheels.wheel_fields`, with the engine's flight log ``flights``) of a run; a
+    ``"warnings"`` list when the wheels' contact makes the result unphysical."""
+    from .wheels import wheel_fields
+
     t = data["t"]
     spans = setup.bridge.spans
     qs = quasi_static_midspan(setup.vehicle, setup.bridge, setup.speed, t)
@@ -123,8 +127,10 @@ def summarize(setup, data: dict) -> dict:
     forces = np.array([data[f"{c.name}.force"] for c in setup.vehicle.contacts])
     loaded = static > 0
     ratio = float(np.min(forces[loaded].min(axis=1) / static[loaded])) if loaded.any() else None
-    return engineering(peaks, {f"span{j + 1}": float(np.max(np.abs(qs[:, j]))) for j in range(spans)}, daf, acc,
-                       float(forces.min()), float(forces.max()), ratio)
+    wheels, warnings = wheel_fields(setup, data, static, flights)
+    out = {**engineering(peaks, {f"span{j + 1}": float(np.max(np.abs(qs[:, j]))) for j in range(spans)}, daf, acc,
+                         float(forces.min()), float(forces.max()), ratio), **wheels}
+    return {**out, "warnings": warnings} if warnings else out
 
 
 def engineering(peaks, quasi_static_peak, daf, acc, force_min, force_max, ratio) -> dict:

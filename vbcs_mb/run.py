@@ -279,8 +279,15 @@ def simulate(engine, out=None, scenario=None, block=500, on_step=None, driver=No
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
     if status in ("complete", "interrupted") and steps >= 2:
         from .analysis import summarize
+        from .wheels import add_warning
 
-        summary.update(summarize(summary_setup or setup, channels))
+        flights = engine.flights() if hasattr(engine, "flights") else None
+        if driver is not None and hasattr(driver, "flights"):  # the specimen's wheels, in the lab
+            flights = {**(flights or {}), **driver.flights()}
+        fields = summarize(summary_setup or setup, channels, flights)
+        for line in fields.pop("warnings", ()):
+            add_warning(summary, line)
+        summary.update(fields)
     elif status in ("diverged", "failed"):
         summary["undefined"] = {"engineering outputs": f"the run {status}"}
     result = Result(channels, summary, Path(out) if out is not None else None)

@@ -18,6 +18,8 @@ class Setup:
     ``[handcoded]`` and ``[exudyn]`` sections); missing keys take the engine's defaults.
     ``tolerance``: the midspan-displacement accuracy (RMSD, %) a step must be fine enough for
     (``run.tolerance``); None: the engine's own (:data:`vbcs_mb.accuracy.TOLERANCE`).
+    ``contact_law``: the wheel-rail law of every contact spring, ``"unilateral"`` (it only pushes: a
+    wheel may lift off) or ``"linear"`` (tied to the rail), ``[contact] law`` (:mod:`vbcs_mb.engines.contact`).
     """
 
     vehicle: Vehicle
@@ -29,6 +31,7 @@ class Setup:
     options: dict = field(default_factory=dict)
     source: str = "<setup>"
     tolerance: float | None = None
+    contact_law: str = "unilateral"
 
     @property
     def n_steps(self) -> int:

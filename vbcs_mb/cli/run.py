@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .common import common, out_dir, say, timing_line
 
 
@@ -27,6 +29,7 @@ def register(sub) -> None:
 
 def cmd_run(args) -> int:
     from .. import api
+    from ..wheels import lift_off_line
     from ..record.live import options_from_args
 
     live = options_from_args(args)  # bad input: one line before anything runs
@@ -39,9 +42,12 @@ def cmd_run(args) -> int:
         line += f"; span1 midspan peak {s['peaks']['span1.mid.disp'] * 1e3:.3f} mm"
         if s.get("daf") is not None:
             line += f", DAF {s['daf']:.3f}"
+    line += lift_off_line(s)
     if s["status"] == "interrupted":
         line += f"; INTERRUPTED by {s['reason']} (data kept)"
     print(line)
+    for w in s.get("warnings", ()):
+        print(f"vbcs: warning: {w}", file=sys.stderr)
     print(f"results in {out}/ (timeseries.csv, summary.json)")
     return 0 if s["status"] == "complete" else 130
 

@@ -12,6 +12,10 @@ functions are :mod:`vbcs_mb.bridge.geometry`'s, compiled here)::
 The bridge receives ``-R_c N`` at the element's DOFs; the vehicle the part of the
 spring forces that :mod:`vbcs_mb.vehicle.matrices` leaves out of K and C,
 ``B^T (k w + c w')``. A contact off the bridge (element -1) rides on rigid ground.
+Under the unilateral law (:mod:`.contact`) a spring's compression ``S0_s - F_s`` is
+replaced by the law's force: R_c takes the point force, the vehicle and the bridge the
+step force (they differ only at a touchdown within the step); the vehicle's difference
+from the linear spring enters as ``B_s^T (F_law - F_linear)``.
 Roughness comes from a table: :class:`RoughnessTable` samples r and r' of a profile
 on a fine grid once and interpolates with cubic Hermite polynomials. Everything of a
 step is one compiled call, :func:`contact_forces` (about 5 us for 80 contacts).
@@ -25,6 +29,7 @@ import numpy as np
 from .jit import kernel
 
 from ..bridge import geometry
+from .contact import make_state, spring_force
 
 
 class RoughnessTable:
@@ -73,7 +78,9 @@ class Coupling(NamedTuple):
     their carriage's longitudinal DOF ``cxdof`` (-1: none); ``Bi``, ``Bv``: the spring rows B
     as (index, value) pairs, ``sc``, ``sk``, ``scc``: each contact spring's contact, k, c;
     ``P``: the contacts' static loads (N); ``nb``: the number of bridge unknowns. ``el``, ``Nk``,
-    ``psi``: per-step scratch (each contact's element, shape functions and mode weights).
+    ``psi``: per-step scratch (each contact's element, shape functions and mode weights). ``S0``: each
+    contact spring's static compression (N); ``cs``: the contact law and its state
+    (:class:`~.contact.ContactState`); ``dR``: per contact, the step force's excess over the point force.
     """
 
     nb: int
@@ -99,12 +106,17 @@ class Coupling(NamedTuple):
     el: np.ndarray
     Nk: np.ndarray
     psi: np.ndarray
+    S0: np.ndarray
+    cs: object
+    dR: np.ndarray
 
 
-def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P):
+def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P,
+                  S0=None, law="linear", loads=None):
     """A :class:`Coupling` from the bridge basis (``Phi`` with each physical DOF's mode range
     ``mlo:mhi``, block-diagonal per span) and the vehicle's spring rows; every array contiguous,
-    so the kernel compiles once."""
+    so the kernel compiles once. ``S0``, ``law``, ``loads``: the contact springs' static compressions,
+    the contact law and the contacts' dead loads (:func:`~.contact.make_state`)."""
     ne_all = elem_dofs.shape[0]
     nc = len(cx)
     if modal:
@@ -124,7 +136,9 @@ def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, r
                     bool(modal), PE, c(elo, np.int64), c(ew, np.int64), bool(np.any(rr != 0) or np.any(rrx != 0)),
                     c(tab, float), c(rr, float), c(rrx, float),
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(sk, float), c(scc, float), c(P, float),
-                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)))
+                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)),
+                    c(np.zeros(len(sk)) if S0 is None else S0, float),
+                    make_state(law, sc, np.zeros(nc) if loads is None else loads), np.zeros(nc))
 
 
 @kernel
@@ -138,12 +152,14 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     nb, V = c.nb, c.V
     pitch, L, ne, spans, h = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4]
     elem_dofs, PE, elo, ew, modal = c.elem_dofs, c.PE, c.elo, c.ew, c.modal
-    el, N, psi = c.el, c.Nk, c.psi
+    el, N, psi, cs, dR = c.el, c.Nk, c.psi, c.cs, c.dR
     nc = c.cx.size
+    cs.tm[1] = 0.0
     for i in range(out.size):
         out[i] = 0.0
     for k in range(nc):
         xc = c.cx[k] + V * t + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
+        cs.xc[k], dR[k] = xc, 0.0
         r0, r1 = table_at(xc, c.tab[0], c.tab[1], c.rr, c.rrx) if c.rough else (0.0, 0.0)
         on, ef, xi = element_at(xc, pitch, L, ne, spans, h)
         e = int(ef) if on else -1
@@ -176,8 +192,16 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         for i in range(Bi.shape[1]):
             yq += Bv[s, i] * x[nb + Bi[s, i]]
             yqd += Bv[s, i] * v[nb + Bi[s, i]]
-        R[k] -= c.sk[s] * (yq - w[k]) + c.scc[s] * (yqd - wd[k])
+        ek = c.sk[s] * (yq - w[k])
+        e = ek + c.scc[s] * (yqd - wd[k])
+        R[k] -= e
         g = c.sk[s] * w[k] + c.scc[s] * wd[k]
+        F = c.S0[s] - e  # the spring's compression force, linear
+        Fp, Fu = spring_force(cs, s, t, c.S0[s] - ek if c.sk[s] > 0.0 else 1.0, F)
+        if Fp != F or Fu != F:  # the law differs from the linear spring: the wheel is off the rail, or lands
+            R[k] += Fp - F
+            dR[k] += Fu - Fp
+            g += Fu - F
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * g
     for k in range(nc):
@@ -188,11 +212,39 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             for i in range(4):
                 d = elem_dofs[e, i]
                 if d >= 0:
-                    out[d] -= R[k] * N[k, i]
+                    out[d] -= (R[k] + dR[k]) * N[k, i]
             continue
         lo = elo[e]
         for m in range(ew[e]):
-            out[lo + m] -= R[k] * psi[k, m]
+            out[lo + m] -= (R[k] + dR[k]) * psi[k, m]
+
+
+@kernel
+def touchdown_correction(c, out):
+    """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
+    touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""
+    nb, cs, Bi, Bv = c.nb, c.cs, c.Bi, c.Bv
+    for i in range(out.size):
+        out[i] = 0.0
+    for s in range(c.sc.size):
+        d = cs.cur[s, 2] - cs.cur[s, 3]
+        if d == 0.0:
+            continue
+        k = c.sc[s]
+        for i in range(Bi.shape[1]):
+            out[nb + Bi[s, i]] += Bv[s, i] * d
+        e = c.el[k]
+        if e < 0:
+            continue
+        if not c.modal:
+            for i in range(4):
+                j = c.elem_dofs[e, i]
+                if j >= 0:
+                    out[j] -= d * c.Nk[k, i]
+        else:
+            lo = c.elo[e]
+            for m in range(c.ew[e]):
+                out[lo + m] -= d * c.psi[k, m]
 
 
 @kernel

@@ -43,6 +43,7 @@ import numpy as np
 from ..bridge.geometry import hermite, locate
 from ..errors import DivergedError, ModelError, StabilityError, VbcsError
 from ..guard import displacement_bound
+from . import contact
 from . import exudyn_exchange as xc
 from .base import channel_names
 from .exudyn_bridge import add_bridge
@@ -121,6 +122,7 @@ class ExudynEngine:
         self._r = prof
         self._r_slope = prof.slope if prof is not None else None
         veh = setup.vehicle
+        self.law = setup.contact_law
         with _Quiet(exu):
             self._build(veh)
         self._extra = np.zeros(len(veh.contacts))
@@ -141,7 +143,8 @@ class ExudynEngine:
         r0 = np.asarray(self._r(self.x0), dtype=float) if self._rough else np.zeros(len(veh.contacts))
         preload, y0, th0 = static_state(veh, r0, lambda: _settings(exu, self.dt, setup.t_end))
         self.preload = preload
-        self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None)
+        self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None,
+                                   law_forces=self.law != "linear")
         mbs.Assemble()
         self.bridge.finish(mbs)
         vm.finish(mbs)
@@ -197,11 +200,14 @@ class ExudynEngine:
             b["r"][:] = self._r(b["x"])
             b["rx"][:] = self._r_slope(b["x"])
         big = xc.contacts(q, qd, qdd, self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs,
-                          self._cs, self._body_y, self.load, self._extra, b["w"], b["wd"], b["on"], b["e"], b["S"],
-                          b["F"])
+                          self._cs, self._body_y, self.load, self._extra, self._law, b["w"], b["wd"], b["on"], b["e"],
+                          b["S"], b["F"], b["Ft"], b["sg"], b["sF"], b["dlt"])
         x, Xd, w, wd, on, e, S, F = (b[k].copy() for k in ("x", "Xd", "w", "wd", "on", "e", "S", "F"))
         self._now = (x[:n], w[:n], wd[:n], F[:n])
         self._next = (x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], F[n:] - self.load)
+        ns = len(b["dlt"])
+        contact.observe(self.contacts, b["sg"][:ns], b["sF"][:ns], x[:n])
+        (contact.commit if self.k else contact.init)(self.contacts, self.t)
         self._sizes = (self._sizes + [big])[-3:]
         if not big < self._bound:
             raise ExudynDiverged(
@@ -227,6 +233,13 @@ class ExudynEngine:
         self._mid_dofs, self._mid_S = i64(self._mid_dofs), f64(self._mid_S)
         self._buf = {k: np.zeros(2 * n) for k in ("x", "Xd", "r", "rx", "w", "wd", "F")}
         self._buf.update(on=np.zeros(2 * n, np.bool_), e=np.zeros(2 * n, np.int64), S=np.zeros((2 * n, 4)))
+        ns = len(vm.cs_k)
+        self._buf.update(Ft=np.zeros(n), sg=np.zeros(2 * ns), sF=np.zeros(2 * ns), dlt=np.zeros(ns))
+        self.contacts = contact.make_state(self.law, vm.cs_contact, self.load)
+        self._law = contact.law_code(self.law)
+        self._top = np.zeros(len(self.mbs.GetObjectParameter(vm.top_load, "forceVector"))) if vm.top_load is not None \
+            else None
+        self._top_on = False
         self._fb = np.zeros(self.bridge.n_coords)
         self._mid = np.zeros(3 * len(self._mid_dofs))
 
@@ -248,9 +261,28 @@ class ExudynEngine:
             f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
             # the tie carries the predicted wheel load itself, so its stiffness only absorbs the prediction
             # error: the wheel point sits on the track to ~(error / K_TIE), not (load / K_TIE)
-            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + Fs[wi]
+            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + self._buf["Ft"][wi]  # the linear connectors' push
             mbs.SetObjectParameter(self.vm.tie, "forceVector", f)
+        if self._top is not None:
+            self._law_forces()
         self._advance()
+
+    def _law_forces(self):
+        """At each contact spring's top point, the contact law's force minus the linear connector's
+        (predicted to the end of the step): zero while the wheel is on the rail, minus the connector's
+        pull while it is off, so the body flies. Set only when it changes from zero."""
+        d = self._buf["dlt"]
+        on = bool(np.any(d))
+        if not (on or self._top_on):
+            return
+        self._top_on = on
+        top, idx, q = self._top, self.vm.top_index, self.q
+        top[:] = 0.0
+        np.add.at(top, idx[:, 0], d)
+        th = idx[:, 1] >= 0
+        lever = self.vm.cs_offset[th] * np.cos(q[self.vm.cs_theta[th]])
+        np.add.at(top, idx[th, 1], lever * d[th])
+        self.mbs.SetObjectParameter(self.vm.top_load, "forceVector", top)
 
     def _advance(self):
         mbs, ss, solver = self.mbs, self.ss, self.solver
@@ -300,6 +332,10 @@ class ExudynEngine:
     def contact_forces(self) -> np.ndarray:
         """Current contact forces (N, pressing down, weight and injected forces included)."""
         return self._now[3].copy()
+
+    def flights(self) -> dict:
+        """The contacts' loss of contact so far (:func:`~.contact.flight_log`)."""
+        return contact.flight_log(self.contacts, [c.name for c in self.setup.vehicle.contacts], self.t)
 
     def _deck_operator(self, x):
         on, e, xi = locate(self.setup.bridge, np.asarray(x, dtype=float).ravel())

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .contact import LINEAR
 from .coupling import element_at, hermite_terms
 from .jit import kernel
 
@@ -43,14 +44,19 @@ def positions(q, qd, qdd, t, V, dt, h, carx, x0, x, Xd):
 
 
 @kernel
-def contacts(q, qd, qdd, h, x, Xd, r, rx, geo, dofs, cs, body_y, load, extra, w, wd, on, el, S, F):
+def contacts(q, qd, qdd, h, x, Xd, r, rx, geo, dofs, cs, body_y, load, extra, law, w, wd, on, el, S, F, Ft, sg, sF,
+             dlt):
     """Track heights w (bridge + roughness r) and rates wd at the 2n positions x, the contact
-    forces F (load + spring compressions, plus ``extra`` now), and each position's element el,
-    its on-span flag and shape functions S (4 per position).
+    forces F (load + the springs' compressions by the contact law, plus ``extra`` now), and each
+    position's element el, its on-span flag and shape functions S (4 per position).
 
     ``cs`` = (y, theta, pitch, wheel_y, contact, C0, k, c): per spring on a contact, its top body's
     y and theta coordinates (theta -1: none), lever, the wheel point's y coordinate, the contact,
-    the static compression and k, c. Returns max(|w now|, |q[body_y]|) for the divergence check."""
+    the static compression and k, c. ``law``: :mod:`.contact`'s code. Per spring (now, then next)
+    ``sg``, ``sF``: g and the linear compression force of :mod:`.contact`; ``dlt`` (next): the law's
+    force minus the linear one, which the engine adds at the spring's top point (the connector
+    itself is linear); ``Ft`` (next, per contact): the linear springs' sum, which the wheel-point
+    tie carries. Returns max(|w now|, |q[body_y]|) for the divergence check."""
     pitch, L, ne, spans, le = geo[0], geo[1], int(geo[2]), int(geo[3]), geo[4]
     n = load.size
     h1, h2, h3 = h[0], h[1], h[2]
@@ -72,8 +78,11 @@ def contacts(q, qd, qdd, h, x, Xd, r, rx, geo, dofs, cs, body_y, load, extra, w,
         w[k] = wb + r[k]
         wd[k] = wbd + Xd[k] * slope + rx[k] * Xd[k]
         F[k] = 0.0
+        if k < n:
+            Ft[k] = 0.0
     y, th, lever, wy, cc, C0, kk, c = cs
-    for s in range(y.size):
+    ns = y.size
+    for s in range(ns):
         for half in range(2):
             nxt = half == 1
             a, ad = _pred(q, qd, qdd, y[s], nxt, h1, h2, h3)
@@ -83,7 +92,15 @@ def contacts(q, qd, qdd, h, x, Xd, r, rx, geo, dofs, cs, body_y, load, extra, w,
                 ad += lever[s] * np.cos(b) * bd
             j = cc[s] + (n if nxt else 0)
             wheel, wheeld = (w[j], wd[j]) if nxt else (q[wy[s]], qd[wy[s]])
-            F[j] += C0[s] - kk[s] * (a - wheel) - c[s] * (ad - wheeld)
+            gk = C0[s] - kk[s] * (a - wheel)
+            Fl = gk - c[s] * (ad - wheeld)
+            i = s + (ns if nxt else 0)
+            sg[i], sF[i] = (gk if kk[s] > 0.0 else 1.0), Fl
+            Fw = Fl if (law == LINEAR or (sg[i] > 0.0 and Fl > 0.0)) else 0.0
+            F[j] += Fw
+            if nxt:
+                Ft[cc[s]] += Fl
+                dlt[s] = Fw - Fl
     big = 0.0
     for k in range(2 * n):
         F[k] = load[k % n] + F[k]  # load + the springs' sum, then the injected forces (now)

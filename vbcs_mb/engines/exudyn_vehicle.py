@@ -50,6 +50,8 @@ class VehicleModel:
     car_load: object = None  # ObjectGenericODE2 on the free carriages' main bodies (longitudinal forces)
     car_load_x: dict = field(default_factory=dict)  # car -> index of its x force in car_load's force vector
     main_body: dict = field(default_factory=dict)  # car -> index into vehicle.bodies
+    top_load: object = None  # ObjectGenericODE2 on the top bodies of the contact springs (the contact law's forces)
+    top_index: object = None  # (springs on contacts, 2): indices of y and theta (-1: none) in top_load's vector
 
     def finish(self, mbs) -> None:
         """Index arrays into the global ODE2 vector; call after ``mbs.Assemble()``."""
@@ -88,10 +90,13 @@ def main_bodies(v) -> dict:
     return out
 
 
-def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, static=False) -> VehicleModel:
+def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, static=False,
+                law_forces=False) -> VehicleModel:
     """Add vehicle ``v`` to ``mbs``. ``preload``: static tension (N) of each spring (None: unloaded).
 
     ``static=True`` builds the variant for the static solve: every carriage held in x.
+    ``law_forces``: a force vector on the top bodies of the springs that end on a contact, through
+    which the engine applies what a unilateral contact law takes from the linear connectors.
     """
     import exudyn.itemInterface as ei
 
@@ -163,6 +168,8 @@ def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, stat
         sizes = [3 if v.bodies[vm.main_body[car]].pitches else 2 for car in free]
         vm.car_load_x = {car: int(sum(sizes[:i])) for i, car in enumerate(free)}
         vm.car_load = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=nodes, forceVector=np.zeros(sum(sizes))))
+    if law_forces:
+        _add_top_load(mbs, v, vm, names, contact_no)
     if vm.wheel_nodes:
         n = len(vm.wheel_nodes)
         k = np.tile([K_TIE_X, K_TIE], n)
@@ -170,6 +177,24 @@ def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, stat
             nodeNumbers=[vm.wheel_nodes[c] for c in sorted(vm.wheel_nodes)],
             stiffnessMatrix=_diagonal(k), dampingMatrix=_diagonal(k * TAU_TIE), forceVector=np.zeros(2 * n)))
     return vm
+
+
+def _add_top_load(mbs, v, vm, names, contact_no) -> None:
+    """The generic force object on the contact springs' top bodies (``VehicleModel.top_load``)."""
+    import exudyn.itemInterface as ei
+
+    cs = [s for s in v.springs if s.bottom in contact_no]
+    tops = sorted({names[s.top] for s in cs})
+    if not tops:
+        return
+    start, at = {}, 0
+    for i in tops:
+        start[i] = at
+        at += 3 if v.bodies[i].pitches else 2
+    vm.top_index = np.array([[start[names[s.top]] + 1, start[names[s.top]] + 2 if v.bodies[names[s.top]].pitches
+                              else -1] for s in cs], dtype=np.int64)
+    vm.top_load = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=[vm.body_nodes[i] for i in tops],
+                                                     forceVector=np.zeros(at)))
 
 
 def _diagonal(values):

@@ -24,7 +24,8 @@ from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
 from .base import channel_names
-from .coupling import RoughnessTable, contact_forces, make_coupling
+from . import contact
+from .coupling import RoughnessTable, contact_forces, make_coupling, touchdown_correction
 from .integrators import INTEGRATORS, BandedSystem
 from .stability import critical_omega, modal_damping
 from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance, fill_row
@@ -120,7 +121,7 @@ class HandcodedEngine:
         blk = lambda A, B: sp.block_diag([A, B]).toarray()  # noqa: E731
         M, C, K = blk(self.basis.M, self.vs.M), blk(self.basis.C, self.vs.C), blk(self.basis.K, self.vs.K)
         kd = max(bd.bandwidth(M), bd.bandwidth(C), bd.bandwidth(K))
-        self.system = BandedSystem(bd.band(M, kd), bd.band(C, kd), bd.band(K, kd), self._force)
+        self.system = BandedSystem(bd.band(M, kd), bd.band(C, kd), bd.band(K, kd), self._force, _Events(self))
         self.channel_names = channel_names(setup)
         if integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator '{integrator}', expected one of {sorted(INTEGRATORS)}")
@@ -137,6 +138,7 @@ class HandcodedEngine:
         r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
+        contact.init(self.coupling.cs, 0.0)
         from ..run import roughness_bound
 
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup))
@@ -227,7 +229,8 @@ class HandcodedEngine:
             np.array([sp_.pitch, sp_.span_length, sp_.elements_per_span, sp_.spans, b.h], dtype=float),
             np.where(b.elem_dofs < b.n, b.elem_dofs, -1), bb.Phi, bb.mlo, bb.mhi, bool(bb.modal),
             np.array([self.rough.x0, self.rough.dx]), self.rough.r, self.rough.rx, Bi, Bv,
-            vs.spring_contact, vs.spring_k, vs.spring_c, vs.static_loads)
+            vs.spring_contact, vs.spring_k, vs.spring_c, vs.static_loads, vs.spring_static, s.contact_law,
+            np.array([c.load for c in s.vehicle.contacts], dtype=float))
 
     # --- the force function f(t, x, v) --------------------------------------------
     def contact_positions(self, t=None):
@@ -329,6 +332,10 @@ class HandcodedEngine:
         """Current contact forces (N, pressing down, weight and injected forces included)."""
         return self.R.copy()
 
+    def flights(self) -> dict:
+        """The contacts' loss of contact so far (:func:`~.contact.flight_log`)."""
+        return contact.flight_log(self.coupling.cs, [c.name for c in self.setup.vehicle.contacts], self.t)
+
     def predict_contacts(self):
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
         u1, v1 = self.integrator.predict(self.state)
@@ -395,6 +402,19 @@ class HandcodedEngine:
         fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
+
+
+class _Events:
+    """The contact law's hooks for the Python integrators (:class:`~.integrators.BandedSystem`)."""
+
+    def __init__(self, engine):
+        self.engine = engine
+
+    def commit(self, t) -> bool:
+        return bool(contact.commit(self.engine.coupling.cs, t))
+
+    def correction(self, out) -> None:
+        touchdown_correction(self.engine.coupling, out)
 
 
 def window_sum(x, w, width) -> float:

@@ -37,12 +37,18 @@ class State:
 
 @dataclass(frozen=True)
 class BandedSystem:
-    """Constant M, C, K in lower band storage, and the force function f(t, u, v, out)."""
+    """Constant M, C, K in lower band storage, and the force function f(t, u, v, out).
+
+    ``events`` (optional): the contact law's hooks (:mod:`.contact`), ``commit(t) -> bool`` after each
+    step (True: the step's forces had a touchdown within it) and ``correction(out)``, f(point) - f(step)
+    of the last evaluation; the integrators then start the next step from the point forces
+    (:func:`touchdown`)."""
 
     M: bd.Band
     C: bd.Band
     K: bd.Band
     force: object
+    events: object = None
 
     @property
     def n(self) -> int:
@@ -56,6 +62,19 @@ class BandedSystem:
         out -= tmp
         bd.matvec(self.K, u, tmp)
         out -= tmp
+
+
+def touchdown(sys: BandedSystem, t1: float, a, factor, scratch) -> bool:
+    """Accept the step to t1 (``sys.events.commit``); after a touchdown within it, a += A^-1 (f(point) -
+    f(step)) with ``factor`` the factor of the A the scheme solved a with. Returns whether it did."""
+    ev = sys.events
+    if ev is None or not ev.commit(t1):
+        return False
+    r, tmp = scratch
+    ev.correction(r)
+    bd.solve(factor, r, tmp)
+    a += tmp
+    return True
 
 
 class ChenRicles:
@@ -75,6 +94,9 @@ class ChenRicles:
     def _accel(self, t, s):
         self.sys.residual(t, s.u, s.v, self._r)
         bd.solve(self.Mf, self._r, s.a)
+        self._alpha_a(s)
+
+    def _alpha_a(self, s):
         z = np.empty_like(s.a)
         bd.matvec(self.sys.M, s.a, z)
         bd.solve(self.Df, 4.0 * z, z)
@@ -90,6 +112,8 @@ class ChenRicles:
         s.u += dt * s.v + dt * dt * z
         s.v += dt * z
         self._accel(t1, s)
+        if touchdown(self.sys, t1, s.a, self.Mf, (self._r, np.empty_like(s.a))):
+            self._alpha_a(s)
 
 
 class CentralDifference:
@@ -131,6 +155,7 @@ class CentralDifference:
         r -= tmp
         bd.solve(self.Ef, r, s.a)
         s.v += 0.5 * dt * s.a
+        touchdown(sys, t1, s.a, self.Ef, (r, tmp))
 
 
 class Newmark:
@@ -186,6 +211,7 @@ class Newmark:
         v1 = 2 / dt * (u1 - s.u) - s.v
         sys.force(t1, u1, v1, self._f)
         self._finish(s, u1)
+        touchdown(sys, t1, s.a, self.Mf, (self._f, np.empty_like(s.a)))
 
     def _finish(self, s: State, u1) -> None:
         dt = self.dt

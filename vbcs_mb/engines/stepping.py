@@ -4,7 +4,9 @@
 arithmetic, in the same order, as :class:`~vbcs_mb.engines.integrators.CentralDifference`
 and :class:`~vbcs_mb.engines.integrators.ChenRicles` with the engine's force function:
 bit-identical results, tests/test_stepping.py), samples the output channels after each
-step (:func:`fill_row`) and checks every ``every``-th row as the engine's divergence
+step (:func:`fill_row`), accepts the contact law's state (:func:`~.contact.commit`: the flight log, and
+the point forces after a step with a touchdown, :func:`touchdown`) and checks every ``every``-th row as
+the engine's divergence
 guard does (``|x| <= limit`` per channel, NaN failing). It returns how many steps it took
 and the first failing channel (-1: none); the engine turns a failure into the same
 :class:`~vbcs_mb.errors.DivergedError` as step-by-step stepping.
@@ -29,7 +31,8 @@ import numpy as np
 from .jit import kernel
 
 from .banded import _matvec, _solve
-from .coupling import contact_forces
+from .contact import commit
+from .coupling import contact_forces, touchdown_correction
 
 CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
@@ -114,6 +117,24 @@ def step_chen_ricles(t1, dt, st, cpl, fx, bands):
 
 
 @kernel
+def touchdown(method, cpl, st, bands):
+    """After a step whose forces had a touchdown within it (:mod:`.contact`): the acceleration at its end
+    from the point forces, as :meth:`~vbcs_mb.engines.integrators.CentralDifference.step` and
+    :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` correct it (the same arithmetic)."""
+    u, v, a, z, r, tmp, vp = st
+    C, K, M, F1, F2 = bands
+    touchdown_correction(cpl, r)
+    _solve(F1[0], F1[1], F1[2], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
+    for i in range(a.size):
+        a[i] += tmp[i]
+    if method == CHEN_RICLES:
+        _matvec(M[0], M[2], a, z)
+        for i in range(z.size):
+            tmp[i] = 4.0 * z[i]
+        _solve(F2[0], F2[1], F2[2], tmp, z)
+
+
+@kernel
 def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
     """Take ``m`` steps from step ``k0`` (t = k0 dt), unless the guard stops them; see the module docstring.
 
@@ -132,6 +153,8 @@ def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, ever
             step_central_difference(t1, dt, st, cpl, fx, bands)
         else:
             step_chen_ricles(t1, dt, st, cpl, fx, bands)
+        if commit(cpl.cs, t1):
+            touchdown(method, cpl, st, bands)
         check = every > 0 and k % every == 0
         if keep or check:
             row = rows[i] if keep else scratch

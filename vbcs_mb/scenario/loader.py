@@ -79,7 +79,7 @@ class Scenario:
                                r["bands"], r["n0"], r["waviness"], scenario_file=str(self.path))
         tol = self["run.tolerance"]
         setup = Setup(vehicle, bridge, v, dt, self["run.t_end"], profile, self.engine_options(), str(self.path),
-                      None if tol == "auto" else float(tol))
+                      None if tol == "auto" else float(tol), self["contact.law"])
         if setup.t_end == "auto":
             from ..analysis import free_vibration_tail
 

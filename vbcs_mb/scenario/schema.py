@@ -56,6 +56,13 @@ SECTIONS = {
         "n0": Param(0.1, "cycles/m", "reference spatial frequency", "float", "positive"),
         "waviness": Param(2.0, "-", "PSD exponent w, G(n) = G(n0) (n / n0)^-w", "float", "positive"),
     },
+    "contact": {
+        "law": Param("unilateral", "-", "wheel-rail contact of every spring that ends on a contact: "
+                                        "\"unilateral\" (it only pushes: a wheel can lift off the rail, fly and land; "
+                                        "the same numbers as linear while every wheel stays on) or \"linear\" (tied to "
+                                        "the rail, pulling too: the paper's model; a run where it pulls says so); "
+                                        "docs/vehicles.md", "choice", "unilateral|linear"),
+    },
     "hybrid": {
         "specimen_car": Param(0, "-", "the carriage tested in the lab (0 = the middle one; 1 for a one-car vehicle)",
                               "int", "nonneg"),

@@ -45,6 +45,7 @@ class VehicleSystem:
     static_loads: np.ndarray  # N per contact, pressing down
     contact_x: np.ndarray  # m along the vehicle (front contact 0)
     contact_xdof: np.ndarray  # index of the contact's carriage longitudinal DOF, -1 for the leader
+    spring_static: np.ndarray = None  # N per contact spring: its static compression on smooth ground
 
     @property
     def n(self) -> int:
@@ -117,11 +118,11 @@ def vehicle_system(v: Vehicle) -> VehicleSystem:
     B = np.array(rows).reshape(len(rows), n)
     sc, sk, scc = np.array(sc, dtype=np.int64), np.array(sk), np.array(scc)
     static = np.array([c.load for c in v.contacts], dtype=float)
-    if n:
-        static += _static_spring_loads(v, idx, M, K, B, sc, sk)
+    s0 = _static_spring_forces(v, idx, M, K, B, sk) if n else np.zeros(len(sk))
+    static += np.bincount(sc, weights=s0, minlength=len(v.contacts))
     xdof = np.array([idx.get((f"car{c.car}", "x"), -1) for c in v.contacts], dtype=np.int64)
     names = [f"{part}.{d}" for (part, d) in idx]
-    return VehicleSystem(M, C, K, names, B, sc, sk, scc, static, np.array([c.x for c in v.contacts]), xdof)
+    return VehicleSystem(M, C, K, names, B, sc, sk, scc, static, np.array([c.x for c in v.contacts]), xdof, s0)
 
 
 def spring_mobility(vs: VehicleSystem) -> np.ndarray:
@@ -165,8 +166,9 @@ def suggested_dt(vehicle: Vehicle, duration: float, phase: float = 0.05):
     return float(np.sqrt(24 * phase / (w**3 * duration))), name, f[name]
 
 
-def _static_spring_loads(v, idx, M, K, B, sc, sk) -> np.ndarray:
-    """Contact loads from the bodies' weight: solve K q = -m g on rigid ground, then load = -k B q."""
+def _static_spring_forces(v, idx, M, K, B, sk) -> np.ndarray:
+    """Each contact spring's static compression (N) under the bodies' weight: solve K q = -m g on rigid
+    ground, then -k B q (their sum per contact is the contact's static load)."""
     vert = [i for (part, d), i in idx.items() if d != "x"]
     f = np.zeros(len(idx))
     for b in v.bodies:
@@ -176,4 +178,4 @@ def _static_spring_loads(v, idx, M, K, B, sc, sk) -> np.ndarray:
         raise ModelError(f"vehicle '{v.name}' has no static equilibrium: some body is not held up by springs")
     q = np.zeros(len(idx))
     q[vert] = np.linalg.solve(Kv, f[vert])
-    return np.bincount(sc, weights=-sk * (B @ q), minlength=len(v.contacts))
+    return -sk * (B @ q)

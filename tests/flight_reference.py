@@ -1,0 +1,100 @@
+"""The independent modal reference (:mod:`modal_reference`) with wheels that can lift off.
+
+Each spring s whose bottom end is a contact has, with e its extension and S0 its static
+compression (both from the reference's own vehicle assembly, not the package's)::
+
+    g_s = S0_s - k_s e_s            (k_s times the penetration; 1 when k_s = 0)
+    F_s = S0_s - k_s e_s - c_s e_s'  (its compression force)
+
+It is on the rail while g_s > 0 and F_s > 0; off it, it carries nothing (the reference's
+``opened``). Between two switches the right-hand side is the smooth one of the modal
+reference; each switch is found by :func:`scipy.integrate.solve_ivp`'s terminal events on
+h_s = min(g_s, F_s) (some spring on the rail reaching zero, or some spring off it reaching
+zero from below) and the integration restarts there. Event times are found to the
+integrator's tolerance: the separations and landings are the reference's, not rounded to a
+step. A contact is airborne while all its springs are open (contacts with a dead load, or
+without springs, never are).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from modal_reference import Model, _channels
+
+
+def _h(mdl, t, y, seg):
+    """min(g_s, F_s) of every spring on a contact (module docstring)."""
+    _, w, _, wd = mdl.evaluate(t, y, seg, rates=True)
+    s, c, nd = mdl.sc_spring, mdl.sc_contact, mdl.nd
+    e = mdl.B[s] @ y[:nd] - w[c]
+    ed = mdl.B[s] @ y[nd:2 * nd] - wd[c]
+    g = np.where(mdl.k[s] > 0, mdl.S0[s] - mdl.k[s] * e, 1.0)
+    return np.minimum(g, g - mdl.c[s] * ed)
+
+
+def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-10, method="DOP853"):
+    """Channels of :func:`modal_reference.solve` at the sample times ``t``, plus ``"flights"``:
+    {contact name: [[t_off, t_on], ...]} (t_on None while airborne at the end)."""
+    t = np.asarray(t, dtype=float)
+    mdl = Model(vehicle, bridge, speed, profile, modes)
+    t_end = float(t[-1])
+    cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]])
+    atol = mdl.tolerances(t_end, rtol)
+    ns_c = mdl.sc_spring.size
+    opened = np.zeros(ns_c, dtype=bool)
+    Y, O = np.empty((t.size, mdl.n_state)), np.zeros((t.size, mdl.B.shape[0]))
+    seg_of, segs = np.empty(t.size, dtype=int), []
+    loads = np.array([c.load for c in vehicle.contacts])
+    can = (np.bincount(mdl.sc_contact, minlength=mdl.nc) > 0) & (loads == 0)
+    air = np.zeros(mdl.nc, dtype=bool)
+    flights = {c.name: [] for i, c in enumerate(vehicle.contacts) if can[i]}
+    y = mdl.initial_state()
+    for i in range(len(cuts) - 1):
+        ta, tb = cuts[i], cuts[i + 1]
+        seg = mdl.segment(0.5 * (ta + tb))
+        segs.append(seg)
+        last = i == len(cuts) - 2
+        sel = np.flatnonzero((t >= ta) & ((t <= tb) if last else (t < tb)))
+        seg_of[sel] = i
+        done = 0  # samples of sel filled
+        a = ta
+        while True:
+            mdl.opened[mdl.sc_spring] = opened
+            rest = sel[done:]
+            opens = lambda tt, yy: float(np.min(_h(mdl, tt, yy, seg)[~opened], initial=1.0))  # noqa: E731
+            closes = lambda tt, yy: float(np.max(_h(mdl, tt, yy, seg)[opened], initial=-1.0))  # noqa: E731
+            opens.terminal = closes.terminal = True
+            opens.direction, closes.direction = -1, 1
+            te = np.unique(np.append(t[rest], tb))
+            sol = (solve_ivp(lambda tt, yy: mdl.evaluate(tt, yy, seg)[0], (a, tb), y, method=method, t_eval=te,
+                             rtol=rtol, atol=atol, events=[opens, closes]) if tb > a else None)
+            if sol is not None and not sol.success:
+                raise RuntimeError(f"solve_ivp failed on [{a}, {tb}]: {sol.message}")
+            got = rest[np.isin(t[rest], sol.t)] if sol is not None else rest
+            if got.size:
+                Y[got] = np.asarray(sol.y).T[np.searchsorted(sol.t, t[got])] if sol is not None else y
+            O[got] = mdl.opened
+            done += got.size
+            if sol is None or sol.status != 1:
+                y = sol.y[:, -1] if sol is not None else y
+                break
+            which = 0 if sol.t_events[0].size else 1
+            a, y = float(sol.t_events[which][0]), sol.y_events[which][0].copy()
+            h = _h(mdl, a, y, seg)
+            if which == 0:
+                opened[np.flatnonzero(~opened)[np.argmin(h[~opened])]] = True
+            else:
+                opened[np.flatnonzero(opened)[np.argmax(h[opened])]] = False
+            on = np.bincount(mdl.sc_contact, ~opened, minlength=mdl.nc) > 0
+            for k in np.flatnonzero(can & (air == on)):  # a contact whose state changed
+                name = vehicle.contacts[k].name
+                if on[k]:
+                    flights[name][-1][1] = a
+                else:
+                    flights[name].append([a, None])
+            air = can & ~on
+    out = _channels(mdl, t, Y, seg_of, segs, O)
+    out["flights"] = flights
+    return out
