@@ -34,10 +34,39 @@ def _h(mdl, t, y, seg):
     return np.minimum(g, g - mdl.c[s] * ed)
 
 
+def stays_on(vehicle, ref, margin=1e-6) -> bool:
+    """Whether a solution of the tied (linear) reference keeps every spring on the rail at its samples,
+    with g_s and F_s above ``margin`` times the static load (one spring per contact; otherwise False)."""
+    from modal_reference import vehicle_matrices
+
+    vm = vehicle_matrices(vehicle)
+    sc = vm["spring_contact"]
+    s = np.flatnonzero(sc >= 0)
+    if s.size != len(set(sc[s])):
+        return False
+    z = np.stack([ref[f"{name}.{kind}"] for name, kind in vm["dofs"]], axis=1) if vm["dofs"] else None
+    for i in s:
+        c = vehicle.contacts[sc[i]]
+        q0 = max(vm["R0"][sc[i]], 1.0)
+        F = ref[f"{c.name}.force"] - c.load
+        g = vm["S0"][i] - vm["k"][i] * (z @ vm["B"][i] - ref[f"{c.name}.disp"]) if vm["k"][i] > 0 else 1.0
+        if not (np.min(F) > margin * q0 and np.min(g) > margin * q0):
+            return False
+    return True
+
+
 def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-10, method="DOP853"):
     """Channels of :func:`modal_reference.solve` at the sample times ``t``, plus ``"flights"``:
-    {contact name: [[t_off, t_on], ...]} (t_on None while airborne at the end)."""
+    {contact name: [[t_off, t_on], ...]} (t_on None while airborne at the end). A crossing whose
+    tied solution keeps every wheel on the rail (:func:`stays_on`) is that solution."""
+    import modal_reference
+
     t = np.asarray(t, dtype=float)
+    tied = modal_reference.solve(vehicle, bridge, speed, profile, t, modes, rtol, method)
+    if stays_on(vehicle, tied):
+        sprung = {s.bottom for s in vehicle.springs}
+        tied["flights"] = {c.name: [] for c in vehicle.contacts if c.name in sprung and c.load == 0}
+        return tied
     mdl = Model(vehicle, bridge, speed, profile, modes)
     t_end = float(t[-1])
     cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]])

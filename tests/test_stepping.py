@@ -151,7 +151,7 @@ def test_every_kernel_called_across_files_is_in_the_digest():
 
     sources = {(jit.PACKAGE / s).resolve() for s in jit.SOURCES}
     for mod in ("vbcs_mb.engines.stepping", "vbcs_mb.engines.coupling", "vbcs_mb.engines.banded",
-                "vbcs_mb.engines.exudyn_exchange", "vbcs_mb.filters", "vbcs_mb.csvtext"):
+                "vbcs_mb.engines.contact", "vbcs_mb.engines.exudyn_exchange", "vbcs_mb.filters", "vbcs_mb.csvtext"):
         m = importlib.import_module(mod)
         here = Path(m.__file__).resolve()
         for name, obj in vars(m).items():

@@ -50,6 +50,9 @@ from .exudyn_bridge import add_bridge
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
 
 
+EXCHANGE_ERROR = 0.1  # largest miss of a contact spring's predicted force, in static loads (_check_exchange)
+
+
 class ExudynSolverError(StabilityError):
     """Exudyn could not take a step (Newton failure)."""
 
@@ -206,6 +209,8 @@ class ExudynEngine:
         self._now = (x[:n], w[:n], wd[:n], F[:n])
         self._next = (x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], F[n:] - self.load)
         ns = len(b["dlt"])
+        self._check_exchange(b["sF"][:ns])
+        self._sF_next = b["sF"][ns:].copy()
         contact.observe(self.contacts, b["sg"][:ns], b["sF"][:ns], x[:n])
         (contact.commit if self.k else contact.init)(self.contacts, self.t)
         self._sizes = (self._sizes + [big])[-3:]
@@ -213,6 +218,22 @@ class ExudynEngine:
             raise ExudynDiverged(
                 f"Exudyn engine: the solution diverged at t = {self.t:.4f} s (a displacement reached "
                 f"{big:.3g} m); likely cause: {self._diagnose()}")
+
+    def _check_exchange(self, sF) -> None:
+        """Stop when the contact springs' forces miss their prediction of the step before by more than
+        :data:`EXCHANGE_ERROR` of their static load: the explicit exchange is unstable. (A stable one misses
+        by ~1e-3 even where wheels lift off; an unstable one grows past 1 within steps. Under the
+        unilateral law its forces cannot grow in tension, so the wheels would chatter instead of diverging.)"""
+        if not self.k or not len(sF):
+            return
+        miss = np.abs(sF - self._sF_next) / self._sF_scale
+        if not np.max(miss) <= EXCHANGE_ERROR:
+            i = int(np.argmax(np.where(np.isfinite(miss), miss, np.inf)))
+            raise ExudynDiverged(
+                f"Exudyn engine: the solution diverged at t = {self.t:.4f} s (the force of the spring on "
+                f"contact{self.vm.cs_contact[i] + 1} missed its prediction by {miss[i]:.3g} x its static load): "
+                f"dt = {self.dt:g} s is too large for the staggered wheel-bridge exchange with these suspension "
+                "stiffnesses - reduce dt")
 
     def _plan_exchange(self):
         """Constants and buffers of the compiled exchange (:mod:`.exudyn_exchange`)."""
@@ -240,6 +261,8 @@ class ExudynEngine:
         self._top = np.zeros(len(self.mbs.GetObjectParameter(vm.top_load, "forceVector"))) if vm.top_load is not None \
             else None
         self._top_on = False
+        C0 = np.abs(np.asarray(self.cs_C0, dtype=float))
+        self._sF_scale = np.maximum(C0, 1e-3 * (C0.max() if len(C0) else 0.0) + 1e-30)
         self._fb = np.zeros(self.bridge.n_coords)
         self._mid = np.zeros(3 * len(self._mid_dofs))
 

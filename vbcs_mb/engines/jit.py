@@ -26,7 +26,8 @@ from numba import njit
 
 PACKAGE = Path(__file__).resolve().parents[1]
 # the files whose code ends up in a compiled kernel (tests/test_stepping.py checks the list is complete)
-SOURCES = ("engines/banded.py", "engines/contact.py", "engines/coupling.py", "engines/stepping.py", "engines/jit.py", "bridge/geometry.py")
+SOURCES = ("engines/banded.py", "engines/contact.py", "engines/coupling.py", "engines/stepping.py", "engines/jit.py",
+           "bridge/geometry.py")
 
 
 @functools.lru_cache(maxsize=None)
