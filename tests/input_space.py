@@ -5,7 +5,8 @@ A set-up (:class:`Draw`) is a bridge of 1 to 5 spans of the Case 1 section (25 m
 8.323e9 N m^2), separate or continuous, damping 0 to 5 %, 10 to 100 elements per span; a
 vehicle (``moving_force``, ``sdof``, ``quarter_car`` or ``train`` with 1 to 5 cars, default
 parameters); a speed of 20 to 420 km/h, dt of 0.25 to 2 ms; roughness none, ISO classes A to
-D (seeded) or a file (a class B profile tabulated every 0.1 m). Each is run as a scenario
+D (seeded) or a file (a class B profile tabulated every 0.1 m); the contact law unilateral (the
+default: rough tracks at speed lift wheels off) or linear. Each is run as a scenario
 through :func:`vbcs_mb.api.run` on every integrator of the hand-coded engine and on the
 Exudyn engine, and :func:`outcome` sorts the result:
 
@@ -17,7 +18,8 @@ Exudyn engine, and :func:`outcome` sorts the result:
 - anything else (a divergence, a failure, a traceback, a non-finite or absurd summary) is a
   defect, and :func:`check` raises AssertionError on it and on a complete run out of tolerance.
 
-The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
+The reference of a unilateral draw is :mod:`flight_reference` (the modal one with event-located
+lift-off and landing: the same solution wherever every wheel stays on). The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
 when shorter), which bounds the cost of a draw (the Exudyn engine and the reference take
 ~0.2-2 ms per step). The reference keeps the modes up to 1.25 times the highest frequency
 the excitation holds (:func:`reference_modes`), integrated by RK45 at rtol 1e-8.
@@ -40,6 +42,7 @@ RUN_TOLERANCE = 0.5  # %: run.tolerance, so the engines refuse what they cannot 
 ENGINES = (("handcoded", "central_difference"), ("handcoded", "cr"), ("handcoded", "newmark"), ("exudyn", None))
 MODELS = ("moving_force", "sdof", "quarter_car", "train")
 ROUGHNESS = ("none", "A", "B", "C", "D", "file")
+LAWS = ("unilateral", "linear")
 SPAN = dict(span_length=25.0, mass_per_length=2303.0, EI=8.323e9)
 
 
@@ -55,12 +58,13 @@ class Draw:
     dt: float
     roughness: str
     seed: int
+    law: str = "unilateral"
 
     def label(self) -> str:
         kind = "continuous" if self.continuous and self.spans > 1 else "separate"
         veh = f"train x{self.cars}" if self.model == "train" else self.model
         return (f"{self.spans} {kind} span(s), z {self.damping:.3f}, {self.elements} el/span, {veh}, "
-                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {self.roughness}")
+                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {self.roughness}, {self.law} contact")
 
 
 RANGES = dict(spans=(1, 5), damping=(0.0, 0.05), elements=(10, 100), cars=(1, 5), speed_kmh=(20.0, 420.0),
@@ -77,7 +81,7 @@ def draws():
         spans=st.integers(*R["spans"]), continuous=st.booleans(), damping=st.floats(*R["damping"]),
         elements=st.integers(*R["elements"]), model=st.sampled_from(MODELS), cars=st.integers(*R["cars"]),
         speed_kmh=st.floats(*R["speed_kmh"]), dt=st.floats(*R["dt"]), roughness=st.sampled_from(ROUGHNESS),
-        seed=st.integers(*R["seed"]))
+        seed=st.integers(*R["seed"]), law=st.sampled_from(LAWS))
 
 
 def uniform_draws(n: int, seed: int):
@@ -88,7 +92,7 @@ def uniform_draws(n: int, seed: int):
                    float(rng.uniform(*R["damping"])), int(rng.integers(R["elements"][0], R["elements"][1] + 1)),
                    str(rng.choice(MODELS)), int(rng.integers(R["cars"][0], R["cars"][1] + 1)),
                    float(rng.uniform(*R["speed_kmh"])), float(rng.uniform(*R["dt"])), str(rng.choice(ROUGHNESS)),
-                   int(rng.integers(*R["seed"])))
+                   int(rng.integers(*R["seed"])), str(rng.choice(LAWS)))
 
 
 def roughness_file(folder: Path, seed: int) -> Path:
@@ -123,6 +127,8 @@ dt = {d.dt!r}
 tolerance = {RUN_TOLERANCE!r}
 [roughness]
 {rough}
+[contact]
+law = "{d.law}"
 [handcoded]
 integrator = "{integrator}"
 """
@@ -179,8 +185,12 @@ def reference(setup, t):
     """The independent modal solution sampled at the times t (RK45 at rtol 1e-8: on these
     problems faster than DOP853, whose high order gains nothing at the kinks of a tabulated
     profile and the stiff top modes of a damped bridge; agreement between the two ~1e-9)."""
-    from modal_reference import solve
     from vbcs_mb.roughness import HarmonicProfile
+
+    if setup.contact_law == "linear":
+        from modal_reference import solve
+    else:
+        from flight_reference import solve
 
     prof = setup.profile
     if isinstance(prof, HarmonicProfile):

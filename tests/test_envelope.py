@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 HSLM = ROOT / "scenarios" / "hslm_a1.toml"
 CASE1 = ROOT / "scenarios" / "case1.toml"
 SWEEP_COLUMNS = ["seed", "daf", "peak_midspan_disp", "peak_midspan_acc", "max_deck_acceleration_30hz",
-                 "min_contact_force_ratio", "wall_time", "status", "run_id"]
+                 "min_contact_force_ratio", "separations", "airborne_time", "unloading_ratio_max", "wall_time", "status",
+                 "run_id"]
 
 
 def test_envelope_is_the_maximum_over_the_trains(tmp_path, capsys):

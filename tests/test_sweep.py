@@ -27,7 +27,8 @@ HSLM = ROOT / "scenarios" / "hslm_a1.toml"
 COARSE = ["bridge.elements_per_span=10"]
 SMOOTH = COARSE + ['roughness.class="none"']
 COLUMNS = ["run.speed_kmh", "seed", "daf", "peak_midspan_disp", "peak_midspan_acc", "max_deck_acceleration_30hz",
-           "min_contact_force_ratio", "wall_time", "status", "run_id"]
+           "min_contact_force_ratio", "separations", "airborne_time", "unloading_ratio_max", "wall_time", "status",
+           "run_id"]
 
 
 def _strip(rows):

@@ -49,6 +49,10 @@ register("exudyn", "vbcs_mb.engines.exudyn_engine:ExudynEngine", "Exudyn multibo
                               "float", "positive"),
     "spectral_radius": Param(0.9, "-", "generalized-alpha spectral radius at infinity (numerical damping of high "
                                        "modes)", "float", "fraction"),
+    "contact": Param("staggered", "-", "how the contact law acts: \"staggered\" (applied between steps from the "
+                                       "predicted state: fast) or \"monolithic\" (the contact springs are unilateral "
+                                       "connectors solved in Exudyn's Newton iteration: the reference for lift-off; "
+                                       "slower); docs/exudyn.md", "choice", "staggered|monolithic"),
 })
 
 

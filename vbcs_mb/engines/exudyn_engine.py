@@ -47,10 +47,9 @@ from . import contact
 from . import exudyn_exchange as xc
 from .base import channel_names
 from .exudyn_bridge import add_bridge
+from .exudyn_contact import check_exchange, law_forces
+from .exudyn_solver import _Quiet, _settings  # noqa: F401 - _settings: the tests build settings with it
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
-
-
-EXCHANGE_ERROR = 0.1  # largest miss of a contact spring's predicted force, in static loads (_check_exchange)
 
 
 class ExudynSolverError(StabilityError):
@@ -61,54 +60,18 @@ class ExudynDiverged(ExudynSolverError, DivergedError):
     """The solution diverged (a displacement beyond the guard's bound, or a non-finite input)."""
 
 
-class _Quiet:
-    """Silence Exudyn's console output inside the block (Exudyn's switch is process-wide; restored after)."""
-
-    def __init__(self, exu):
-        self.config = exu.config
-
-    def __enter__(self):
-        self.before = self.config.printToConsole
-        self.config.printToConsole = False
-
-    def __exit__(self, *exc):
-        self.config.printToConsole = self.before
-        return False
-
-
-def _settings(exu, dt: float, t_end: float, newton_tol: float = 1e-6, spectral_radius: float = 0.9):
-    ss = exu.SimulationSettings()
-    ss.solution.file.write = False  # text solution files make runs 4x slower
-    ss.solution.sensors.active = False
-    ss.solution.solverInformationFileName = ""
-    for show in ("computationTime", "globalTimers", "statistics"):
-        setattr(ss.show, show, False)
-    ti = ss.timeIntegration
-    ti.verboseMode = 0
-    ti.verboseModeFile = 0
-    ti.adaptiveStep = False
-    ti.numberOfSteps = max(1, int(round(t_end / dt)))
-    ti.endTime = ti.numberOfSteps * dt
-    ti.newton.relativeTolerance = newton_tol  # the default 1e-8 stalls at round-off (docs/exudyn.md)
-    ti.newton.absoluteTolerance = 1.0  # N (L2 norm of the residual); round-off floor ~0.1 N with EA = 1e11
-    ti.generalizedAlpha.spectralRadius = spectral_radius
-    ti.generalizedAlpha.computeInitialAccelerations = False  # massless wheel points; the start is in equilibrium
-    ss.staticSolver.verboseMode = 0
-    ss.staticSolver.newton.relativeTolerance = 1e-6
-    ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
-    return ss
-
-
 class ExudynEngine:
     """Vehicle-bridge crossing in Exudyn; see the module docstring and :class:`~vbcs_mb.engines.base.Engine`."""
 
     name = "exudyn"
 
-    def __init__(self, setup, newton_tolerance: float = 1e-6, spectral_radius: float = 0.9, predictor: int = 2):
+    def __init__(self, setup, newton_tolerance: float = 1e-6, spectral_radius: float = 0.9, predictor: int = 2,
+                 contact: str = "staggered"):
         import exudyn as exu
 
         from ..accuracy import check_step
 
+        self.mode = contact  # how the contact law acts (staggered, monolithic: vbcs_mb/engines/exudyn_contact.py)
         check_step(setup, "exudyn", "exudyn")  # refuse a step too coarse for 1 % on this roughness
         self.exu = exu
         self.setup = setup
@@ -146,8 +109,9 @@ class ExudynEngine:
         r0 = np.asarray(self._r(self.x0), dtype=float) if self._rough else np.zeros(len(veh.contacts))
         preload, y0, th0 = static_state(veh, r0, lambda: _settings(exu, self.dt, setup.t_end))
         self.preload = preload
+        mono = self.mode == "monolithic"
         self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None,
-                                   law_forces=self.law != "linear")
+                                   law_forces=self.law != "linear" and not mono, implicit_law=mono and self.law != "linear")
         mbs.Assemble()
         self.bridge.finish(mbs)
         vm.finish(mbs)
@@ -203,37 +167,22 @@ class ExudynEngine:
             b["r"][:] = self._r(b["x"])
             b["rx"][:] = self._r_slope(b["x"])
         big = xc.contacts(q, qd, qdd, self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs,
-                          self._cs, self._body_y, self.load, self._extra, self._law, b["w"], b["wd"], b["on"], b["e"],
-                          b["S"], b["F"], b["Ft"], b["sg"], b["sF"], b["dlt"])
+                          self._cs, self._body_y, self.load, self._extra, self._law,
+                          b["w"], b["wd"], b["on"], b["e"], b["S"], b["F"], b["Ft"], b["sg"], b["sF"], b["dlt"])
         x, Xd, w, wd, on, e, S, F = (b[k].copy() for k in ("x", "Xd", "w", "wd", "on", "e", "S", "F"))
         self._now = (x[:n], w[:n], wd[:n], F[:n])
         self._next = (x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], F[n:] - self.load)
         ns = len(b["dlt"])
-        self._check_exchange(b["sF"][:ns])
+        sg = b["sg"][:ns]
+        check_exchange(self, b["sF"][:ns])
         self._sF_next = b["sF"][ns:].copy()
-        contact.observe(self.contacts, b["sg"][:ns], b["sF"][:ns], x[:n])
+        contact.observe(self.contacts, sg, b["sF"][:ns], x[:n])
         (contact.commit if self.k else contact.init)(self.contacts, self.t)
         self._sizes = (self._sizes + [big])[-3:]
         if not big < self._bound:
             raise ExudynDiverged(
                 f"Exudyn engine: the solution diverged at t = {self.t:.4f} s (a displacement reached "
                 f"{big:.3g} m); likely cause: {self._diagnose()}")
-
-    def _check_exchange(self, sF) -> None:
-        """Stop when the contact springs' forces miss their prediction of the step before by more than
-        :data:`EXCHANGE_ERROR` of their static load: the explicit exchange is unstable. (A stable one misses
-        by ~1e-3 even where wheels lift off; an unstable one grows past 1 within steps. Under the
-        unilateral law its forces cannot grow in tension, so the wheels would chatter instead of diverging.)"""
-        if not self.k or not len(sF):
-            return
-        miss = np.abs(sF - self._sF_next) / self._sF_scale
-        if not np.max(miss) <= EXCHANGE_ERROR:
-            i = int(np.argmax(np.where(np.isfinite(miss), miss, np.inf)))
-            raise ExudynDiverged(
-                f"Exudyn engine: the solution diverged at t = {self.t:.4f} s (the force of the spring on "
-                f"contact{self.vm.cs_contact[i] + 1} missed its prediction by {miss[i]:.3g} x its static load): "
-                f"dt = {self.dt:g} s is too large for the staggered wheel-bridge exchange with these suspension "
-                "stiffnesses - reduce dt")
 
     def _plan_exchange(self):
         """Constants and buffers of the compiled exchange (:mod:`.exudyn_exchange`)."""
@@ -261,6 +210,7 @@ class ExudynEngine:
         self._top = np.zeros(len(self.mbs.GetObjectParameter(vm.top_load, "forceVector"))) if vm.top_load is not None \
             else None
         self._top_on = False
+        self._misses = 0
         C0 = np.abs(np.asarray(self.cs_C0, dtype=float))
         self._sF_scale = np.maximum(C0, 1e-3 * (C0.max() if len(C0) else 0.0) + 1e-30)
         self._fb = np.zeros(self.bridge.n_coords)
@@ -268,7 +218,7 @@ class ExudynEngine:
 
     # ---------------------------------------------------------------- stepping
     def step(self) -> None:
-        x, Xd, w, wd, on, e, S, Fs = self._next  # Fs: predicted spring compression per contact
+        x, Xd, w, wd, on, e, S, Fs = self._next  # Fs: predicted spring compression per contact (the law's)
         F = self.load + self._extra + Fs
         if not (np.isfinite(w).all() and np.isfinite(F).all()):
             bad = int(np.flatnonzero(~(np.isfinite(w) & np.isfinite(F)))[0])
@@ -284,28 +234,21 @@ class ExudynEngine:
             f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
             # the tie carries the predicted wheel load itself, so its stiffness only absorbs the prediction
             # error: the wheel point sits on the track to ~(error / K_TIE), not (load / K_TIE)
-            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + self._buf["Ft"][wi]  # the linear connectors' push
+            f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
+            # the connectors' predicted push: the linear ones' (staggered), the law's (monolithic)
+            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + (Fs if self.mode == "monolithic" else self._buf["Ft"])[wi]
             mbs.SetObjectParameter(self.vm.tie, "forceVector", f)
         if self._top is not None:
             self._law_forces()
         self._advance()
 
     def _law_forces(self):
-        """At each contact spring's top point, the contact law's force minus the linear connector's
-        (predicted to the end of the step): zero while the wheel is on the rail, minus the connector's
-        pull while it is off, so the body flies. Set only when it changes from zero."""
-        d = self._buf["dlt"]
-        on = bool(np.any(d))
-        if not (on or self._top_on):
-            return
+        """The contact law's force minus the linear connector's at the springs' top points, predicted to the
+        end of the step; set when it is not zero, or was not (:func:`.exudyn_contact.law_forces`)."""
+        on = law_forces(self, self._top)
+        if on or self._top_on:
+            self.mbs.SetObjectParameter(self.vm.top_load, "forceVector", self._top)
         self._top_on = on
-        top, idx, q = self._top, self.vm.top_index, self.q
-        top[:] = 0.0
-        np.add.at(top, idx[:, 0], d)
-        th = idx[:, 1] >= 0
-        lever = self.vm.cs_offset[th] * np.cos(q[self.vm.cs_theta[th]])
-        np.add.at(top, idx[th, 1], lever * d[th])
-        self.mbs.SetObjectParameter(self.vm.top_load, "forceVector", top)
 
     def _advance(self):
         mbs, ss, solver = self.mbs, self.ss, self.solver

@@ -91,12 +91,14 @@ def main_bodies(v) -> dict:
 
 
 def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, static=False,
-                law_forces=False) -> VehicleModel:
+                law_forces=False, implicit_law=False) -> VehicleModel:
     """Add vehicle ``v`` to ``mbs``. ``preload``: static tension (N) of each spring (None: unloaded).
 
     ``static=True`` builds the variant for the static solve: every carriage held in x.
     ``law_forces``: a force vector on the top bodies of the springs that end on a contact, through
     which the engine applies what a unilateral contact law takes from the linear connectors.
+    ``implicit_law``: instead, the springs that end on a contact are unilateral connectors themselves
+    (:func:`.exudyn_contact.unilateral_force`), solved in Exudyn's Newton iteration.
     """
     import exudyn.itemInterface as ei
 
@@ -136,9 +138,14 @@ def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, stat
         tension = 0.0 if preload is None else preload[i]
         # force = k (p_top - p_bottom - offset): zero-force length minus the static stretch
         offset = (y_top - y_bot) - (tension / s.k if s.k > 0 else 0.0)
+        law = {}
+        if implicit_law and s.bottom in contact_no:
+            from .exudyn_contact import unilateral_force
+
+            law = {"springForceUserFunction": unilateral_force()}
         vm.springs.append(mbs.AddObject(ei.ObjectConnectorCartesianSpringDamper(
             markerNumbers=[m_bot, m_top], stiffness=[0.0, s.k, 0.0], damping=[0.0, s.c, 0.0],
-            offset=[0.0, offset, 0.0])))
+            offset=[0.0, offset, 0.0], **law)))
 
     def xcoord(i):
         return mbs.AddMarker(ei.MarkerNodeCoordinate(nodeNumber=vm.body_nodes[i], coordinate=0))

@@ -11,7 +11,8 @@ oscillators under the moving axle forces), so the default grid, A1-A10 every 5 k
 
 * ``sweep.csv``, ``sweep.json``: one row per train and speed, the columns of ``vbcs sweep``;
 * ``envelope.csv``: per speed, the maximum over the trains of the 30 Hz deck acceleration,
-  the DAF and the midspan displacement, each with the train that sets it;
+  the DAF, the midspan displacement and the wheels' separations (always 0 for these moving
+  forces: the column is there for figures drawn from any sweep), each with the train that sets it;
 * ``envelope.png``: the envelope against speed, every train behind it, with the limits.
 
 Module-level imports are light (the CLI registers this command on every start).
@@ -30,7 +31,7 @@ from .grid import SweepError, parse_values
 TRAINS = "A1,A2,A3,A4,A5,A6,A7,A8,A9,A10"
 SPEEDS = "100:420:5"
 TRAIN, SPEED = "vehicle.train", "run.speed_kmh"
-ENVELOPE = ("max_deck_acceleration_30hz", "daf", "peak_midspan_disp")
+ENVELOPE = ("max_deck_acceleration_30hz", "daf", "peak_midspan_disp", "separations")
 
 DESCRIPTION = """\
 The EN 1991-2 high-speed check of the scenario's bridge: every HSLM-A train (EN 1991-2

@@ -94,6 +94,8 @@ def summarize(setup, data: dict) -> dict:
     return {
         **engineering(peaks, qpeak, daf, dacc, float(P.min()), float(P.max()),
                       1.0 if (P > 0).any() else None),  # the forces are their static values
+        "contact_law": setup.contact_law, "separations": 0, "airborne_time": 0.0, "longest_flight": 0.0,
+        "unloading_ratio_max": 0.0 if (P > 0).any() else None,  # a moving force never leaves the rail
         "steps": n,
         "dt": setup.dt,
         "t_end": n * setup.dt,

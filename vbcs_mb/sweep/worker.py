@@ -34,7 +34,7 @@ from pathlib import Path
 from ..threads import pin
 
 METRICS = ("daf", "peak_midspan_disp", "peak_midspan_acc", "max_deck_acceleration_30hz",
-           "min_contact_force_ratio", "wall_time")
+           "min_contact_force_ratio", "separations", "airborne_time", "unloading_ratio_max", "wall_time")
 # a hybrid point (``vbcs hybrid --perturb``): the RTHS benchmark's criteria, the worst actuator or span
 HYBRID_METRICS = ("J1_ms", "J2", "J3", "J4", "J5", "J6", "J8", "rmsd_midspan", "wall_time")
 KINDS = {"run": METRICS, "hybrid": HYBRID_METRICS}
@@ -89,6 +89,9 @@ def metrics(summary: dict, wall_time: float | None, kind: str = "run") -> dict:
         "peak_midspan_acc": span_max("acc"),
         "max_deck_acceleration_30hz": summary.get("max_deck_acceleration_30hz"),
         "min_contact_force_ratio": summary.get("min_contact_force_ratio"),
+        "separations": summary.get("separations"),  # the wheels' loss of contact (vbcs_mb.wheels)
+        "airborne_time": summary.get("airborne_time"),
+        "unloading_ratio_max": summary.get("unloading_ratio_max"),
         "wall_time": wall_time if wall_time is not None else timing.get("wall_time_total"),
     }
 

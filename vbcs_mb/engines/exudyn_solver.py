@@ -1,0 +1,41 @@
+"""The Exudyn engine's solver settings (docs/exudyn.md) and its console switch."""
+
+from __future__ import annotations
+
+
+class _Quiet:
+    """Silence Exudyn's console output inside the block (Exudyn's switch is process-wide; restored after)."""
+
+    def __init__(self, exu):
+        self.config = exu.config
+
+    def __enter__(self):
+        self.before = self.config.printToConsole
+        self.config.printToConsole = False
+
+    def __exit__(self, *exc):
+        self.config.printToConsole = self.before
+        return False
+
+
+def _settings(exu, dt: float, t_end: float, newton_tol: float = 1e-6, spectral_radius: float = 0.9):
+    ss = exu.SimulationSettings()
+    ss.solution.file.write = False  # text solution files make runs 4x slower
+    ss.solution.sensors.active = False
+    ss.solution.solverInformationFileName = ""
+    for show in ("computationTime", "globalTimers", "statistics"):
+        setattr(ss.show, show, False)
+    ti = ss.timeIntegration
+    ti.verboseMode = 0
+    ti.verboseModeFile = 0
+    ti.adaptiveStep = False
+    ti.numberOfSteps = max(1, int(round(t_end / dt)))
+    ti.endTime = ti.numberOfSteps * dt
+    ti.newton.relativeTolerance = newton_tol  # the default 1e-8 stalls at round-off (docs/exudyn.md)
+    ti.newton.absoluteTolerance = 1.0  # N (L2 norm of the residual); round-off floor ~0.1 N with EA = 1e11
+    ti.generalizedAlpha.spectralRadius = spectral_radius
+    ti.generalizedAlpha.computeInitialAccelerations = False  # massless wheel points; the start is in equilibrium
+    ss.staticSolver.verboseMode = 0
+    ss.staticSolver.newton.relativeTolerance = 1e-6
+    ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+    return ss
