@@ -17,7 +17,7 @@ the law is applied (explicitly from a Taylor prediction, or implicitly in the so
 what lift-off and landing test. Exudyn's own contact elements were tried first (docs/exudyn.md)
 and fail on this problem: ``GeneralContact``'s circle-on-cable contact keeps the contact chord of
 its last contact search, so a wheel that moves more than that chord in a step (2.8 cm at 100 km/h
-and 1 ms, against 1.3 cm) sinks 0.8 mm and loads the span wrongly (Case 1's moving force: midspan
+and 1 ms, against 7 mm) sinks 0.8 mm and loads the span wrongly (Case 1's moving force: midspan
 15 mm instead of 2.4 mm; right at 0.25 ms); ``ObjectContactFrictionCircleCable2D`` couples one
 circle with one element (25 000 objects for Case 2) and its markers cannot be moved to the next
 element during a run; ``ObjectContactCoordinate`` between a massless wheel point and a track point
