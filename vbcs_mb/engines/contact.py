@@ -52,8 +52,8 @@ FLIGHTS = 200  # flights recorded one by one (their count, durations and totals 
 class ContactState(NamedTuple):
     """The contact law's state (built by :func:`make_state`); arrays the kernels update in place.
 
-    Per spring s: ``sc`` its contact, ``mem[s]`` (g, F) at the accepted time ``tm[0]``, ``cur[s]``
-    (g, F, point force, step force) at the last evaluation; per contact: ``has`` (1: it can leave the rail), ``xm``, ``xc``
+    Per spring s: ``sc`` its contact, ``mem[s]`` (g, F) at the accepted time ``tm[0]``,
+    ``cur[s]`` (g, F, point force, step force) at the last evaluation; per contact: ``has`` (1: it can leave the rail), ``xm``, ``xc``
     the track positions at both, ``air`` (1: airborne at ``tm[0]``), ``nsep``, ``toff``, ``xoff``
     (the last separation), ``tair`` (total airborne time of finished flights), ``tmax`` (longest);
     ``rec`` the first FLIGHTS flights (contact, t_off, t_on, x_off, x_on), ``nrec`` their count;

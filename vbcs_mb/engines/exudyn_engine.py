@@ -9,7 +9,7 @@ Design ("ANCF + staggered contact exchange", docs/exudyn.md):
   attachment points and massless wheel points on the track (:mod:`.exudyn_vehicle`),
   preloaded with the forces of an Exudyn static solve on rigid smooth ground, so the
   start is the static equilibrium and coordinates are measured from it.
-- Contact (bilateral, no separation): between two steps the engine prescribes every
+- Contact: between two steps the engine prescribes every
   wheel point's position, ``w = bridge deflection + roughness`` at the contact's
   track position for the end of the step, and loads the cable elements under the
   contacts with the contact forces (Hermite-consistent generalised forces, one
@@ -18,11 +18,13 @@ Design ("ANCF + staggered contact exchange", docs/exudyn.md):
   exchange error is below the integrator's (Case 1: midspan RMSD 4e-4 against modal
   superposition, the same as a moving force without any exchange). The explicit
   exchange is stable for suspension stiffnesses up to ~1e9 N/m per wheel at dt = 1 ms.
-  Contacts off the spans (approach, gaps, exit) ride on rigid ground plus roughness.
+  Contacts off the spans (approach, gaps, exit) ride on rigid ground plus roughness. The
+  contact law (``[contact] law``, unilateral by default) acts on the predicted spring forces,
+  or inside Exudyn's Newton iteration (``exudyn.contact``, :mod:`.exudyn_contact`).
 - Time integration: Exudyn's generalized-alpha (spectral radius 0.9, index 3), fixed
   step, modified Newton, driven step by step through ``MainSolverImplicitSecondOrder``
   (bit-identical to ``SolveDynamic``). Settings (scenario section ``[exudyn]``):
-  ``newton_tolerance``, ``spectral_radius``.
+  ``newton_tolerance``, ``spectral_radius``, ``contact``.
 - Start: at rest in static equilibrium on the roughness under the wheels at t = 0
   (zero on smooth ground), bridge undeformed; initial accelerations zero.
 

@@ -3,8 +3,9 @@
 Unknowns ``x = [bridge, vehicle]``: the bridge's free FE DOFs (or, with a modal cut-off,
 the modal coordinates of its modes below it), then the vehicle DOFs of
 :mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving contacts
-enter as forces (:mod:`vbcs_mb.engines.coupling`). Settings (scenario section
-``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto" = 1 / (4 dt)).
+enter as forces (:mod:`vbcs_mb.engines.coupling`), the contact springs by the contact law
+(:mod:`vbcs_mb.engines.contact`: a wheel may lift off; its flights are logged). Settings (scenario
+section ``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto" = 1 / (4 dt)).
 """
 
 from __future__ import annotations
