@@ -19,7 +19,9 @@ Exudyn engine, and :func:`outcome` sorts the result:
   defect, and :func:`check` raises AssertionError on it and on a complete run out of tolerance.
 
 The reference of a unilateral draw is :mod:`flight_reference` (the modal one with event-located
-lift-off and landing: the same solution wherever every wheel stays on). The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
+lift-off and landing: the same solution wherever every wheel stays on).
+
+The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
 when shorter), which bounds the cost of a draw (the Exudyn engine and the reference take
 ~0.2-2 ms per step). The reference keeps the modes up to 1.25 times the highest frequency
 the excitation holds (:func:`reference_modes`), integrated by RK45 at rtol 1e-8.

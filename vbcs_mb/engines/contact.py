@@ -50,33 +50,31 @@ FLIGHTS = 200  # flights recorded one by one (their count, durations and totals 
 
 
 class ContactState(NamedTuple):
-    """The contact law's state (built by :func:`make_state`); arrays the kernels update in place.
+    """The contact law's state (built by :func:`make_state`): ``law``, ``sc`` (each spring's contact) and
+    one buffer the kernels update in place, whose parts :func:`views` gives (one array, and the
+    kernels take the three as arguments, not the tuple: each array of a compiled call's arguments
+    costs its call from Python ~0.4 us, a nested tuple more):
 
-    Per spring s: ``sc`` its contact, ``mem[s]`` (g, F) at the accepted time ``tm[0]``,
-    ``cur[s]`` (g, F, point force, step force) at the last evaluation; per contact: ``has`` (1: it can leave the rail), ``xm``, ``xc``
-    the track positions at both, ``air`` (1: airborne at ``tm[0]``), ``nsep``, ``toff``, ``xoff``
-    (the last separation), ``tair`` (total airborne time of finished flights), ``tmax`` (longest);
-    ``rec`` the first FLIGHTS flights (contact, t_off, t_on, x_off, x_on), ``nrec`` their count;
-    ``tm[1]``: 1 if the last evaluation found a touchdown within its step; ``scr``: scratch.
+    - ``tm`` = (accepted time, touchdowns in the last evaluation, springs off the rail in it, recorded
+      flights, springs off at the accepted time, -, -, -);
+    - ``sg[0, s]``, ``sg[1, s]``: (g, F) of spring s at the accepted time and at the last evaluation;
+      ``sg[2, s]``: its static compression S0 (N) and, after an evaluation with a touchdown, its point
+      force minus its step force;
+    - ``cf[k]`` per contact: the track position at the accepted time and at the last evaluation,
+      ``has`` (1: it can leave the rail), ``air`` (1: airborne at the accepted time), ``nsep``,
+      ``toff``, ``xoff`` (the last separation), ``tair`` (total airborne time of the finished
+      flights), ``tmax`` (the longest), ``dR`` (the step forces' excess at the contact), 3 scratch;
+    - ``rec``: the first FLIGHTS flights (contact, t_off, t_on, x_off, x_on).
     """
 
     law: int
     sc: np.ndarray
-    has: np.ndarray
-    mem: np.ndarray
-    cur: np.ndarray
-    tm: np.ndarray
-    xm: np.ndarray
-    xc: np.ndarray
-    air: np.ndarray
-    nsep: np.ndarray
-    toff: np.ndarray
-    xoff: np.ndarray
-    tair: np.ndarray
-    tmax: np.ndarray
-    rec: np.ndarray
-    nrec: np.ndarray
-    scr: np.ndarray
+    buf: np.ndarray
+
+
+XM, XC, HAS, AIR, NSEP, TOFF, XOFF, TAIR, TMAX, DR, SCR = range(11)  # columns of cf
+T_MEM, TOUCH, OFF, NREC, OFF_MEM = range(5)  # entries of tm
+_TM, _CF = 8, SCR + 3  # sizes: tm, a row of cf
 
 
 def law_code(name: str) -> int:
@@ -85,49 +83,28 @@ def law_code(name: str) -> int:
     return LAWS[name]
 
 
-def make_state(law: str, spring_contact, loads) -> ContactState:
-    """A fresh :class:`ContactState` for springs on ``spring_contact`` and contacts with dead ``loads`` (N)."""
+def make_state(law: str, spring_contact, loads, static=None) -> ContactState:
+    """A fresh :class:`ContactState` for springs on ``spring_contact`` (with static compressions ``static``,
+    N) and contacts with dead ``loads`` (N)."""
     sc = np.ascontiguousarray(spring_contact, dtype=np.int64)
     nc, ns = len(loads), len(sc)
-    has = ((np.bincount(sc, minlength=nc) > 0) & (np.asarray(loads, dtype=float) == 0.0)).astype(np.int64)
-    z = lambda *shape: np.zeros(shape)  # noqa: E731
-    return ContactState(law_code(law), sc, has, z(ns, 2), z(ns, 4), z(3), z(nc), z(nc), z(nc), z(nc), z(nc), z(nc),
-                        z(nc), z(nc), z(FLIGHTS, 5), np.zeros(1, np.int64), z(nc, 3))
+    cs = ContactState(law_code(law), sc, np.zeros(_TM + 6 * ns + _CF * nc + 5 * FLIGHTS))
+    tm, sg, cf, rec = views(sc, cs.buf)
+    cf[:, HAS] = (np.bincount(sc, minlength=nc) > 0) & (np.asarray(loads, dtype=float) == 0.0)
+    if static is not None:
+        sg[2, :, 0] = static
+    return cs
 
 
 @kernel(inline="always")
-def spring_force(cs, s, t, g, F):
-    """(point force, step force) in N of contact spring s, with g and F (module docstring) at time t.
-
-    Records (g, F) for :func:`commit`. The step force differs from the point force only at a
-    touchdown within (tm[0], t], which sets ``tm[1]``."""
-    Fp, Fu = F, F
-    if cs.law != LINEAR:
-        if not (g > 0.0 and F > 0.0):
-            Fp, Fu = 0.0, 0.0
-        elif t > cs.tm[0]:
-            g0, F0 = cs.mem[s, 0], cs.mem[s, 1]
-            if not (g0 > 0.0 and F0 > 0.0):  # it touched down within the step: at the later of both crossings
-                th = 0.0
-                if g0 <= 0.0:
-                    th = max(th, g0 / (g0 - g))
-                if F0 <= 0.0:
-                    th = max(th, F0 / (F0 - F))
-                Fu = (1.0 - th) * (max(0.0, F0 + th * (F - F0)) + F)
-                cs.tm[1] = 1.0
-    cs.cur[s, 0], cs.cur[s, 1], cs.cur[s, 2], cs.cur[s, 3] = g, F, Fp, Fu
-    return Fp, Fu
-
-
-@kernel
-def observe(cs, g, F, x):
-    """Record the springs' g and F and the contacts' positions x of a state evaluated elsewhere (the
-    Exudyn engine's exchange), for :func:`init` or :func:`commit`."""
-    for s in range(cs.sc.size):
-        Fp = F[s] if _on(cs.law, g[s], F[s]) or cs.law == LINEAR else 0.0
-        cs.cur[s, 0], cs.cur[s, 1], cs.cur[s, 2], cs.cur[s, 3] = g[s], F[s], Fp, Fp
-    for k in range(cs.xc.size):
-        cs.xc[k] = x[k]
+def views(sc, b):
+    """(tm, sg, cf, rec): the parts of the state's buffer ``b`` (:class:`ContactState`, springs on
+    contacts ``sc``), views of it."""
+    ns = sc.size
+    o = _TM + 6 * ns
+    nc = (b.size - o - 5 * FLIGHTS) // _CF
+    return b[:_TM], b[_TM:o].reshape((3, ns, 2)), b[o:o + _CF * nc].reshape((nc, _CF)), b[o + _CF * nc:].reshape(
+        (FLIGHTS, 5))
 
 
 @kernel(inline="always")
@@ -135,74 +112,114 @@ def _on(law, g, F):
     return F > 0.0 and (law == LINEAR or g > 0.0)
 
 
+@kernel(inline="always")
+def touchdown(g0, F0, g, F):
+    """The step force (N) of a spring that was off the rail with (g0, F0) at the step's start and is on
+    it with (g, F) at its end: (1 - theta) (F* + F), theta at the later crossing of g and F."""
+    th = 0.0
+    if g0 <= 0.0:
+        th = max(th, g0 / (g0 - g))
+    if F0 <= 0.0:
+        th = max(th, F0 / (F0 - F))
+    return (1.0 - th) * (max(0.0, F0 + th * (F - F0)) + F)
+
+
 @kernel
-def init(cs, t):
+def observe(law, sc, buf, g, F, x):
+    """Record the springs' g and F and the contacts' positions x of a state evaluated elsewhere (the
+    Exudyn engine's exchange: the point law), for :func:`init` or :func:`commit`."""
+    tm, sg, cf, rec = views(sc, buf)
+    off = 0
+    for s in range(sc.size):
+        sg[1, s, 0], sg[1, s, 1] = g[s], F[s]
+        if not _on(law, g[s], F[s]):
+            off += 1
+    for k in range(cf.shape[0]):
+        cf[k, XC] = x[k]
+    tm[TOUCH], tm[OFF] = 0.0, off
+
+
+@kernel(inline="always")
+def _accept(tm, sg, cf):
+    """The last evaluation becomes the accepted state."""
+    for s in range(sg.shape[1]):
+        sg[0, s, 0], sg[0, s, 1] = sg[1, s, 0], sg[1, s, 1]
+    for k in range(cf.shape[0]):
+        cf[k, XM] = cf[k, XC]
+    tm[OFF_MEM] = tm[OFF]
+
+
+@kernel
+def init(law, sc, buf, t):
     """Take the last evaluation as the start at time t (no event is logged: a contact may start airborne)."""
-    for s in range(cs.sc.size):
-        cs.mem[s, 0], cs.mem[s, 1] = cs.cur[s, 0], cs.cur[s, 1]
-    for k in range(cs.air.size):
-        cs.scr[k, 0] = 0.0
-    for s in range(cs.sc.size):
-        if _on(cs.law, cs.cur[s, 0], cs.cur[s, 1]):
-            cs.scr[cs.sc[s], 0] = 1.0
-    for k in range(cs.air.size):
-        cs.air[k] = 1.0 if (cs.has[k] and cs.scr[k, 0] == 0.0) else 0.0
-        cs.toff[k], cs.xoff[k], cs.xm[k] = t, cs.xc[k], cs.xc[k]
-    cs.tm[0], cs.tm[1] = t, 0.0
+    tm, sg, cf, rec = views(sc, buf)
+    for k in range(cf.shape[0]):
+        cf[k, SCR] = 0.0
+    for s in range(sc.size):
+        if _on(law, sg[1, s, 0], sg[1, s, 1]):
+            cf[sc[s], SCR] = 1.0
+    for k in range(cf.shape[0]):
+        cf[k, AIR] = 1.0 if (cf[k, HAS] > 0.0 and cf[k, SCR] == 0.0) else 0.0
+        cf[k, TOFF], cf[k, XOFF] = t, cf[k, XC]
+    _accept(tm, sg, cf)
+    tm[T_MEM] = t
 
 
 @kernel
-def commit(cs, t):
+def commit(law, sc, buf, t):
     """Accept the last evaluation as the state at time t; log each contact's separation or landing
     within (tm[0], t] at the interpolated crossing. Returns True if a spring touched down within
-    the step (then the step force was used: the caller re-evaluates the point force)."""
-    t0, law = cs.tm[0], cs.law
-    scr = cs.scr
-    for k in range(cs.air.size):
-        scr[k, 0], scr[k, 1], scr[k, 2] = 0.0, 0.0, 1.0  # on now, separation fraction (max), landing (min)
-    for s in range(cs.sc.size):
-        k = cs.sc[s]
-        g0, F0, g1, F1 = cs.mem[s, 0], cs.mem[s, 1], cs.cur[s, 0], cs.cur[s, 1]
+    the step (then its step force was used: the caller restarts from the point force). While every
+    spring stays on the rail it only keeps the evaluation."""
+    tm, sg, cf, rec = views(sc, buf)
+    t0 = tm[T_MEM]
+    tm[T_MEM] = t
+    if tm[OFF] == 0.0 and tm[OFF_MEM] == 0.0:
+        _accept(tm, sg, cf)
+        return False
+    for k in range(cf.shape[0]):
+        cf[k, SCR], cf[k, SCR + 1], cf[k, SCR + 2] = 0.0, 0.0, 1.0  # on now, separation (max), landing (min)
+    for s in range(sc.size):
+        k = sc[s]
+        g0, F0, g1, F1 = sg[0, s, 0], sg[0, s, 1], sg[1, s, 0], sg[1, s, 1]
         on0, on1 = _on(law, g0, F0), _on(law, g1, F1)
         if on1:
-            scr[k, 0] = 1.0
+            cf[k, SCR] = 1.0
         if on0 and not on1:  # the earlier crossing of g or F downwards
             th = 1.0
             if law != LINEAR and g1 <= 0.0 < g0:
                 th = min(th, g0 / (g0 - g1))
             if F1 <= 0.0 < F0:
                 th = min(th, F0 / (F0 - F1))
-            scr[k, 1] = max(scr[k, 1], th)
+            cf[k, SCR + 1] = max(cf[k, SCR + 1], th)
         elif on1 and not on0:  # the later crossing upwards
             th = 0.0
             if law != LINEAR and g0 <= 0.0:
                 th = max(th, g0 / (g0 - g1))
             if F0 <= 0.0:
                 th = max(th, F0 / (F0 - F1))
-            scr[k, 2] = min(scr[k, 2], th)
-        cs.mem[s, 0], cs.mem[s, 1] = g1, F1
-    for k in range(cs.air.size):
-        if cs.has[k]:
-            air = 1.0 - scr[k, 0]
-            if air != cs.air[k]:
-                th = scr[k, 1] if air > 0.0 else scr[k, 2]
-                te, xe = t0 + th * (t - t0), cs.xm[k] + th * (cs.xc[k] - cs.xm[k])
+            cf[k, SCR + 2] = min(cf[k, SCR + 2], th)
+    for k in range(cf.shape[0]):
+        if cf[k, HAS] > 0.0:
+            air = 1.0 - cf[k, SCR]
+            if air != cf[k, AIR]:
+                th = cf[k, SCR + 1] if air > 0.0 else cf[k, SCR + 2]
+                te, xe = t0 + th * (t - t0), cf[k, XM] + th * (cf[k, XC] - cf[k, XM])
                 if air > 0.0:
-                    cs.nsep[k] += 1.0
-                    cs.toff[k], cs.xoff[k] = te, xe
+                    cf[k, NSEP] += 1.0
+                    cf[k, TOFF], cf[k, XOFF] = te, xe
                 else:
-                    dur = te - cs.toff[k]
-                    cs.tair[k] += dur
-                    cs.tmax[k] = max(cs.tmax[k], dur)
-                    i = cs.nrec[0]
-                    if i < cs.rec.shape[0]:
-                        cs.rec[i, 0], cs.rec[i, 1], cs.rec[i, 2] = k, cs.toff[k], te
-                        cs.rec[i, 3], cs.rec[i, 4] = cs.xoff[k], xe
-                        cs.nrec[0] = i + 1
-                cs.air[k] = air
-        cs.xm[k] = cs.xc[k]
-    cs.tm[0] = t
-    return cs.tm[1] > 0.0
+                    dur = te - cf[k, TOFF]
+                    cf[k, TAIR] += dur
+                    cf[k, TMAX] = max(cf[k, TMAX], dur)
+                    i = int(tm[NREC])
+                    if i < rec.shape[0]:
+                        rec[i, 0], rec[i, 1], rec[i, 2] = k, cf[k, TOFF], te
+                        rec[i, 3], rec[i, 4] = cf[k, XOFF], xe
+                        tm[NREC] = i + 1
+                cf[k, AIR] = air
+    _accept(tm, sg, cf)
+    return tm[TOUCH] > 0.0
 
 
 def flight_log(cs: ContactState, names, t: float) -> dict:
@@ -211,17 +228,19 @@ def flight_log(cs: ContactState, names, t: float) -> dict:
     counted to t), ``flights``: [t_off, t_on, x_off, x_on] (s, m along the track; t_on and x_on None
     while airborne), the first :data:`FLIGHTS` of them."""
     out = {}
-    rec = cs.rec[: int(cs.nrec[0])]
+    tm, sg, cf, rec = views(cs.sc, cs.buf)
+    nrec = int(tm[NREC])
+    rec = rec[:nrec]
     for k, name in enumerate(names):
-        if not cs.has[k]:
+        if not cf[k, HAS]:
             continue
         flights = [[float(r[1]), float(r[2]), float(r[3]), float(r[4])] for r in rec if int(r[0]) == k]
-        total, longest = float(cs.tair[k]), float(cs.tmax[k])
-        if cs.air[k]:
-            open_ = t - float(cs.toff[k])
+        total, longest = float(cf[k, TAIR]), float(cf[k, TMAX])
+        if cf[k, AIR]:
+            open_ = t - float(cf[k, TOFF])
             total, longest = total + open_, max(longest, open_)
-            if cs.nrec[0] < FLIGHTS:
-                flights.append([float(cs.toff[k]), None, float(cs.xoff[k]), None])
-        out[name] = {"separations": int(cs.nsep[k]), "airborne_time": total, "longest_flight": longest,
+            if nrec < FLIGHTS:
+                flights.append([float(cf[k, TOFF]), None, float(cf[k, XOFF]), None])
+        out[name] = {"separations": int(cf[k, NSEP]), "airborne_time": total, "longest_flight": longest,
                      "flights": flights}
     return out

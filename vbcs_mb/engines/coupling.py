@@ -29,7 +29,7 @@ import numpy as np
 from .jit import kernel
 
 from ..bridge import geometry
-from .contact import make_state, spring_force
+from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, make_state, touchdown, views
 
 
 class RoughnessTable:
@@ -78,9 +78,9 @@ class Coupling(NamedTuple):
     their carriage's longitudinal DOF ``cxdof`` (-1: none); ``Bi``, ``Bv``: the spring rows B
     as (index, value) pairs, ``sc``, ``sk``, ``scc``: each contact spring's contact, k, c;
     ``P``: the contacts' static loads (N); ``nb``: the number of bridge unknowns. ``el``, ``Nk``,
-    ``psi``: per-step scratch (each contact's element, shape functions and mode weights). ``S0``: each
-    contact spring's static compression (N); ``cs``: the contact law and its state
-    (:class:`~.contact.ContactState`); ``dR``: per contact, the step force's excess over the point force.
+    ``psi``: per-step scratch (each contact's element, shape functions and mode weights). ``law``, ``cbuf``:
+    the contact law and its state's buffer (:class:`~.contact.ContactState` on the springs ``sc``; the
+    springs' static compressions in it).
     """
 
     nb: int
@@ -106,9 +106,13 @@ class Coupling(NamedTuple):
     el: np.ndarray
     Nk: np.ndarray
     psi: np.ndarray
-    S0: np.ndarray
-    cs: object
-    dR: np.ndarray
+    law: int
+    cbuf: np.ndarray
+
+    @property
+    def cs(self):
+        """The contact law's state (:class:`~.contact.ContactState`)."""
+        return ContactState(self.law, self.sc, self.cbuf)
 
 
 def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P,
@@ -137,8 +141,11 @@ def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, r
                     c(tab, float), c(rr, float), c(rrx, float),
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(sk, float), c(scc, float), c(P, float),
                     np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)),
-                    c(np.zeros(len(sk)) if S0 is None else S0, float),
-                    make_state(law, sc, np.zeros(nc) if loads is None else loads), np.zeros(nc))
+                    *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)))
+
+
+def _flat(cs):
+    return cs.law, cs.buf
 
 
 @kernel
@@ -152,14 +159,21 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     nb, V = c.nb, c.V
     pitch, L, ne, spans, h = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4]
     elem_dofs, PE, elo, ew, modal = c.elem_dofs, c.PE, c.elo, c.ew, c.modal
-    el, N, psi, cs, dR = c.el, c.Nk, c.psi, c.cs, c.dR
+    el, N, psi = c.el, c.Nk, c.psi
     nc = c.cx.size
-    cs.tm[1] = 0.0
+    law = c.law
+    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
+        for s in range(sg.shape[1]):
+            sg[2, s, 1] = 0.0
+        for k in range(nc):
+            cf[k, DR] = 0.0
+    touched, off, was_off, t_mem = 0, 0, tm[OFF_MEM] > 0.0, tm[T_MEM]
     for i in range(out.size):
         out[i] = 0.0
     for k in range(nc):
         xc = c.cx[k] + V * t + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
-        cs.xc[k], dR[k] = xc, 0.0
+        cf[k, XC] = xc
         r0, r1 = table_at(xc, c.tab[0], c.tab[1], c.rr, c.rrx) if c.rough else (0.0, 0.0)
         on, ef, xi = element_at(xc, pitch, L, ne, spans, h)
         e = int(ef) if on else -1
@@ -196,12 +210,21 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         e = ek + c.scc[s] * (yqd - wd[k])
         R[k] -= e
         g = c.sk[s] * w[k] + c.scc[s] * wd[k]
-        F = c.S0[s] - e  # the spring's compression force, linear
-        Fp, Fu = spring_force(cs, s, t, c.S0[s] - ek if c.sk[s] > 0.0 else 1.0, F)
-        if Fp != F or Fu != F:  # the law differs from the linear spring: the wheel is off the rail, or lands
-            R[k] += Fp - F
-            dR[k] += Fu - Fp
+        S0 = sg[2, s, 0]
+        F = S0 - e  # the spring's compression force, linear
+        gk = S0 - ek if c.sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
+        sg[1, s, 0], sg[1, s, 1] = gk, F
+        if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
+            off += 1
+            if law != LINEAR:
+                R[k] -= F
+                g -= F
+        elif law != LINEAR and was_off and t > t_mem and not (sg[0, s, 0] > 0.0 and sg[0, s, 1] > 0.0):
+            Fu = touchdown(sg[0, s, 0], sg[0, s, 1], gk, F)  # it landed within the step: its step force
+            sg[2, s, 1] = F - Fu
+            cf[k, DR] += Fu - F
             g += Fu - F
+            touched += 1
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * g
     for k in range(nc):
@@ -212,22 +235,24 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             for i in range(4):
                 d = elem_dofs[e, i]
                 if d >= 0:
-                    out[d] -= (R[k] + dR[k]) * N[k, i]
+                    out[d] -= (R[k] + cf[k, DR]) * N[k, i] if touched else R[k] * N[k, i]
             continue
         lo = elo[e]
         for m in range(ew[e]):
-            out[lo + m] -= (R[k] + dR[k]) * psi[k, m]
+            out[lo + m] -= (R[k] + cf[k, DR]) * psi[k, m] if touched else R[k] * psi[k, m]
+    tm[TOUCH], tm[OFF] = touched, off
 
 
 @kernel
 def touchdown_correction(c, out):
     """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
     touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""
-    nb, cs, Bi, Bv = c.nb, c.cs, c.Bi, c.Bv
+    nb, Bi, Bv = c.nb, c.Bi, c.Bv
+    tm, sg, cf, rec = views(c.sc, c.cbuf)
     for i in range(out.size):
         out[i] = 0.0
     for s in range(c.sc.size):
-        d = cs.cur[s, 2] - cs.cur[s, 3]
+        d = sg[2, s, 1]
         if d == 0.0:
             continue
         k = c.sc[s]

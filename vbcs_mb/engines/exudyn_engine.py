@@ -113,7 +113,8 @@ class ExudynEngine:
         self.preload = preload
         mono = self.mode == "monolithic"
         self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None,
-                                   law_forces=self.law != "linear" and not mono, implicit_law=mono and self.law != "linear")
+                                   law_forces=self.law != "linear" and not mono,
+                                   implicit_law=mono and self.law != "linear")
         mbs.Assemble()
         self.bridge.finish(mbs)
         vm.finish(mbs)
@@ -178,8 +179,9 @@ class ExudynEngine:
         sg = b["sg"][:ns]
         check_exchange(self, b["sF"][:ns])
         self._sF_next = b["sF"][ns:].copy()
-        contact.observe(self.contacts, sg, b["sF"][:ns], x[:n])
-        (contact.commit if self.k else contact.init)(self.contacts, self.t)
+        cs = self.contacts
+        contact.observe(cs.law, cs.sc, cs.buf, sg, b["sF"][:ns], x[:n])
+        (contact.commit if self.k else contact.init)(cs.law, cs.sc, cs.buf, self.t)
         self._sizes = (self._sizes + [big])[-3:]
         if not big < self._bound:
             raise ExudynDiverged(

@@ -139,7 +139,8 @@ class HandcodedEngine:
         r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        contact.init(self.coupling.cs, 0.0)
+        c = self.coupling
+        contact.init(c.law, c.sc, c.cbuf, 0.0)
         from ..run import roughness_bound
 
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup))
@@ -412,7 +413,8 @@ class _Events:
         self.engine = engine
 
     def commit(self, t) -> bool:
-        return bool(contact.commit(self.engine.coupling.cs, t))
+        c = self.engine.coupling
+        return bool(contact.commit(c.law, c.sc, c.cbuf, t))
 
     def correction(self, out) -> None:
         touchdown_correction(self.engine.coupling, out)

@@ -153,7 +153,7 @@ def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, ever
             step_central_difference(t1, dt, st, cpl, fx, bands)
         else:
             step_chen_ricles(t1, dt, st, cpl, fx, bands)
-        if commit(cpl.cs, t1):
+        if commit(cpl.law, cpl.sc, cpl.cbuf, t1):
             touchdown(method, cpl, st, bands)
         check = every > 0 and k % every == 0
         if keep or check:
