@@ -42,7 +42,7 @@ def check_exchange(engine, sF) -> None:
     300 km/h: 2.7e-3), more at a single step where Exudyn's own contact (monolithic) lands a wheel
     within it; an unstable one grows past 1 within steps (a 1e10 N/m suspension at 1 ms: 0.1 after
     18 steps, 18 at 20)."""
-    from .exudyn_engine import ExudynDiverged
+    from .exudyn_solver import ExudynDiverged
 
     if not engine.k or not len(sF):
         return

@@ -43,23 +43,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..bridge.geometry import hermite, locate
-from ..errors import DivergedError, ModelError, StabilityError, VbcsError
-from ..guard import displacement_bound
+from ..errors import ModelError, VbcsError
+from ..guard import displacement_bound, roughness_bound
 from . import contact
 from . import exudyn_exchange as xc
 from .base import channel_names
 from .exudyn_bridge import add_bridge
 from .exudyn_contact import check_exchange, law_forces
-from .exudyn_solver import _Quiet, _settings  # noqa: F401 - _settings: the tests build settings with it
+from .exudyn_solver import ExudynDiverged, ExudynSolverError, _Quiet, _settings  # noqa: F401 - re-exported
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
-
-
-class ExudynSolverError(StabilityError):
-    """Exudyn could not take a step (Newton failure)."""
-
-
-class ExudynDiverged(ExudynSolverError, DivergedError):
-    """The solution diverged (a displacement beyond the guard's bound, or a non-finite input)."""
 
 
 class ExudynEngine:
@@ -131,8 +123,6 @@ class ExudynEngine:
         # midspans: element, shape functions
         self._mid_dofs, self._mid_S = self._deck_operator(setup.bridge.midspans())
         self._decks = {}
-        from ..run import roughness_bound
-
         self._bound = displacement_bound(setup.bridge, roughness_bound(setup))
         # output channel plan
         self._body_y = vm.body_y

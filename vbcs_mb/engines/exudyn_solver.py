@@ -1,6 +1,16 @@
-"""The Exudyn engine's solver settings (docs/exudyn.md) and its console switch."""
+"""The Exudyn engine's solver settings (docs/exudyn.md), its console switch and its errors."""
 
 from __future__ import annotations
+
+from ..errors import DivergedError, StabilityError
+
+
+class ExudynSolverError(StabilityError):
+    """Exudyn could not take a step (Newton failure)."""
+
+
+class ExudynDiverged(ExudynSolverError, DivergedError):
+    """The solution diverged (a displacement beyond the guard's bound, or a non-finite input)."""
 
 
 class _Quiet:
