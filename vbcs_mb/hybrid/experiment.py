@@ -90,7 +90,7 @@ def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> Local
     _, own = setup.vehicle.without_car(exp_setup.car)
     acts = exp_setup.actuators
     w0 = np.asarray(setup.profile(np.array([c.x for c in own.contacts])), dtype=float)
-    specimen = VehicleSpecimen(own, acts, w0=w0)
+    specimen = VehicleSpecimen(own, acts, w0=w0, law=setup.contact_law)
     if cfg.actuator == "servo_hydraulic":
         from .lab.csi import ServoLab
         from .lab.servo import ServoParams

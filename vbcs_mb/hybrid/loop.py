@@ -51,6 +51,8 @@ class HybridDriver:
         rate = np.where(setup.vertical, setup.mean() @ wd[setup.contacts], 0.0)
         if hasattr(controller, "prime"):
             controller.prime(self.target, rate)
+        self._names = [c.name for c in engine.setup.vehicle.contacts]
+        self._track = [(engine.t, engine.contact_state()[2])]  # (t, contact positions): where the lab's flights were
         self._apply(engine)
 
     def _cars(self, engine):
@@ -77,6 +79,24 @@ class HybridDriver:
         self.gate.check_measurement(t1, daq.disp, daq.force)
         self.meas, self.force = self.controller.measured(daq.disp, daq.force)
         self._apply(engine)
+        if k > 1:
+            self._track.append((engine.t, engine.contact_state()[2]))
+
+    def flights(self) -> dict:
+        """The specimen's wheels' loss of contact in the lab (a virtual lab's specimen logs it,
+        :meth:`~.lab.specimen.VehicleSpecimen.flights`), with the track positions of its flights from
+        the numerical substructure's contacts; {} for a lab that reports none."""
+        specimen = getattr(self.site, "specimen", None)
+        if not hasattr(specimen, "flights"):
+            return {}
+        t = np.array([p[0] for p in self._track])
+        x = np.array([p[1] for p in self._track])
+        out = specimen.flights()
+        for name, w in out.items():
+            c = self._names.index(name)
+            at = lambda tt: None if tt is None else float(np.interp(tt, t, x[:, c]))  # noqa: E731
+            w["flights"] = [[a, b, at(a), at(b)] for a, b, _, _ in w["flights"]]
+        return out
 
     def _apply(self, engine) -> None:
         engine.set_contact_forces(self.setup.contact_forces(self.force, self.n_contacts))

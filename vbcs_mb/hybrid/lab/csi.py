@@ -136,6 +136,10 @@ class ServoLab:
                             f"test's {t_end:g} s (lower hybrid.servo_kp or add hybrid.servo_damping)")
         self.horizontal = ActuatorModel(*horizontal_eq15, self.dt, max(self.ih.size, 1)) if self.ih.size else None
         self.valve_max = 0.0
+        # the coupled model is linear: its wheels are tied to the actuators; where the run's contact law would
+        # let a wheel lift off its rail segment, the test stops safely instead (step)
+        self.stop_on_tension, specimen.unilateral = specimen.unilateral, False
+        self.k = 0
 
     def _slices(self):
         n, N = self.n, self.n + self.m
@@ -152,6 +156,7 @@ class ServoLab:
         self.q0 = spec.q.copy()
         self.z = np.zeros(self.Phi.shape[0])
         self.past = np.zeros((self.d + 1, self.n))
+        self.k = 0
         disp, force = spec.measure()
         # the static load is held by a constant valve opening that feeds the leakage: C_l p0 = q_v s0
         self.s0 = self.p.leakage * force[self.iv] / self.p.area / self.p.q_v
@@ -178,7 +183,27 @@ class ServoLab:
             spec.h_force = np.zeros(len(self.actuators))
             spec.h_force[self.ih] = self.horizontal.step(command[self.ih])
             spec.advance_longitudinal(self.dt)
+        self.k += 1
+        if self.stop_on_tension:
+            self._check_tension(spec)
         return spec.measure()
+
+    def _check_tension(self, spec) -> None:
+        """Stop (a :class:`~vbcs_mb.hybrid.gate.Trip`: the test ramps down through the gate) when a wheel
+        would pull its rail segment: under the unilateral contact it lifts off there, which this linear
+        model of actuators and specimen cannot follow."""
+        from ...wheels import TENSION
+        from ..gate import Trip
+
+        R = spec._contact_forces()
+        c = int(np.argmin(R))
+        if R[c] < -TENSION:
+            self.stop_on_tension = False  # once: the safe ramp that follows goes on to its end
+            raise Trip(f"interlock at t = {self.k * self.dt:.4f} s: the specimen's {spec.vehicle.contacts[c].name} "
+                       f"would pull its rail segment ({R[c]:.4g} N): its wheel lifts off there, which the "
+                       "servo-hydraulic lab model cannot follow (its wheels are tied to the actuators); use "
+                       "hybrid.actuator = \"eq15\" (wheels that can lift off their segments) or contact.law = "
+                       "\"linear\"")
 
     def describe(self) -> dict:
         xi, w, tau = self.p.eq15()

@@ -9,6 +9,14 @@ at the loop's dt, base velocities by backward differences. Measured per actuator
 driven contacts' forces (N, pressing down, static weight included); horizontal,
 the carriage's longitudinal displacement and the applied force.
 
+Each wheel rests on its actuator's rail segment through the run's contact law
+(:mod:`vbcs_mb.engines.contact`): under ``"unilateral"`` a wheel whose spring would pull the
+segment lifts off it, as on a rig where the wheels stand on rail segments carried by the
+actuators: it carries nothing (its actuator measures the other wheels' forces only) while the
+bodies above fly, and lands by the same law; :meth:`VehicleSpecimen.flights` logs it (times;
+the loop adds the track positions). The force then depends on the state, so the Newmark step
+iterates (the fixed point of the engines' Newmark).
+
 >>> from vbcs_mb.vehicle.presets import PRESETS
 >>> t, build = PRESETS["sdof"]
 >>> car = build({k: p.default for k, p in t.items()})
@@ -21,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...engines import contact
 from ...engines.integrators import State
 from ...vehicle.matrices import vehicle_system
 from ...vehicle.statics import static_start
@@ -28,9 +37,10 @@ from ..rig import drive_matrix, layout  # noqa: F401 - layout: the doctest's and
 
 
 class VehicleSpecimen:
-    """The removed carriage; ``w0`` (m, per contact) is where its contacts start (default 0)."""
+    """The removed carriage; ``w0`` (m, per contact) is where its contacts start (default 0); ``law``: the
+    wheels' contact with their rail segments (:mod:`vbcs_mb.engines.contact`)."""
 
-    def __init__(self, car_vehicle, actuators, dt_hint: float = 1e-3, w0=None):
+    def __init__(self, car_vehicle, actuators, dt_hint: float = 1e-3, w0=None, law: str = "unilateral"):
         self.vehicle, self.actuators = car_vehicle, tuple(actuators)
         self.w0 = None if w0 is None else np.asarray(w0, dtype=float)
         vs = vehicle_system(car_vehicle)
@@ -43,6 +53,9 @@ class VehicleSpecimen:
         self._integrators = {}  # dt -> Newmark
         self.vertical = np.array([a.kind == "vertical" for a in self.actuators])
         self.A = drive_matrix(self.actuators, self.nc)
+        self.law, self._tied = law, False
+        self.loads = np.array([c.load for c in car_vehicle.contacts], dtype=float)
+        self.unilateral = contact.law_code(law) != contact.LINEAR
 
     def reset(self, w0=None) -> None:
         """At rest in static equilibrium with the contacts at ``w0`` (m; default: the constructor's, else 0)."""
@@ -54,6 +67,11 @@ class VehicleSpecimen:
         self.qd, self.qdd = np.zeros(n), np.zeros(n)
         self.x = self.xd = 0.0
         self.h_force = np.zeros(len(self.actuators))
+        self.time = 0.0
+        self.contacts = contact.make_state(self.law, self.vs.spring_contact, self.loads)
+        self._observe()
+        cs = self.contacts
+        contact.init(cs.law, cs.sc, cs.buf, 0.0)
 
     def channels(self) -> list:
         """(name, getter) of what the lab measures on the specimen itself: each body's bounce (m)."""
@@ -61,12 +79,35 @@ class VehicleSpecimen:
         pos = {int(d): i for i, d in enumerate(self.vert)}
         return [(f"{b.name}.disp", lambda j=pos[j]: self.q[j]) for b, j in zip(self.vehicle.bodies, idx)]
 
+    def _springs(self, u, v):
+        """(g, F, the law's force) of every contact spring at the state (u, v) (:mod:`vbcs_mb.engines.contact`)."""
+        vs = self.vs
+        ek = vs.spring_k * (self.B @ u - self.w[vs.spring_contact])
+        F = vs.spring_static - ek - vs.spring_c * (self.B @ v - self.wd[vs.spring_contact])
+        g = np.where(vs.spring_k > 0, vs.spring_static - ek, 1.0)
+        law = np.where((F > 0) & (g > 0), F, 0.0) if self.unilateral else F
+        return g, F, law
+
     def _contact_forces(self) -> np.ndarray:
         vs = self.vs
         e = self.B @ self.q - self.w[vs.spring_contact]
         ed = self.B @ self.qd - self.wd[vs.spring_contact]
-        return vs.static_loads - np.bincount(vs.spring_contact, weights=vs.spring_k * e + vs.spring_c * ed,
-                                             minlength=self.nc)
+        R = vs.static_loads - np.bincount(vs.spring_contact, weights=vs.spring_k * e + vs.spring_c * ed,
+                                          minlength=self.nc)
+        if self.unilateral:  # a wheel off its rail segment carries nothing
+            _, F, law = self._springs(self.q, self.qd)
+            R -= np.bincount(vs.spring_contact, weights=F - law, minlength=self.nc)
+        return R
+
+    def _observe(self) -> None:
+        g, F, _ = self._springs(self.q, self.qd)
+        cs = self.contacts
+        contact.observe(cs.law, cs.sc, cs.buf, g, F, np.zeros(self.nc))
+
+    def flights(self) -> dict:
+        """The specimen's wheels' loss of contact so far (:func:`~vbcs_mb.engines.contact.flight_log`;
+        positions 0: the lab knows no track)."""
+        return contact.flight_log(self.contacts, [c.name for c in self.vehicle.contacts], self.time)
 
     def measure(self):
         R = self._contact_forces()
@@ -84,6 +125,10 @@ class VehicleSpecimen:
             self.w = w_new
             self._newmark(dt)
             self.advance_longitudinal(dt)
+            self.time += dt
+            self._observe()
+            cs = self.contacts
+            contact.commit(cs.law, cs.sc, cs.buf, self.time)
         return self.measure()
 
     def advance_longitudinal(self, dt) -> None:
@@ -95,7 +140,8 @@ class VehicleSpecimen:
 
     def _newmark(self, dt):
         """One step of :class:`~vbcs_mb.engines.integrators.Newmark` (average acceleration) under the
-        contacts' new position w and rate wd (the force B^T (k w + c w') does not depend on q)."""
+        contacts' new position w and rate wd (the force B^T (k w + c w') does not depend on q, unless
+        a unilateral contact lets a wheel go: then it iterates)."""
         if not len(self.vert):
             return
         if dt not in self._integrators:
@@ -103,11 +149,27 @@ class VehicleSpecimen:
             from ...engines.integrators import BandedSystem, Newmark
 
             sys = BandedSystem(bd.band(self.M), bd.band(self.C), bd.band(self.K), self._force)
-            self._integrators[dt] = Newmark(sys, dt, state_dependent=False)
-        state = State(self.q, self.qd, self.qdd)
-        self._integrators[dt].step(state, 0.0)
+            self._integrators[dt] = Newmark(sys, dt, state_dependent=False), Newmark(sys, dt)
+        linear, iterated = self._integrators[dt]
+        was_off = self.unilateral and self._off(self.q, self.qd)
+        state = State(self.q.copy(), self.qd.copy(), self.qdd.copy())
+        self._tied = True
+        linear.step(state, 0.0)  # every wheel on its segment: one solve, as with the linear contact
+        self._tied = False
+        if was_off or (self.unilateral and self._off(state.u, state.v)):
+            state = State(self.q.copy(), self.qd.copy(), self.qdd.copy())
+            iterated.step(state, 0.0)
         self.q, self.qd, self.qdd = state.u, state.v, state.a
+
+    def _off(self, u, v) -> bool:
+        """Whether any wheel is off its rail segment at the state (u, v)."""
+        _, F, law = self._springs(u, v)
+        return bool(np.any(law != F))
 
     def _force(self, t, u, v, out) -> None:
         vs = self.vs
-        out[:] = self.B.T @ (vs.spring_k * self.w[vs.spring_contact] + vs.spring_c * self.wd[vs.spring_contact])
+        f = vs.spring_k * self.w[vs.spring_contact] + vs.spring_c * self.wd[vs.spring_contact]
+        if self.unilateral and not self._tied:  # a wheel off its rail segment: its spring's force is taken back
+            _, F, law = self._springs(u, v)
+            f = f + (law - F)
+        out[:] = self.B.T @ f
