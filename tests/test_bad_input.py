@@ -347,7 +347,8 @@ def test_a_diverging_run_stops_with_one_line(capsys, tmp_path):
     # (run.tolerance = 100 %: the accuracy check, which refuses this step first, is told to let it run)
     rc, stdout, err = vbcs(capsys, "run", CASE1, "--set", "vehicle.k=1e9", "--set", "bridge.mass_per_length=10",
                            "--set", 'handcoded.integrator="cr"', "--set", "run.tolerance=100", "--out", out)
-    reason = ("the solution diverged at t = 0.2560 s: span1.mid.disp = 4.15e+06, beyond 3.6; likely cause: a step "
+    # (under the unilateral contact the blow-up is slower than the tied wheel's, 4.15e6 m at 0.2560 s, but grows)
+    reason = ("the solution diverged at t = 0.3840 s: span1.mid.disp = 8.48, beyond 3.6; likely cause: a step "
               "of dt = 0.001 s too large for the model (cr); reduce run.dt or check the vehicle's stiffnesses")
     assert rc == 2 and err == f"vbcs: error: {reason}\n"
     summary = json.loads((out / "summary.json").read_text())
