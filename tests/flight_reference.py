@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from modal_reference import Model, _channels
+from modal_reference import Model, _channels, pieces
 
 
 def _h(mdl, t, y, seg):
@@ -68,9 +68,7 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-10, method="DOP8
         tied["flights"] = {c.name: [] for c in vehicle.contacts if c.name in sprung and c.load == 0}
         return tied
     mdl = Model(vehicle, bridge, speed, profile, modes)
-    t_end = float(t[-1])
-    cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]])
-    atol = mdl.tolerances(t_end, rtol)
+    atol = mdl.tolerances(float(t[-1]), rtol)
     ns_c = mdl.sc_spring.size
     opened = np.zeros(ns_c, dtype=bool)
     Y, O = np.empty((t.size, mdl.n_state)), np.zeros((t.size, mdl.B.shape[0]))
@@ -80,13 +78,7 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-10, method="DOP8
     air = np.zeros(mdl.nc, dtype=bool)
     flights = {c.name: [] for i, c in enumerate(vehicle.contacts) if can[i]}
     y = mdl.initial_state()
-    for i in range(len(cuts) - 1):
-        ta, tb = cuts[i], cuts[i + 1]
-        seg = mdl.segment(0.5 * (ta + tb))
-        segs.append(seg)
-        last = i == len(cuts) - 2
-        sel = np.flatnonzero((t >= ta) & ((t <= tb) if last else (t < tb)))
-        seg_of[sel] = i
+    for ta, tb, seg, sel in pieces(mdl, t, segs, seg_of):
         done = 0  # samples of sel filled
         a = ta
         while True:

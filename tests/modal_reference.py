@@ -349,20 +349,12 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP85
     if t.ndim != 1 or t.size == 0 or t[0] < 0 or np.any(np.diff(t) < 0):
         raise ValueError("t must be a non-empty sorted 1-D array of times >= 0")
     mdl = Model(vehicle, bridge, speed, profile, modes)
-    t_end = float(t[-1])
-    cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]]) if t_end > 0 else np.array([0.0, 0.0])
-    atol = mdl.tolerances(t_end, rtol)
+    atol = mdl.tolerances(float(t[-1]), rtol)
     Y = np.empty((t.size, mdl.n_state))
     seg_of = np.empty(t.size, dtype=int)
     segs = []
     y = mdl.initial_state()
-    for i in range(len(cuts) - 1):
-        ta, tb = cuts[i], cuts[i + 1]
-        seg = mdl.segment(0.5 * (ta + tb))
-        segs.append(seg)
-        last = i == len(cuts) - 2
-        sel = np.flatnonzero((t >= ta) & ((t <= tb) if last else (t < tb)))
-        seg_of[sel] = i
+    for ta, tb, seg, sel in pieces(mdl, t, segs, seg_of):
         if tb <= ta:
             Y[sel] = y
             continue
@@ -374,6 +366,22 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP85
         Y[sel] = sol.y.T[np.searchsorted(te, t[sel])]
         y = sol.y[:, -1]
     return _channels(mdl, t, Y, seg_of, segs)
+
+
+def pieces(mdl, t, segs, seg_of):
+    """The time axis cut at every instant a contact crosses a span end: per piece (ta, tb, its frozen
+    contact-span assignment, the indices of the samples t in it); ``segs`` and ``seg_of`` (each sample's
+    piece) are filled as it goes."""
+    t_end = float(t[-1])
+    cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]]) if t_end > 0 else np.array([0.0, 0.0])
+    for i in range(len(cuts) - 1):
+        ta, tb = cuts[i], cuts[i + 1]
+        seg = mdl.segment(0.5 * (ta + tb))
+        segs.append(seg)
+        last = i == len(cuts) - 2
+        sel = np.flatnonzero((t >= ta) & ((t <= tb) if last else (t < tb)))
+        seg_of[sel] = i
+        yield ta, tb, seg, sel
 
 
 def _channels(mdl, t, Y, seg_of, segs, opened=None):
