@@ -13,7 +13,8 @@ h_s = min(g_s, F_s) (some spring on the rail reaching zero, or some spring off i
 zero from below) and the integration restarts there. Event times are found to the
 integrator's tolerance: the separations and landings are the reference's, not rounded to a
 step. A contact is airborne while all its springs are open (contacts with a dead load, or
-without springs, never are).
+without springs, never are). The start is the tied static equilibrium on the roughness (the
+modal reference's); a spring it holds in tension starts off the rail, as in the engines.
 """
 
 from __future__ import annotations
@@ -78,7 +79,15 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-10, method="DOP8
     air = np.zeros(mdl.nc, dtype=bool)
     flights = {c.name: [] for i, c in enumerate(vehicle.contacts) if can[i]}
     y = mdl.initial_state()
+    first = True
     for ta, tb, seg, sel in pieces(mdl, t, segs, seg_of):
+        if first:  # the tied start may hold a spring in tension (a rough track): that one starts off the rail
+            opened[:] = _h(mdl, ta, y, seg) <= 0.0
+            on = np.bincount(mdl.sc_contact, ~opened, minlength=mdl.nc) > 0
+            air = can & ~on
+            for k in np.flatnonzero(air):
+                flights[vehicle.contacts[k].name].append([ta, None])
+            first = False
         done = 0  # samples of sel filled
         a = ta
         while True:
@@ -104,10 +113,13 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-10, method="DOP8
             which = 0 if sol.t_events[0].size else 1
             a, y = float(sol.t_events[which][0]), sol.y_events[which][0].copy()
             h = _h(mdl, a, y, seg)
-            if which == 0:
-                opened[np.flatnonzero(~opened)[np.argmin(h[~opened])]] = True
-            else:
-                opened[np.flatnonzero(opened)[np.argmax(h[opened])]] = False
+            i = np.flatnonzero(~opened)[np.argmin(h[~opened])] if which == 0 else \
+                np.flatnonzero(opened)[np.argmax(h[opened])]
+            # the spring whose crossing stopped the step switches; any other on the wrong side (two crossings
+            # within one step of the integrator) switches with it, or the min / max events would miss it
+            wrong = np.where(opened, h > 0.0, h <= 0.0)
+            wrong[i] = True
+            opened ^= wrong
             on = np.bincount(mdl.sc_contact, ~opened, minlength=mdl.nc) > 0
             for k in np.flatnonzero(can & (air == on)):  # a contact whose state changed
                 name = vehicle.contacts[k].name

@@ -124,7 +124,10 @@ def test_the_suggested_step_makes_the_engines_agree_on_stiff_wheels(tmp_path, ca
     # 1e8 N/m wheels: at dt = 1 ms the contact forces differ by 27 % RMSD (tolerance 10 %; measured
     # 26.6 % and 27.5 %), and `vbcs crosscheck` says which step resolves them; at the suggested 0.17 ms
     # they differ by under 1 % (measured 0.79 % and 0.83 %) and it says nothing more
-    sets = ["vehicle.k_wheel=1e8", "bridge.damping_ratio=0", "bridge.elements_per_span=10"]
+    # (the tied wheels: under the default unilateral contact these axles hop off the rail ~114 times on class A,
+    # and the hops need a far smaller step than the linear phase drift: between dt and dt / 2 the contact force
+    # differs by 28 % at 0.17 ms and 6.8 % at 0.085 ms, docs/vehicles.md)
+    sets = ["vehicle.k_wheel=1e8", "bridge.damping_ratio=0", "bridge.elements_per_span=10", 'contact.law="linear"']
     setup = load(SCENARIO, sets).to_setup()
     dt, name, f = suggested_dt(setup.vehicle, setup.t_end)
     hint = f"{name} bounces at {f:.0f} Hz on its springs; run.dt <= {dt:.2g} s resolves it; try --set run.dt={dt:.2g}"
