@@ -130,7 +130,11 @@ def test_flights_and_motion_agree_with_the_event_located_reference(bump_referenc
     ref = bump_reference
     (t_off, t_on), = ref["flights"]["contact1"]
     assert t_on - t_off > 0.015  # a flight of 17 ms over the bump
-    for integrator, dy, dt_on in (("central_difference", 2e-7, 1e-6), ("newmark", 3e-7, 1e-6), ("cr", 6e-6, 1e-5)):
+    # body within 0.36 um (central differences), 0.46 um (Newmark), 5.3 um (CR) at dt 0.25 ms; the engines see the
+    # bump averaged over a step's travel (vbcs_mb.travel), which the reference does not: sampled at points it
+    # would be 0.17, 0.24 and 5.6 um, both second order (1.8, 0.36, 0.078 um at 0.5, 0.25, 0.125 ms averaged);
+    # the averaging moves Newmark's landing by 1.05 us
+    for integrator, dy, dt_on in (("central_difference", 5e-7, 1e-6), ("newmark", 6e-7, 1.5e-6), ("cr", 6e-6, 1e-5)):
         ch, s = channels(bump_setup(integrator, 2.5e-4))
         (off, on, _, _), = s["wheels"]["contact1"]["flights"]
         assert abs(off - t_off) < dt_on and abs(on - t_on) < dt_on, integrator
@@ -235,3 +239,33 @@ def test_a_moving_force_never_leaves_the_rail():
     _, summary = channels(s)
     assert summary["separations"] == 0 and summary["unloading_ratio_max"] == 0.0
     assert "separations" not in summary["wheels"]["contact1"]  # a force cannot lift off
+
+
+# ------------------------------------------------------------------ a verified run with lift-off
+def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
+    # Case 1 on class D at 300 km/h lifts its wheel off 4 times: the channels are not smooth at the touchdowns,
+    # but the landings are located within the step (the step force), so step halving still observes second
+    # order (measured 1.7-2.4) and the estimate holds: every channel's true error (the same model at a
+    # sixteenth of the reported step) within its estimate and the tolerance (measured: body 0.0036 % true,
+    # 0.0051 % estimated; the unfiltered acceleration peak governs, 0.24 % true, 0.29 % estimated)
+    import vbcs_mb.api as vb
+    import vbcs_mb.verification as vf
+
+    sets = ['roughness.class="D"', "run.speed_kmh=300", "run.tolerance=0.5"]
+    sc = vb.load("scenarios/case1.toml", sets)
+    r = vb.run(sc)
+    v = r.verification
+    assert v["status"] == "verified" and v["steps"] == [1e-3, 5e-4, 2.5e-4, 1.25e-4]
+    assert r.summary["separations"] == 4 and r.summary["contact_force_min"] == 0.0  # the reported run's flights
+    for name in ("span1.mid.disp", "car1.body.disp", "contact1.force_30hz", "contact1.force.peak"):
+        assert 1.6 < v["channels"][name]["order"] < 2.5, name
+    assert v["governing"]["error"] <= v["tolerance"]
+    setup = sc.to_setup()
+    h = v["dt_reported"] / 16
+    fine = simulate(make_engine("handcoded", replace(setup, dt=h, verify="level")), None, analyse=False)
+    n = len(r.t) - 1
+    A = vf.compared(setup, r.channels, setup.dt)
+    B = vf.compared(setup, vf.on_grid(fine.channels, round(setup.dt / h), n), setup.dt)
+    for name, d in v["channels"].items():
+        true = vf._rel(A[name] - B[name], float(np.linalg.norm(B[name])))
+        assert true <= d["error"] and true <= v["tolerance"], (name, true, d)

@@ -53,22 +53,37 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
                  log=None, live=None, name=None):
     """:func:`vbcs_mb.api.run` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its recording)."""
     from .engines import make_engine
+    from .engines.jit import compiled_only
     from .estimate import check_resources
     from .record import recording
     from .run import simulate
+    from .verified import run as verified_run
 
     setup = sc.to_setup()
     check_resources(setup, engine, out=out, allow_large=allow_large or sc["run.allow_large"], log=log)
     named = {"name": name} if name else {}
     with folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
         announce(rec, log)
-        eng = make_engine(engine, setup)
-        try:
-            result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime)
-        finally:
-            eng.close()
+        if setup.verify != "off" and not realtime:  # measured: the run at halved steps (vbcs_mb.verified)
+            result = verified_run(setup, engine, Provenance.of(sc), on_first=rec.bind, stream=tmp,
+                                  allow_large=allow_large or sc["run.allow_large"])
+            if tmp is not None:
+                result.write_into(tmp)
+        else:
+            with compiled_only(realtime):  # a cold cache: a paced run compiles first rather than step in Python
+                eng = make_engine(engine, setup)
+            try:
+                result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime,
+                                  extra_summary=_unverified(setup))
+            finally:
+                eng.close()
         rec.status(end_state(result))
     return done(result, out, tmp), rec
+
+
+def _unverified(setup) -> dict:
+    why = "run.verify = \"off\"" if setup.verify == "off" else "a paced (real-time) run"
+    return {"verification": {"mode": setup.verify, "status": "skipped", "reason": why}}
 
 
 def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None, realtime: bool = False,
@@ -77,13 +92,16 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
     """:func:`vbcs_mb.api.hybrid` of a loaded scenario ``sc``: (the :class:`~vbcs_mb.result.Result`, its
     recording). A test that stops early raises :class:`~vbcs_mb.hybrid.experiment.HybridStopped`
     (its result pointed at ``out``)."""
+    from .engines.jit import compiled_only
     from .hybrid.experiment import HybridStopped, assemble, run_test
     from .record import recording
 
+    started = False
     try:
         with folder(out) as tmp:
-            exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
-                           out=out, allow_large=allow_large, log=log)
+            with compiled_only(realtime):  # a cold cache: a paced test compiles first rather than step in Python
+                exp = assemble(sc, engine, site, compensation, site_options, realtime, key_file, reference=reference,
+                               out=out, allow_large=allow_large, log=log)
             started, stopped = False, None
             try:
                 names = list(exp.engine.channel_names) + list(exp.driver.names)
@@ -104,5 +122,7 @@ def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None,
                 exp.engine.close()
     except HybridStopped as e:  # everything up to the stop is in `out` now (the message names it)
         done(e.result, out, tmp)
+        if started:
+            rec.linger(log)  # the live view shows the stop to viewers that join late
         raise
     return done(result, out, tmp), rec

@@ -20,6 +20,8 @@ class Setup:
     (``run.tolerance``); None: the engine's own (:data:`vbcs_mb.accuracy.TOLERANCE`).
     ``contact_law``: the wheel-rail law of every contact spring, ``"unilateral"`` (it only pushes: a
     wheel may lift off) or ``"linear"`` (tied to the rail), ``[contact] law`` (:mod:`vbcs_mb.engines.contact`).
+    ``verify``: ``run.verify`` (:mod:`vbcs_mb.verified`); with "on" or "refuse" the a-priori rules
+    only refuse hopeless steps (:data:`vbcs_mb.accuracy.SLACK`), the run's measured error decides.
     """
 
     vehicle: Vehicle
@@ -31,6 +33,8 @@ class Setup:
     options: dict = field(default_factory=dict)
     source: str = "<setup>"
     tolerance: float | None = None
+    dt_auto: bool = False  # run.dt = "auto": dt is the verification's starting step (verified.py)
+    verify: str = "off"  # run.verify: "on" (measure the error, refine until it holds), "refuse", "off"
     contact_law: str = "unilateral"
 
     @property

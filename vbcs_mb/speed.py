@@ -1,21 +1,26 @@
 """``vbcs bench``: what a user waits for, measured on this machine, in one run.
 
-Five figures (the rows of issue 15's table), each best and median of ``--repeat`` runs:
+First the per-case table of every engine's stepping, then the ratio rows, each against its
+target (:data:`TARGETS`), each best and median of ``--repeat`` (stepping) or
+``--command-repeat`` (whole commands) runs, CPU time (user + system) beside the wall time:
 
-1. **stepping**, hand-coded Case 2: the time loop alone (a fresh engine each repeat, its
-   build timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by
-   step (``step()`` + ``sample()``, the hybrid loop's way); us/step and real-time factor;
-2. and 3. **whole command**: ``vbcs run scenarios/case2.toml`` and ``case1.toml`` in a fresh
-   process (start-up, imports, build, stepping, summary, files), wall time and the CPU time
-   of the process (user + system: on a shared machine the wall time also holds the waits
-   for a core);
-4. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
-   ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second;
-5. **the Exudyn reference**, Case 2, stepping: us/step and real-time factor.
+1. **whole command / import floor**: ``vbcs run scenarios/case2.toml`` and ``case1.toml`` in a
+   fresh process (start-up, imports, build, stepping, summary, files) against a fresh
+   interpreter that only imports the numerical stack a run needs (:data:`FLOOR`), taken in turn;
+   the ratio is what the toolkit adds to what any program using that stack pays;
+2. **first run**: ``vbcs run scenarios/case1.toml`` on an empty numba cache (every kernel
+   compiles, as after ``pip install``);
+3. **stepping**, hand-coded Case 2: the time loop alone (a fresh engine each repeat, its build
+   timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by step
+   (``step()`` + ``sample()``, the hybrid loop's way): us/step and real-time factor;
+4. **the Exudyn reference**, Case 2, stepping, the same way;
+5. **verification cost**: ``vbcs run scenarios/case2.toml`` with its verification (the default)
+   and with ``run.verify = "off"``, interleaved: the ratio is what measuring a run's own error costs;
+6. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
+   ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second.
 
-Before and after, the machine: cores, processor, load average. The per-case table of
-every engine's stepping (today's ``vbcs bench``) comes first. Benchmarks, not tests: they
-print numbers and never fail on them.
+Before and after, the machine: cores, processor, load average. Benchmarks, not tests: they
+print numbers and never fail on them (a target missed says "NOT met").
 """
 
 from __future__ import annotations
@@ -94,28 +99,92 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def time_command(argv, repeat: int = 5, cwd=None) -> dict:
-    """A fresh ``python -m vbcs_mb.cli ARGV`` process, ``repeat`` times: wall and CPU (s)."""
-    walls, cpus = [], []
-    for _ in range(repeat):
-        c0, t0 = _children_cpu(), time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", *argv], cwd=cwd, capture_output=True, text=True,
-                           timeout=3600)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(_children_cpu() - c0)
-        if p.returncode != 0:
-            raise VbcsError(f"vbcs bench: `vbcs {' '.join(argv)}` failed: {p.stderr.strip().splitlines()[-1:]}")
+# What `vbcs run` imports of the numerical stack (tests/test_bench.py checks that a run imports
+# nothing else outside the standard library and this package): the floor of a whole command.
+FLOOR = ("numpy", "scipy.linalg", "scipy.sparse", "numba")
+# one BLAS thread, as the CLI sets before numpy loads (vbcs_mb/cli/__init__.py)
+_ONE_THREAD = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def _once(cmd, cwd=None, env=None) -> tuple:
+    """Wall and CPU time (s) of one fresh process; a failure raises."""
+    c0, t0 = _children_cpu(), time.perf_counter()
+    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=3600,
+                       env={**os.environ, **_ONE_THREAD, **(env or {})})
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    if p.returncode != 0:
+        raise VbcsError(f"vbcs bench: `{' '.join(map(str, cmd))}` failed: {p.stderr.strip().splitlines()[-1:]}")
+    return wall, cpu
+
+
+def _summary(walls, cpus) -> dict:
     (best, median), (cbest, cmedian) = _stats(walls), _stats(cpus)
     return {"wall": best, "wall_median": median, "cpu": cbest, "cpu_median": cmedian}
 
 
-def whole_run(scenario: Path, repeat: int) -> dict:
-    """``vbcs run SCENARIO`` as a user types it, into a temporary folder (warmed once first, so a
-    fresh install's one-off numba compilation is not in the figure: it is cached after)."""
+def time_command(argv, repeat: int = 5, cwd=None, env=None) -> dict:
+    """A fresh ``python -m vbcs_mb.cli ARGV`` process, ``repeat`` times: wall and CPU (s)."""
+    runs = [_once([sys.executable, "-m", "vbcs_mb.cli", *argv], cwd, env) for _ in range(repeat)]
+    return _summary([w for w, _ in runs], [c for _, c in runs])
+
+
+def floor_and_run(scenario: Path, repeat: int) -> tuple:
+    """``vbcs run SCENARIO`` as a user types it (into a temporary folder) and a bare interpreter importing
+    :data:`FLOOR`, taken in turn (floor, run, floor, run, ...) so both see the same machine; the run is
+    warmed once first (a fresh install's one-off compilation is the first-run figure). Returns
+    (floor, run) as :func:`time_command` does."""
     with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
-        argv = ["run", str(scenario), "--out", str(Path(tmp) / "out")]
+        argv = [sys.executable, "-m", "vbcs_mb.cli", "run", str(scenario), "--out", str(Path(tmp) / "out")]
+        floor_cmd = [sys.executable, "-c", "import " + ", ".join(FLOOR)]
+        _once(argv)
+        pairs = [(_once(floor_cmd), _once(argv)) for _ in range(repeat)]
+    f, r = [p[0] for p in pairs], [p[1] for p in pairs]
+    return _summary([w for w, _ in f], [c for _, c in f]), _summary([w for w, _ in r], [c for _, c in r])
+
+
+def whole_run(scenario: Path, repeat: int, overrides=()) -> dict:
+    """``vbcs run SCENARIO [--set ...]`` into a temporary folder, warmed once first."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        argv = ["run", str(scenario), "--out", str(Path(tmp) / "out")] + [a for o in overrides for a in ("--set", o)]
         time_command(argv, 1)
         return time_command(argv, repeat)
+
+
+def first_run(scenario: Path, timeout: float = 600.0) -> dict:
+    """``vbcs run SCENARIO`` on an empty numba cache (``NUMBA_CACHE_DIR`` a new folder, as on the first
+    run after ``pip install``), once, as a user gets it (a small run steps in plain Python while the
+    kernels compile in the background); ``compiled``: seconds from its start until that background
+    compile ended (the next run loads them), None if the run compiled them itself."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        cache = Path(tmp) / "numba-cache"
+        t0 = time.perf_counter()
+        r = time_command(["run", str(scenario), "--out", str(Path(tmp) / "out")], 1,
+                         env={"NUMBA_CACHE_DIR": str(cache), "VBCS_KERNELS": ""})
+        r["compiled"] = None
+        for pid_file in cache.rglob("vbcs-warm.pid"):
+            while pid_file.exists() and time.perf_counter() - t0 < timeout:
+                time.sleep(0.1)
+            r["compiled"] = time.perf_counter() - t0
+        return r
+
+
+def verification_cost(scenario: Path, repeat: int) -> dict:
+    """``vbcs run SCENARIO`` with verification (the default) and with ``run.verify = "off"``, the two
+    interleaved (so a change of the machine's load falls on both), warmed once each: wall, CPU, ratio."""
+    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
+        on = ["run", str(scenario), "--out", str(Path(tmp) / "on")]
+        off = ["run", str(scenario), "--out", str(Path(tmp) / "off"), "--set", 'run.verify="off"']
+        time_command(on, 1)
+        time_command(off, 1)
+        runs = {"on": [], "off": []}
+        for _ in range(repeat):
+            runs["on"].append(time_command(on, 1))
+            runs["off"].append(time_command(off, 1))
+    out = {k: {"wall": min(r["wall"] for r in v), "wall_median": statistics.median(r["wall"] for r in v),
+               "cpu": min(r["cpu"] for r in v)} for k, v in runs.items()}
+    out["ratio"] = out["on"]["wall_median"] / out["off"]["wall_median"]
+    out["cpu_ratio"] = out["on"]["cpu"] / out["off"]["cpu"]
+    return out
 
 
 def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, repeat: int = 1) -> dict:
@@ -138,6 +207,7 @@ def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, rep
 
 
 def bench(args) -> int:
+    os.environ.setdefault("VBCS_KERNELS", "compiled")  # every figure but the first run's: the compiled kernels
     folder = Path(args.scenarios) if args.scenarios else Path("scenarios")
     engines = args.engine or list(ENGINES)
     print(f"machine: {machine()}\n")
@@ -164,33 +234,61 @@ def bench(args) -> int:
     return 0
 
 
+TARGETS = {"ratio": 1.3, "first": 5.0, "blocks": 200.0, "step": 100.0, "exudyn": 3.0, "verify": 2.0}
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
 def table(folder: Path, args, step: dict) -> str:
-    """The five rows of issue 15, measured now."""
+    """The ratio rows (each against its target: :data:`TARGETS`), then the sweep's throughput."""
+    T = TARGETS
     rep = args.repeat
-    rows = ["| measure | best | median | CPU (best) |", "| --- | --- | --- | --- |"]
+    rows = ["| measure | best | median | CPU (best) | target |", "| --- | --- | --- | --- | --- |"]
+    for case in ("case2", "case1"):
+        f, w = floor_and_run(folder / f"{case}.toml", args.command_repeat)
+        ratio, cratio = w["wall"] / f["wall"], w["cpu"] / f["cpu"]
+        rows.append(f"| `vbcs run scenarios/{case}.toml` / import floor (`import {', '.join(FLOOR)}`) | "
+                    f"{w['wall']:.2f} s / {f['wall']:.2f} s = **{ratio:.2f}** | "
+                    f"{w['wall_median']:.2f} s / {f['wall_median']:.2f} s = {w['wall_median'] / f['wall_median']:.2f} | "
+                    f"{w['cpu']:.2f} s / {f['cpu']:.2f} s = {cratio:.2f} | <= {T['ratio']} ({_met(ratio <= T['ratio'])}) |")
+        print(f"measured: {case} whole command {w['wall']:.2f} s, floor {f['wall']:.2f} s", file=sys.stderr,
+              flush=True)  # progress
+    if args.first_run:
+        r = first_run(folder / "case1.toml")
+        bg = "" if r["compiled"] is None else f"; kernels compiled in the background {r['compiled']:.0f} s after its start"
+        rows.append(f"| first `vbcs run scenarios/case1.toml` (empty numba cache) | {r['wall']:.1f} s{bg} | - | "
+                    f"{r['cpu']:.1f} s | <= {T['first']:g} s ({_met(r['wall'] <= T['first'])}) |")
+        print(f"measured: first run {r['wall']:.1f} s", file=sys.stderr, flush=True)
     case2 = load(folder / "case2.toml").to_setup()
     b = time_engine("handcoded", case2, rep, blocks=True)
     s = step.get(("case2", "handcoded")) or time_engine("handcoded", case2, rep)
-    rows.append(f"| Case 2 stepping, hand-coded, `vbcs run`'s blocks | {b['us_per_step']:.1f} us/step "
-                f"({b['real_time_factor']:.0f}x real time) | {b['us_per_step_median']:.1f} us/step | "
-                f"{b['cpu_us_per_step']:.1f} us/step |")
-    rows.append(f"| Case 2 stepping, hand-coded, step by step (the hybrid loop's) | {s['us_per_step']:.1f} us/step "
-                f"({s['real_time_factor']:.0f}x) | {s['us_per_step_median']:.1f} us/step | "
-                f"{s['cpu_us_per_step']:.1f} us/step |")
-    for case in ("case2", "case1"):
-        w = whole_run(folder / f"{case}.toml", args.command_repeat)
-        rows.append(f"| `vbcs run scenarios/{case}.toml`, whole command | {w['wall']:.2f} s | "
-                    f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s |")
-        print(f"measured: {case} whole command {w['wall']:.2f} s", file=sys.stderr, flush=True)  # progress
+    for name, r, t in (("`vbcs run`'s blocks", b, T["blocks"]), ("step by step (the hybrid loop's)", s, T["step"])):
+        rows.append(f"| Case 2 stepping, hand-coded, {name} | {r['us_per_step']:.1f} us/step "
+                    f"(**{r['real_time_factor']:.0f}x** real time) | {r['us_per_step_median']:.1f} us/step | "
+                    f"{r['cpu_us_per_step']:.1f} us/step ({r['steps'] * r['dt'] / r['cpu']:.0f}x) | "
+                    f">= {t:g}x ({_met(r['real_time_factor'] >= t)}) |")
+    if "exudyn" in ENGINES and ("case2", "exudyn") in step:
+        x = step["case2", "exudyn"]
+        rows.append(f"| Exudyn reference, Case 2 | {x['us_per_step']:.0f} us/step (**{x['real_time_factor']:.1f}x** "
+                    f"real time) | {x['us_per_step_median']:.0f} us/step | {x['cpu_us_per_step']:.0f} us/step "
+                    f"({x['steps'] * x['dt'] / x['cpu']:.1f}x) | >= {T['exudyn']:g}x "
+                    f"({_met(x['real_time_factor'] >= T['exudyn'])}) |")
+    v = verification_cost(folder / "case2.toml", args.command_repeat)
+    for mode in ("on", "off"):
+        w = v[mode]
+        rows.append(f"| `vbcs run scenarios/case2.toml`, whole command, run.verify = \"{mode}\" | {w['wall']:.2f} s | "
+                    f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s | - |")
+    rows.append(f"| the verification's cost on Case 2 (on / off, interleaved runs) | - | **{v['ratio']:.2f}x** | "
+                f"{v['cpu_ratio']:.2f}x | <= {T['verify']:g}x ({_met(v['ratio'] <= T['verify'])}) |")
+    print(f"measured: case2 whole command {v['on']['wall']:.2f} s verified, {v['off']['wall']:.2f} s not",
+          file=sys.stderr, flush=True)  # progress
     if args.workers > 0:
         sw = sweep_throughput(folder / "hslm_a1.toml", args.sweep_speeds, args.sweep_trains, args.workers)
         rows.append(f"| HSLM {args.sweep_trains.split(',')[0]}-{args.sweep_trains.split(',')[-1]}, "
                     f"{args.sweep_speeds} km/h ({sw['runs']} runs, `--no-timeseries`, {sw['workers']} workers) | "
-                    f"{sw['wall']:.1f} s ({sw['runs_per_s']:.1f} runs/s) | - | {sw['cpu']:.1f} s |")
-    if "exudyn" in ENGINES and ("case2", "exudyn") in step:
-        x = step["case2", "exudyn"]
-        rows.append(f"| Exudyn reference, Case 2 | {x['us_per_step']:.0f} us/step ({x['real_time_factor']:.1f}x "
-                    f"real time) | {x['us_per_step_median']:.0f} us/step | {x['cpu_us_per_step']:.0f} us/step |")
+                    f"{sw['wall']:.1f} s ({sw['runs_per_s']:.1f} runs/s) | - | {sw['cpu']:.1f} s | - |")
     return "\n".join(rows)
 
 
@@ -205,7 +303,7 @@ def hybrid_realtime(folder, cases) -> None:
 
     for case in cases:
         for comp, live in (("none", False), ("inverse", False), ("inverse", True)):
-            opts = LiveOptions("127.0.0.1", free_port(), free_port()) if live else None
+            opts = LiveOptions("127.0.0.1", free_port(), free_port(), hold=0.0) if live else None  # closed at once
             # live: served, no viewer connected (drawing is its cost); the address is not printed
             r = hybrid(folder / f"{case}.toml", compensation=comp, realtime=True, reference=False, live=opts,
                        log=lambda line: None).summary

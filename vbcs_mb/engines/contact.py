@@ -41,7 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import kernel
+from .jit import kernel, python
 
 LINEAR, UNILATERAL = 0, 1
 LAWS = {"linear": LINEAR, "unilateral": UNILATERAL}
@@ -51,14 +51,16 @@ FLIGHTS = 200  # flights recorded one by one (their count, durations and totals 
 
 class ContactState(NamedTuple):
     """The contact law's state (built by :func:`make_state`): ``law``, ``sc`` (each spring's contact) and
-    one buffer the kernels update in place, whose parts :func:`views` gives (one array, and the
+    one 2-D buffer the kernels update in place, whose parts :func:`views` gives (one array, and the
     kernels take the three as arguments, not the tuple: each array of a compiled call's arguments
-    costs its call from Python ~0.4 us, a nested tuple more):
+    costs its call from Python ~0.4 us, a nested tuple more). The parts are blocks of its rows,
+    sliced, not reshaped (a reshape in a kernel makes its cached code import numba's array module
+    when it loads, ~60 ms a process):
 
     - ``tm`` = (accepted time, touchdowns in the last evaluation, springs off the rail in it, recorded
       flights, springs off at the accepted time, -, -, -);
-    - ``sg[0, s]``, ``sg[1, s]``: (g, F) of spring s at the accepted time and at the last evaluation;
-      ``sg[2, s]``: its static compression S0 (N) and, after an evaluation with a touchdown, its point
+    - ``sg[s, 0:2]``, ``sg[s, 2:4]``: (g, F) of spring s at the accepted time and at the last evaluation;
+      ``sg[s, 4:6]``: its static compression S0 (N) and, after an evaluation with a touchdown, its point
       force minus its step force;
     - ``cf[k]`` per contact: the track position at the accepted time and at the last evaluation,
       ``has`` (1: it can leave the rail), ``air`` (1: airborne at the accepted time), ``nsep``,
@@ -75,6 +77,7 @@ class ContactState(NamedTuple):
 XM, XC, HAS, AIR, NSEP, TOFF, XOFF, TAIR, TMAX, DR, SCR = range(11)  # columns of cf
 T_MEM, TOUCH, OFF, NREC, OFF_MEM = range(5)  # entries of tm
 _TM, _CF = 8, SCR + 3  # sizes: tm, a row of cf
+_W = max(_TM, 6, _CF, 5)  # the buffer's width: its widest part
 
 
 def law_code(name: str) -> int:
@@ -88,11 +91,11 @@ def make_state(law: str, spring_contact, loads, static=None) -> ContactState:
     N) and contacts with dead ``loads`` (N)."""
     sc = np.ascontiguousarray(spring_contact, dtype=np.int64)
     nc, ns = len(loads), len(sc)
-    cs = ContactState(law_code(law), sc, np.zeros(_TM + 6 * ns + _CF * nc + 5 * FLIGHTS))
-    tm, sg, cf, rec = views(sc, cs.buf)
+    cs = ContactState(law_code(law), sc, np.zeros((1 + ns + nc + FLIGHTS, _W)))
+    tm, sg, cf, rec = python(views)(sc, cs.buf)  # from Python: nothing to compile
     cf[:, HAS] = (np.bincount(sc, minlength=nc) > 0) & (np.asarray(loads, dtype=float) == 0.0)
     if static is not None:
-        sg[2, :, 0] = static
+        sg[:, 4] = static
     return cs
 
 
@@ -100,11 +103,9 @@ def make_state(law: str, spring_contact, loads, static=None) -> ContactState:
 def views(sc, b):
     """(tm, sg, cf, rec): the parts of the state's buffer ``b`` (:class:`ContactState`, springs on
     contacts ``sc``), views of it."""
-    ns = sc.size
-    o = _TM + 6 * ns
-    nc = (b.size - o - 5 * FLIGHTS) // _CF
-    return b[:_TM], b[_TM:o].reshape((3, ns, 2)), b[o:o + _CF * nc].reshape((nc, _CF)), b[o + _CF * nc:].reshape(
-        (FLIGHTS, 5))
+    o = 1 + sc.size
+    nc = b.shape[0] - o - FLIGHTS
+    return b[0, :_TM], b[1:o, :6], b[o:o + nc, :_CF], b[o + nc:, :5]
 
 
 @kernel(inline="always")
@@ -131,7 +132,7 @@ def observe(law, sc, buf, g, F, x):
     tm, sg, cf, rec = views(sc, buf)
     off = 0
     for s in range(sc.size):
-        sg[1, s, 0], sg[1, s, 1] = g[s], F[s]
+        sg[s, 2], sg[s, 3] = g[s], F[s]
         if not _on(law, g[s], F[s]):
             off += 1
     for k in range(cf.shape[0]):
@@ -142,8 +143,8 @@ def observe(law, sc, buf, g, F, x):
 @kernel(inline="always")
 def _accept(tm, sg, cf):
     """The last evaluation becomes the accepted state."""
-    for s in range(sg.shape[1]):
-        sg[0, s, 0], sg[0, s, 1] = sg[1, s, 0], sg[1, s, 1]
+    for s in range(sg.shape[0]):
+        sg[s, 0], sg[s, 1] = sg[s, 2], sg[s, 3]
     for k in range(cf.shape[0]):
         cf[k, XM] = cf[k, XC]
     tm[OFF_MEM] = tm[OFF]
@@ -156,7 +157,7 @@ def init(law, sc, buf, t):
     for k in range(cf.shape[0]):
         cf[k, SCR] = 0.0
     for s in range(sc.size):
-        if _on(law, sg[1, s, 0], sg[1, s, 1]):
+        if _on(law, sg[s, 2], sg[s, 3]):
             cf[sc[s], SCR] = 1.0
     for k in range(cf.shape[0]):
         cf[k, AIR] = 1.0 if (cf[k, HAS] > 0.0 and cf[k, SCR] == 0.0) else 0.0
@@ -181,7 +182,7 @@ def commit(law, sc, buf, t):
         cf[k, SCR], cf[k, SCR + 1], cf[k, SCR + 2] = 0.0, 0.0, 1.0  # on now, separation (max), landing (min)
     for s in range(sc.size):
         k = sc[s]
-        g0, F0, g1, F1 = sg[0, s, 0], sg[0, s, 1], sg[1, s, 0], sg[1, s, 1]
+        g0, F0, g1, F1 = sg[s, 0], sg[s, 1], sg[s, 2], sg[s, 3]
         on0, on1 = _on(law, g0, F0), _on(law, g1, F1)
         if on1:
             cf[k, SCR] = 1.0
@@ -228,7 +229,7 @@ def flight_log(cs: ContactState, names, t: float) -> dict:
     counted to t), ``flights``: [t_off, t_on, x_off, x_on] (s, m along the track; t_on and x_on None
     while airborne), the first :data:`FLIGHTS` of them."""
     out = {}
-    tm, sg, cf, rec = views(cs.sc, cs.buf)
+    tm, sg, cf, rec = python(views)(cs.sc, cs.buf)  # from Python: nothing to compile
     nrec = int(tm[NREC])
     rec = rec[:nrec]
     for k, name in enumerate(names):

@@ -35,16 +35,35 @@ from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, m
 class RoughnessTable:
     """r(x), r'(x) of a profile on [x_min, x_max] at spacing dx, cubic Hermite in between.
 
-    With dx = 0.02 m and the shortest wavelength 1/2.83 m, the interpolation error is
-    about (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
+    ``travel`` (m, the contact's travel in one step, V dt): the table holds the profile
+    box-averaged over it (:func:`vbcs_mb.travel.averaged`), so a step never samples a slope
+    that varies within its own travel. The spacing is dx or the profile's own resolution
+    (half its point spacing for a table of points), whichever is finer. With dx = 0.02 m
+    and the shortest wavelength 1/2.83 m, the interpolation error is about
+    (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
     """
 
-    def __init__(self, profile, x_min, x_max, dx=0.02):
+    def __init__(self, profile, x_min, x_max, dx=0.02, travel=0.0):
+        from ..travel import averaged, resolution
+
+        dx = min(dx, resolution(profile))
+        profile = averaged(profile, travel)
         n = int(np.ceil((x_max - x_min) / dx)) + 2
         self.x0, self.dx = float(x_min), float(dx)
         x = self.x0 + dx * np.arange(n)
         self.r = np.ascontiguousarray(profile(x), dtype=float)  # contiguous: one compiled specialisation
         self.rx = np.ascontiguousarray(profile.slope(x), dtype=float)
+
+    def evaluate(self, x):
+        """(r, r') at positions x (numpy; the compiled loop uses :func:`table_at`)."""
+        s = (np.asarray(x, dtype=float) - self.x0) / self.dx
+        k = np.clip(np.floor(s).astype(np.int64), 0, self.r.size - 2)
+        t = np.clip(s - k, 0.0, 1.0)
+        t2, t3 = t * t, t * t * t
+        r0, r1, d0, d1 = self.r[k], self.r[k + 1], self.rx[k] * self.dx, self.rx[k + 1] * self.dx
+        r = (1 - 3 * t2 + 2 * t3) * r0 + (t - 2 * t2 + t3) * d0 + (3 * t2 - 2 * t3) * r1 + (t3 - t2) * d1
+        rx = ((-6 * t + 6 * t2) * (r0 - r1) + (1 - 4 * t + 3 * t2) * d0 + (3 * t2 - 2 * t) * d1) / self.dx
+        return r, rx
 
 
 @kernel(inline="always")
@@ -164,8 +183,8 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     law = c.law
     tm, sg, cf, rec = views(c.sc, c.cbuf)
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
-        for s in range(sg.shape[1]):
-            sg[2, s, 1] = 0.0
+        for s in range(sg.shape[0]):
+            sg[s, 5] = 0.0
         for k in range(nc):
             cf[k, DR] = 0.0
     touched, off, was_off, t_mem = 0, 0, tm[OFF_MEM] > 0.0, tm[T_MEM]
@@ -210,18 +229,18 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         e = ek + c.scc[s] * (yqd - wd[k])
         R[k] -= e
         g = c.sk[s] * w[k] + c.scc[s] * wd[k]
-        S0 = sg[2, s, 0]
+        S0 = sg[s, 4]
         F = S0 - e  # the spring's compression force, linear
         gk = S0 - ek if c.sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
-        sg[1, s, 0], sg[1, s, 1] = gk, F
+        sg[s, 2], sg[s, 3] = gk, F
         if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
             off += 1
             if law != LINEAR:
                 R[k] -= F
                 g -= F
-        elif law != LINEAR and was_off and t > t_mem and not (sg[0, s, 0] > 0.0 and sg[0, s, 1] > 0.0):
-            Fu = touchdown(sg[0, s, 0], sg[0, s, 1], gk, F)  # it landed within the step: its step force
-            sg[2, s, 1] = F - Fu
+        elif law != LINEAR and was_off and t > t_mem and not (sg[s, 0] > 0.0 and sg[s, 1] > 0.0):
+            Fu = touchdown(sg[s, 0], sg[s, 1], gk, F)  # it landed within the step: its step force
+            sg[s, 5] = F - Fu
             cf[k, DR] += Fu - F
             g += Fu - F
             touched += 1
@@ -252,7 +271,7 @@ def touchdown_correction(c, out):
     for i in range(out.size):
         out[i] = 0.0
     for s in range(c.sc.size):
-        d = sg[2, s, 1]
+        d = sg[s, 5]
         if d == 0.0:
             continue
         k = c.sc[s]

@@ -5,7 +5,7 @@ the modal coordinates of its modes below it), then the vehicle DOFs of
 :mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving contacts
 enter as forces (:mod:`vbcs_mb.engines.coupling`), the contact springs by the contact law
 (:mod:`vbcs_mb.engines.contact`: a wheel may lift off; its flights are logged). Settings (scenario
-section ``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto" = 1 / (4 dt)).
+section ``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`).
 """
 
 from __future__ import annotations
@@ -16,34 +16,28 @@ import numpy as np
 import scipy.linalg as sl
 import scipy.sparse as sp
 
-from ..accuracy import check_step
+from ..accuracy import check_step, floor3
 from ..bridge.fe import assemble
 from ..errors import DivergedError, StabilityError, VbcsError
-from ..guard import Guard, roughness_bound
+from ..guard import Guard, roughness_bound, static_scale
 from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
+from . import jit
+from .warm import first_run_in_python
 from .base import channel_names
 from . import contact
 from .coupling import RoughnessTable, contact_forces, make_coupling, touchdown_correction
 from .integrators import INTEGRATORS, BandedSystem
+from .modes import _span_modes, blocks, cutoff
 from .stability import critical_omega, modal_damping
-from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance, fill_row
+from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
 
 GUARD_EVERY = 32  # steps between the engine's own divergence checks
 _critical_omega = functools.lru_cache(maxsize=1024)(critical_omega)  # a bisection, 3 ms: once per damping ratio
-
-
-@functools.lru_cache(maxsize=64)
-def _span_modes(K: bytes, M: bytes, n: int):
-    """eigh(K, M) of one block of the bridge, by its matrices' bytes: the same span is solved once
-    per process (Case 2's five spans are one; a sweep's runs share them), exactly as without it."""
-    lam, phi = sl.eigh(np.frombuffer(K).reshape(n, n), np.frombuffer(M).reshape(n, n))
-    lam.flags.writeable = phi.flags.writeable = False
-    return lam, phi
 
 
 class BridgeBasis:
@@ -85,11 +79,7 @@ class BridgeBasis:
         self.n = self.M.shape[0]
 
     def _blocks(self):
-        s, ed = self.beam.spec, self.beam.elem_dofs
-        if s.continuous:
-            return [np.arange(self.beam.n)]
-        ne = s.elements_per_span
-        return [np.unique(ed[j * ne : (j + 1) * ne][ed[j * ne : (j + 1) * ne] < self.beam.n]) for j in range(s.spans)]
+        return blocks(self.beam)
 
     def physical(self, q):
         return self.Phi @ q if self.modal else q
@@ -100,20 +90,15 @@ class BridgeBasis:
         return np.ascontiguousarray(interp @ self.Phi) if self.modal else interp.toarray()
 
 
-def cutoff(modal_cutoff_hz, dt: float) -> float:
-    """The cut-off (Hz) for a ``modal_cutoff_hz`` setting: "auto" keeps the modes with w dt <= pi / 2
-    (f <= 1 / (4 dt), 250 Hz at 1 ms): a margin of 4 / pi to central differences' limit w dt < 2,
-    which holds at any damping (:mod:`.stability`), and the modes the step resolves."""
-    return 0.25 / dt if modal_cutoff_hz == "auto" else float(modal_cutoff_hz)
-
-
 class HandcodedEngine:
     name = "handcoded"
 
     def __init__(self, setup: Setup, integrator: str = "central_difference", modal_cutoff_hz="auto"):
         self.setup = setup
+        self.python = first_run_in_python(setup, integrator, COMPILED.get(integrator))
+        self._contact_forces, self._fill_row = jit.impl(contact_forces), jit.impl(fill_row)
         self.integrator_name = integrator
-        self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup.dt), modal_cutoff_hz == "auto"
+        self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup), modal_cutoff_hz == "auto"
         self.beam = assemble(setup.bridge)
         self.basis = BridgeBasis(self.beam, self.cutoff_hz)
         self.vs = vehicle_system(setup.vehicle)
@@ -136,12 +121,12 @@ class HandcodedEngine:
         self.t = 0.0
         self.k = 0
         u0 = np.zeros(self.n)
-        r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
+        r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
         c = self.coupling
-        contact.init(c.law, c.sc, c.cbuf, 0.0)
-        self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup))
+        jit.impl(contact.init)(c.law, c.sc, c.cbuf, 0.0)
+        self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()
 
@@ -176,11 +161,13 @@ class HandcodedEngine:
         i = int(top[np.argmin(crits)])
         crit = float(crits.min())
         if not dt < crit:  # a NaN limit (a NaN mode) is no licence either
-            raise StabilityError(
+            err = StabilityError(
                 f"central difference is unstable at dt = {dt:g} s: the highest mode ({w[i] / (2 * np.pi):.0f} Hz, "
-                f"damping ratio {z[i]:.3g}) needs dt < {crit:.3g} s; use handcoded.integrator = \"cr\" or "
-                + (f"\"newmark\", or run.dt < {crit:.3g} s (the wheel contacts stiffen the kept modes)" if self._auto_cutoff
+                f"damping ratio {z[i]:.3g}) needs dt <= {floor3(crit * (1 - 1e-9)):.3g} s; use handcoded.integrator = \"cr\" or "
+                + (f"\"newmark\", or run.dt <= {floor3(crit * (1 - 1e-9)):.3g} s (the wheel contacts stiffen the kept modes)" if self._auto_cutoff
                    else "\"newmark\", or handcoded.modal_cutoff_hz = \"auto\""))
+            err.advised = floor3(crit * (1 - 1e-9))
+            raise err
         return crit
 
     def _contact_stiffening(self) -> float:
@@ -217,7 +204,8 @@ class HandcodedEngine:
         s, vs, b = self.setup, self.vs, self.beam
         sp_ = s.bridge
         margin = 1.0 + s.speed * s.dt * 4
-        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin)
+        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin,
+                                    travel=s.speed * s.dt)  # averaged over a step's travel
         nc = len(vs.static_loads)
         self.fext = np.zeros(nc)
         self.w, self.wd, self.R = np.zeros(nc), np.zeros(nc), np.zeros(nc)
@@ -241,7 +229,7 @@ class HandcodedEngine:
         return self.vs.contact_x + self.setup.speed * t + np.where(has, q[np.maximum(self._cxdof, 0)], 0.0)
 
     def _force(self, t, x, v, out, w=None, wd=None, R=None):
-        contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
+        self._contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
                        self.R if R is None else R, out)
         if self._car_forces_on:
             out[self._car_xdof_ok] += self.car_f[self._car_has_x]
@@ -253,8 +241,8 @@ class HandcodedEngine:
         if self._method is None:
             self.integrator.step(self.state, self.t)
         else:
-            advance(self._method, self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
-                    self._smp, self._no_rows, False, self._guard.limits, 0)
+            self._advance(self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
+                          self._smp, self._no_rows, False, self._guard.limits, 0)
         if self.k % GUARD_EVERY == 0:
             self._check()
 
@@ -272,8 +260,8 @@ class HandcodedEngine:
                     raise
                 out[i, 0], out[i, 1:] = self.t, self.sample()
             return
-        done, bad = advance(self._method, self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
-                            self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
+        done, bad = self._advance(self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
+                                  self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
         self.k += done
         self.t = self.k * self.setup.dt
         if bad >= 0:
@@ -304,8 +292,9 @@ class HandcodedEngine:
         self._no_rows = np.empty((1, 1 + len(self.channel_names)))
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
-        advance(self._method, 0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
-                self._no_rows, False, self._guard.limits, 0)
+        self._advance = jit.impl(ADVANCE[self._method])
+        self._advance(0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
+                      self._no_rows, False, self._guard.limits, 0)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -399,7 +388,7 @@ class HandcodedEngine:
 
     def sample(self) -> np.ndarray:
         st = self.state
-        fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
+        self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
 
@@ -412,10 +401,10 @@ class _Events:
 
     def commit(self, t) -> bool:
         c = self.engine.coupling
-        return bool(contact.commit(c.law, c.sc, c.cbuf, t))
+        return bool(jit.impl(contact.commit)(c.law, c.sc, c.cbuf, t))
 
     def correction(self, out) -> None:
-        touchdown_correction(self.engine.coupling, out)
+        jit.impl(touchdown_correction)(self.engine.coupling, out)
 
 
 def window_sum(x, w, width) -> float:

@@ -1,13 +1,12 @@
 """The hand-coded engine's time loop in compiled code: a block of steps in one call.
 
-:func:`advance` takes ``m`` steps of central differences or Chen-Ricles (the same
+:data:`ADVANCE` (one kernel per integrator) takes ``m`` steps of central differences or Chen-Ricles (the same
 arithmetic, in the same order, as :class:`~vbcs_mb.engines.integrators.CentralDifference`
 and :class:`~vbcs_mb.engines.integrators.ChenRicles` with the engine's force function:
 bit-identical results, tests/test_stepping.py), samples the output channels after each
-step (:func:`fill_row`), accepts the contact law's state (:func:`~.contact.commit`: the flight log, and
-the point forces after a step with a touchdown, :func:`touchdown`) and checks every ``every``-th row as
-the engine's divergence
-guard does (``|x| <= limit`` per channel, NaN failing). It returns how many steps it took
+step (:func:`fill_row`), accepts the contact law's state (:func:`~.contact.commit`: the flight log,
+and the point forces after a step with a touchdown, :func:`touchdown_central_difference` /
+:func:`touchdown_chen_ricles`) and checks every ``every``-th row as the engine's divergence guard does (``|x| <= limit`` per channel, NaN failing). It returns how many steps it took
 and the first failing channel (-1: none); the engine turns a failure into the same
 :class:`~vbcs_mb.errors.DivergedError` as step-by-step stepping.
 
@@ -27,7 +26,6 @@ Python, one call per operation, it took 17-26 us (docs/performance.md).
 
 from __future__ import annotations
 
-import numpy as np
 from .jit import kernel
 
 from .banded import _matvec, _solve
@@ -116,52 +114,83 @@ def step_chen_ricles(t1, dt, st, cpl, fx, bands):
     _solve(Df[0], Df[1], Df[2], tmp, z)
 
 
-@kernel
-def touchdown(method, cpl, st, bands):
+@kernel(inline="always")
+def _touchdown(cpl, st, bands):
     """After a step whose forces had a touchdown within it (:mod:`.contact`): the acceleration at its end
-    from the point forces, as :meth:`~vbcs_mb.engines.integrators.CentralDifference.step` and
-    :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` correct it (the same arithmetic)."""
+    from the point forces, as :meth:`~vbcs_mb.engines.integrators.CentralDifference.step` corrects it
+    (the same arithmetic)."""
     u, v, a, z, r, tmp, vp = st
     C, K, M, F1, F2 = bands
     touchdown_correction(cpl, r)
     _solve(F1[0], F1[1], F1[2], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
     for i in range(a.size):
         a[i] += tmp[i]
-    if method == CHEN_RICLES:
-        _matvec(M[0], M[2], a, z)
-        for i in range(z.size):
-            tmp[i] = 4.0 * z[i]
-        _solve(F2[0], F2[1], F2[2], tmp, z)
 
 
 @kernel
-def advance(method, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
-    """Take ``m`` steps from step ``k0`` (t = k0 dt), unless the guard stops them; see the module docstring.
+def touchdown_central_difference(cpl, st, bands):
+    """:func:`_touchdown` for central differences."""
+    _touchdown(cpl, st, bands)
+
+
+@kernel
+def touchdown_chen_ricles(cpl, st, bands):
+    """:func:`_touchdown`, then Chen-Ricles' z = alpha a from the corrected a, as
+    :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` does."""
+    u, v, a, z, r, tmp, vp = st
+    C, K, M, F1, F2 = bands
+    _touchdown(cpl, st, bands)
+    _matvec(M[0], M[2], a, z)
+    for i in range(z.size):
+        tmp[i] = 4.0 * z[i]
+    _solve(F2[0], F2[1], F2[2], tmp, z)
+
+
+@kernel(inline="always")
+def _advance(step, touchdown, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+    """Take ``m`` steps of ``step`` from step ``k0`` (t = k0 dt), unless the guard stops them; see the
+    module docstring. Inlined into one kernel per integrator (:data:`ADVANCE`), so a run compiles
+    only its own integrator's step (and ``touchdown``, its correction after a step with a landing).
 
     With ``keep``, ``rows[i]`` (m, 1 + channels) receives [t, channels] after step i (the run's
-    rows: time, then :func:`fill_row`); otherwise nothing is sampled but the rows the guard checks.
+    rows: time, then :func:`fill_row`); otherwise nothing is sampled but the rows the guard checks,
+    into ``rows[0]`` (the kernel allocates nothing: an allocation would make its cached code load
+    numba's array module, ~60 ms a process).
     Every step k with ``every > 0`` and ``k % every == 0`` is checked. Returns (steps taken,
     failing channel or -1); after a failure the state is the failing step's."""
     u, v, a = st[0], st[1], st[2]
     w, R = fx[1], fx[3]
     mid, body_dofs, car_x0, car_dof, V = smp
-    scratch = np.empty(limits.size + 1)
     for i in range(m):
         k = k0 + i + 1
         t1 = k * dt
-        if method == CENTRAL_DIFFERENCE:
-            step_central_difference(t1, dt, st, cpl, fx, bands)
-        else:
-            step_chen_ricles(t1, dt, st, cpl, fx, bands)
+        step(t1, dt, st, cpl, fx, bands)
         if commit(cpl.law, cpl.sc, cpl.cbuf, t1):
-            touchdown(method, cpl, st, bands)
+            touchdown(cpl, st, bands)
         check = every > 0 and k % every == 0
         if keep or check:
-            row = rows[i] if keep else scratch
+            row = rows[i] if keep else rows[0]
             row[0] = t1
             fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, V * t1, w, R)
             if check:
                 for j in range(limits.size):
-                    if not (np.abs(row[j + 1]) <= limits[j]):
+                    if not (abs(row[j + 1]) <= limits[j]):
                         return i + 1, j
     return m, -1
+
+
+@kernel
+def advance_central_difference(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+    """:func:`_advance` by :func:`step_central_difference`."""
+    return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits,
+                    every)
+
+
+@kernel
+def advance_chen_ricles(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+    """:func:`_advance` by :func:`step_chen_ricles`."""
+    return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits,
+                    every)
+
+
+ADVANCE = {CENTRAL_DIFFERENCE: advance_central_difference, CHEN_RICLES: advance_chen_ricles}

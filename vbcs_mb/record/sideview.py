@@ -61,10 +61,32 @@ def default_exaggeration(setup, deflection=None, roughness_peak=None) -> float:
     return E
 
 
+def contact_groups(vehicle) -> list:
+    """Contacts drawn as one force arrow: those under the same body (a bogie's wheels, a body resting on its
+    contacts directly), front to back; a contact hung on no body is its own group. Case 2: 4 per bogie."""
+    top = {}
+    for sp in vehicle.springs:
+        top.setdefault(sp.bottom, sp.top)
+    groups = {}
+    for i, c in enumerate(vehicle.contacts):
+        groups.setdefault(top.get(c.name, c.name), []).append(i)
+    return [np.array(g) for g in groups.values()]
+
+
+def deck_exaggeration(setup, deflection=None, vehicle=None) -> float:
+    """E_d, the deck's factor: nice(1 m / static midspan deflection) (the sag drawn about 1 m), at least the
+    vehicle's and track's ``vehicle`` factor (:func:`default_exaggeration`). Case 1: 500; Case 2: 100."""
+    d = static_midspan_deflection(setup) if deflection is None else deflection
+    E = nice(1.0 / max(d, 1e-9))
+    return max(E, vehicle or 0.0)
+
+
 def default_force_scale(setup, loads=None) -> float:
-    """Force per metre of arrow (N/m): the 1-2-5 number nearest the largest static contact load."""
-    P = static_loads(setup) if loads is None else loads
-    return nice(max(float(np.max(np.abs(P), initial=0.0)), 1.0))
+    """Force per metre of arrow (N/m): the 1-2-5 number nearest the largest static load of one arrow (the sum
+    over its :func:`contact_groups`), so the arrows are about 1 m long."""
+    P = static_loads(setup) if loads is None else np.asarray(loads)
+    groups = [float(np.sum(P[g])) for g in contact_groups(setup.vehicle)] if len(P) else [0.0]
+    return nice(max(max(abs(x) for x in groups), 1.0))
 
 
 def _rect(half_l, half_h) -> tuple:
@@ -79,9 +101,11 @@ class SideView:
     channel values (and sampled deck deflections) into points."""
 
     def __init__(self, setup, channel_names, exaggeration, force_scale, specimen_car=None, actuators=None,
-                 static_deflection=None, panel_aspect=6.0):
+                 static_deflection=None, panel_aspect=6.0, deck_exaggeration=None):
         self.setup = replace(setup, profile=None)  # sampled below; the rest pickles light
         self.E, self.fscale = float(exaggeration), float(force_scale)
+        d0 = static_midspan_deflection(setup) if static_deflection is None else static_deflection
+        self.Ed = float(deck_exaggeration) if deck_exaggeration else _deck_factor(setup, d0, self.E)
         idx = {n: i for i, n in enumerate(channel_names)}
         col = lambda name: idx.get(name, -1)  # noqa: E731
         v, b = setup.vehicle, setup.bridge
@@ -97,6 +121,11 @@ class SideView:
         self.body_disp = np.array([col(f"{p.name}.disp") for p in bodies], dtype=int)
         self.body_pitch = np.array([col(f"{p.name}.pitch") for p in bodies], dtype=int)
         self.body_index = {p.name: i for i, p in enumerate(bodies)}
+        supports = {i: [] for i in range(len(bodies))}  # where each body rests: its springs' top points
+        for sp in v.springs:
+            if sp.top in self.body_index:
+                supports[self.body_index[sp.top]].append(sp.top_offset)
+        self.body_supports = [np.array(sorted(set(supports[i]))) for i in range(len(bodies))]
         self.main_body = np.array([min((i for i in range(len(bodies)) if self.body_car[i] == c),
                                        key=lambda i: (bodies[i].role != "body", i), default=-1)
                                    for c in range(len(self.cars))], dtype=int)
@@ -106,6 +135,8 @@ class SideView:
         self.contact_dx = np.array([c.x - v.car_centre(c.car) for c in contacts])
         self.contact_disp = np.array([col(f"{c.name}.disp") for c in contacts], dtype=int)
         self.contact_force = np.array([col(f"{c.name}.force") for c in contacts], dtype=int)
+        self.groups = contact_groups(v)  # one force arrow each
+        self.group_car = np.array([self.contact_car[g[0]] for g in self.groups], dtype=int)
         self.springs = []  # (top body, its offset, ("body" | "contact", index), bottom offset)
         for s in v.springs:
             if s.top in self.body_index:
@@ -125,8 +156,8 @@ class SideView:
         self.specimen = specimen_car
         self.actuators = _actuator_layout(actuators, specimen_car, v, channel_names)
         self.act_meas = np.array([col(f"{a['name']}.meas") for a in self.actuators], dtype=int)
-        self.static_deflection = static_midspan_deflection(setup) if static_deflection is None else static_deflection
-        self.floor = -max(1.5, 2.5 * self.E * self.static_deflection)
+        self.static_deflection = d0
+        self.floor = -max(1.5, 2.5 * self.Ed * self.static_deflection)
         self.focus = specimen_car if specimen_car in self.cars else self.cars[(len(self.cars) - 1) // 2]
         fi = self.cars.index(self.focus)
         ends = [self.body_dx[i] + sgn * self.body_half[i, 0] for i in np.flatnonzero(self.body_car == fi)
@@ -147,7 +178,7 @@ class SideView:
     def vertical_range(self) -> tuple:
         """(low, high) of what is drawn (m, y up, true scale): the lab floor or the sagging deck, the roof."""
         top = max([h + hh[1] for h, hh in zip(self.body_h, self.body_half)], default=1.0)
-        low = min(-1.0, -1.5 * self.E * self.static_deflection - 0.6)
+        low = min(-1.0, -1.5 * self.Ed * self.static_deflection - 0.6)
         if self.actuators:
             low = min(low, self.floor - 0.3)
         return low, top + 0.8
@@ -173,6 +204,26 @@ class SideView:
         xs = sorted({float(x) for s0 in b.span_starts() for x in (s0, s0 + b.span_length)})
         return [np.array([[x, 0.0], [x - 0.35, -0.6], [x + 0.35, -0.6], [x, 0.0]]) for x in xs]
 
+    def ruler(self) -> dict:
+        """What the side views are read by: a distance ruler under the bridge (ticks every nice(length / 8) m,
+        labelled), and beyond the bridge's end a vertical bar of 1 m drawn (= 1 / E m of displacement) and a
+        force arrow of 1 m (= force_scale N). {"lines": strips, "labels": (points, texts), "arrow": (origin, vector)}."""
+        b = self.setup.bridge
+        low = self.vertical_range()[0] + 0.15
+        step = nice(b.length / 8)
+        ticks = np.arange(0.0, b.length + step / 2, step)
+        lines = [np.array([[0.0, low], [b.length, low]])] + [np.array([[x, low], [x, low + 0.2]]) for x in ticks]
+        pts = [[x, low + 0.55] for x in ticks]  # labels above their ticks, clear of them
+        texts = [f"{x:g} m" for x in ticks]
+        x0 = b.length + 2.0
+        lines.append(np.array([[x0, 0.0], [x0, 1.0]]))
+        lines += [np.array([[x0 - 0.3, y], [x0 + 0.3, y]]) for y in (0.0, 1.0)]
+        pts.append([x0, 1.45])  # above the bar
+        texts.append(f"1 m: deck {1e3 / self.Ed:.3g} mm, vehicle {1e3 / self.E:.3g} mm")
+        pts.append([x0 + 1.5, -0.45])  # under the arrow
+        texts.append(f"arrow 1 m: {self.fscale / 1e3:g} kN")
+        return {"lines": lines, "labels": (np.array(pts), texts), "arrow": ([x0 + 1.5, 1.0], [0.0, -1.0])}
+
     def ground(self) -> list:
         b = self.setup.bridge
         starts = b.span_starts()
@@ -195,8 +246,37 @@ class SideView:
         out = R[:, np.maximum(cols, 0)] if len(cols) else np.zeros((len(R), 0))
         return np.where(cols >= 0, out, 0.0)
 
+    def _deck_at(self, deck, X) -> np.ndarray:
+        """Deck deflection (m) at track positions X (G, P) in each frame: the sampled deck, 0 off the spans."""
+        return np.stack([np.interp(X[g], self.deck_x, deck[g], left=0.0, right=0.0) for g in range(len(X))]) \
+            if X.size else np.zeros(X.shape)
+
+    def _resting(self, deck, xb) -> tuple:
+        """Per body, the line the deck under it is drawn by: (deflection at its centre, slope), (G, nb). The chord
+        through the deck at its outermost supports (its springs' top points), raised to the deck's highest point
+        above it along the body (a body over a support rests on the hump there), so the deck stays under it."""
+        G, nb = xb.shape
+        wq, slope = np.zeros((G, nb)), np.zeros((G, nb))
+        for i in range(nb):
+            off = self.body_supports[i]
+            a, b = (off[0], off[-1]) if len(off) >= 2 else (0.0, 0.0)
+            if b > a:
+                W = self._deck_at(deck, xb[:, i:i + 1] + np.array([[a, b]]))
+                slope[:, i] = (W[:, 1] - W[:, 0]) / (b - a)
+                wq[:, i] = W[:, 0] - slope[:, i] * a
+            else:
+                wq[:, i] = self._deck_at(deck, xb[:, i:i + 1] + a)[:, 0]
+            u = np.linspace(-self.body_half[i, 0], self.body_half[i, 0], 9)
+            above = self._deck_at(deck, xb[:, i:i + 1] + u[None, :]) - (wq[:, i:i + 1] + slope[:, i:i + 1] * u)
+            wq[:, i] += np.maximum(above.max(1), 0.0)
+        return wq, slope
+
     def frames(self, t, R, deck=None, surface=None) -> dict:
-        s, E = self.setup, self.E
+        """Points of every drawn part. A vertical displacement u at x is drawn E_d w(x) + E (u - w(x)): the deck
+        deflection w at E_d (its sag about 1 m), what the vehicle and the track do relative to it at E (the
+        roughness, bounce, pitch, strokes); a body rests on the straight line through the deck under its
+        supports (its springs' top points), so it follows the drawn deck without dipping into it."""
+        s, E, Ed = self.setup, self.E, self.Ed
         G = len(t)
         shift = np.where(self.car_xcol >= 0, R[:, np.maximum(self.car_xcol, 0)],
                          self.car_centre + s.speed * t[:, None])  # (G, cars)
@@ -204,27 +284,32 @@ class SideView:
         mid = self._take(R, self.mid_cols)
         if deck is None:
             deck = mid @ self.W_deck.T
-        out["deck"] = np.stack([np.broadcast_to(self.deck_x, deck.shape), E * deck], -1).reshape(
+        out["deck"] = np.stack([np.broadcast_to(self.deck_x, deck.shape), Ed * deck], -1).reshape(
             G * s.bridge.spans, self.deck_pts, 2)
         if self.rough:
             if surface is None:
                 surface = mid @ self.W_surface.T
             out["surface"] = np.stack([np.broadcast_to(self.surface_x, surface.shape),
-                                       E * (surface + self.surface_r)], -1)
+                                       Ed * surface + E * self.surface_r], -1)
         xb = shift[:, self.body_car] + self.body_dx
-        yb = self.body_h + E * self._take(R, self.body_disp)
-        th = E * self._take(R, self.body_pitch)
+        wq, slope = self._resting(deck, xb)
+        yb = self.body_h + Ed * wq + E * (self._take(R, self.body_disp) - wq)
+        th = Ed * slope + E * (self._take(R, self.body_pitch) - slope)
         c, sn = np.cos(th), np.sin(th)
         lx, ly = _rect(self.body_half[:, 0], self.body_half[:, 1])  # (nb, 5)
         X = xb[..., None] + lx * c[..., None] - ly * sn[..., None]
         Y = yb[..., None] + lx * sn[..., None] + ly * c[..., None]
         out["bodies"] = np.stack([X, Y], -1)  # (G, nb, 5, 2)
         xc = shift[:, self.contact_car] + self.contact_dx
-        yc = E * self._take(R, self.contact_disp)
+        wc = self._deck_at(deck, xc)
+        yc = Ed * wc + E * (self._take(R, self.contact_disp) - wc)
         f = self._take(R, self.contact_force) / self.fscale  # arrow length, m
         out["contact_xy"] = np.stack([xc, yc], -1)
-        out["arrow_origins"] = np.stack([xc, yc + f], -1)
-        out["arrow_vectors"] = np.stack([np.zeros_like(f), -f], -1)
+        gx = np.stack([xc[:, g].mean(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
+        gy = np.stack([yc[:, g].mean(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
+        gf = np.stack([f[:, g].sum(1) for g in self.groups], 1) if self.groups else np.zeros((G, 0))
+        out["arrow_origins"] = np.stack([gx, gy + gf], -1)  # one arrow per group, tip at its contacts' middle
+        out["arrow_vectors"] = np.stack([np.zeros_like(gf), -gf], -1)
 
         def point(i, off, face):  # a point on body i's face (+1 top, -1 bottom) at along-body offset off
             h = face * self.body_half[i, 1]
@@ -248,11 +333,13 @@ class SideView:
             i = self.main_body[self.cars.index(self.specimen)]
             out["specimen_label"] = np.stack([xb[:, i], yb[:, i]], -1)[:, None]
         strips, feet = [], []
-        meas = E * self._take(R, self.act_meas)
+        meas = self._take(R, self.act_meas)
         for a, spec in enumerate(self.actuators):
             if spec["kind"] == "vertical":  # a piston from the lab floor to the measured position, a beam across
                 xs = xc[:, spec["contacts"]]
-                xm, top = xs.mean(1), meas[:, a]
+                xm = xs.mean(1)
+                wm = self._deck_at(deck, xm[:, None])[:, 0]
+                top = Ed * wm + E * (meas[:, a] - wm)
                 strips.append(np.stack([np.stack([xm, np.full(G, self.floor)], -1), np.stack([xm, top], -1)], 1))
                 strips.append(np.stack([np.stack([xs.min(1) - 0.3, top], -1), np.stack([xs.max(1) + 0.3, top], -1)], 1))
                 feet.append(np.stack([xm, np.full(G, self.floor - 0.15)], -1))
@@ -316,3 +403,6 @@ def _actuator_layout(actuators, specimen_car, vehicle, channel_names) -> list:
         return out
     n = len(mine) // len(names)
     return [{"name": a, "kind": "vertical", "contacts": mine[i * n:(i + 1) * n]} for i, a in enumerate(names)]
+
+
+_deck_factor = deck_exaggeration
