@@ -122,12 +122,16 @@ def test_suggested_dt_keeps_the_phase_error_of_central_differences_below_its_bud
 
 def test_the_suggested_step_makes_the_engines_agree_on_stiff_wheels(tmp_path, capsys):
     # 1e8 N/m wheels: at dt = 1 ms the contact forces differ by 27 % RMSD (tolerance 10 %; measured
-    # 26.6 % and 27.5 %), and `vbcs crosscheck` says which step resolves them; at the suggested 0.17 ms
-    # they differ by under 1 % (measured 0.79 % and 0.83 %) and it says nothing more
+    # 27.0 % and 27.9 %), and `vbcs crosscheck` says which step resolves them; at the suggested 0.17 ms
+    # they differ by 2.1 % (measured 2.09 % and 2.14 %: the step's drift and that of the bridge modes the
+    # hand-coded engine drops, each held to 0.05 rad: vbcs_mb.engines.modes.contact_hz keeps 6 modes, to
+    # 173 Hz; the static rule alone kept 3, to 58 Hz, and they differed by 16 %) and it says nothing more
     # (the tied wheels: under the default unilateral contact these axles hop off the rail ~114 times on class A,
     # and the hops need a far smaller step than the linear phase drift: between dt and dt / 2 the contact force
-    # differs by 28 % at 0.17 ms and 6.8 % at 0.085 ms, docs/vehicles.md)
-    sets = ["vehicle.k_wheel=1e8", "bridge.damping_ratio=0", "bridge.elements_per_span=10", 'contact.law="linear"']
+    # differs by 4.6 % at 0.17 ms and still 5.4 % at 0.085 ms, docs/vehicles.md)
+    # (unverified runs: the step itself is compared; a verified run refines it until its own channels converge)
+    sets = ["vehicle.k_wheel=1e8", "bridge.damping_ratio=0", "bridge.elements_per_span=10", 'contact.law="linear"',
+            'run.verify="off"']
     setup = load(SCENARIO, sets).to_setup()
     dt, name, f = suggested_dt(setup.vehicle, setup.t_end)
     hint = f"{name} bounces at {f:.0f} Hz on its springs; run.dt <= {dt:.2g} s resolves it; try --set run.dt={dt:.2g}"
@@ -146,7 +150,7 @@ def test_the_suggested_step_makes_the_engines_agree_on_stiff_wheels(tmp_path, ca
         else:
             assert rc == 0 and "bounces at" not in stdout + report
     assert rmsd[None]["contact1.force"] > 0.2 and rmsd[None]["contact2.force"] > 0.2
-    assert rmsd[f"{dt:.2g}"]["contact1.force"] < 0.02 and rmsd[f"{dt:.2g}"]["contact2.force"] < 0.02
+    assert rmsd[f"{dt:.2g}"]["contact1.force"] < 0.03 and rmsd[f"{dt:.2g}"]["contact2.force"] < 0.03
 
 
 def test_the_hint_names_another_integrator_when_central_differences_cannot_take_the_step():

@@ -10,7 +10,9 @@ every mode is kept up to the highest of
   the midspan deflection under a unit load at x; its share is the largest over x and the
   spans' midspans, against the largest static deflection (all FE modes summed);
 - the dynamic band: BAND x the highest frequency the run must carry, the EN 1990 deck
-  acceleration's 30 Hz or the vehicle's highest track-loading mode on rigid ground.
+  acceleration's 30 Hz or the vehicle's highest track-loading mode on rigid ground;
+- the contact rule (:func:`contact_hz`): the modes dropped may not detune a wheel's bounce on
+  the bridge's point flexibility by more than 0.05 rad over the time it remembers its phase.
 
 A simply supported span's odd mode n carries ~1 / n^4 (the even ones nothing at midspan): at
 2 % the first three modes are kept (the fifth carries 1.6e-3), 43 Hz for the paper's 25 m
@@ -32,6 +34,7 @@ import scipy.linalg as sl
 SHARE_OF_TOLERANCE = 0.1 / 100.0  # a tenth of run.tolerance (%)
 BAND = 1.25
 FILTER_HZ = 30.0
+PHASE = 0.05  # rad: the contact rule's budget for a wheel's bounce over the run
 
 
 def share(setup) -> float:
@@ -52,7 +55,58 @@ def needed_hz(setup) -> float:
 
     w, _ = loading_mode(setup.vehicle)
     band = BAND * max(FILTER_HZ, w / (2 * np.pi))
-    return max(static_hz(setup.bridge, share(setup)), band) * (1 + 1e-9)
+    return max(static_hz(setup.bridge, share(setup)), band, contact_hz(setup)) * (1 + 1e-9)
+
+
+def contact_hz(setup, phase: float = PHASE) -> float:
+    """The contact rule's cut-off (Hz): the dropped modes' flexibility under a wheel may not detune its bounce.
+
+    A contact whose springs (k, N/m in all) bounce at w (rad/s, the track held:
+    :func:`~vbcs_mb.vehicle.matrices.contact_frequencies`) stands on the bridge's point flexibility
+    d(x) = sum_n psi_n(x)^2 / w_n^2 (m/N, mass-normalised modes) in series: it bounces at
+    ~w / sqrt(1 + k d). The modes dropped above mode N carry d_N(x) of it, and dropping them
+    raises that frequency by ~k d_N / (2 (1 + k d)); over the time T the bounce remembers its
+    phase (the run's t_end, or 1 / (zeta w) for a damped bounce, zeta = sum c b^2 / (2 w)) it
+    drifts by w T k d_N / (2 (1 + k d)^1.5) rad. Every mode is kept up to the first N whose drift, at
+    the worst position and contact, is under ``phase`` (0.05 rad, the budget of
+    :func:`~vbcs_mb.vehicle.matrices.suggested_dt` for the step's own drift). A stiff wheel on a
+    soft span needs more modes than the static rule's (the two-axle car's 1e8 N/m wheels, 46 Hz,
+    zeta 0.03, on Case 1's span: 6, to 173 Hz, where the static rule keeps 3, to 43 Hz, and the
+    dynamic band 58 Hz: with those the contact forces were 16 % off Exudyn's, with 6 2.1 %); soft
+    suspensions need none beyond the other rules (Case 1, Case 2 and the two-axle car's defaults:
+    43 Hz, unchanged).
+    """
+    from ..bridge.fe import assemble
+    from ..vehicle.matrices import contact_frequencies, spring_mobility, vehicle_system
+
+    vs = vehicle_system(setup.vehicle)
+    if not len(vs.spring_k):
+        return 0.0
+    nc = len(setup.vehicle.contacts)
+    k = np.bincount(vs.spring_contact, vs.spring_k, minlength=nc)
+    w = 2 * np.pi * np.array(list(contact_frequencies(setup.vehicle).values()))
+    z = np.bincount(vs.spring_contact, vs.spring_c * spring_mobility(vs), minlength=nc) / (2 * np.maximum(w, 1e-300))
+    k, w, z = k[k > 0], w[k > 0], z[k > 0]
+    memory = np.minimum(setup.t_end, 1.0 / np.maximum(z * w, 1e-300))  # s: how long a bounce remembers its phase
+    bridge = setup.bridge
+    beam = assemble(bridge)
+    M, K = beam.M.toarray(), beam.K.toarray()
+    xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
+                         for a in bridge.span_starts()])
+    I = beam.interpolation(xs).toarray()[:, :beam.n]
+    top = 0.0
+    for d in blocks(beam):
+        Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
+        lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
+        flex = (I[:, d] @ phi) ** 2 / np.maximum(lam, 1e-300)  # (positions, modes): each mode's point flexibility
+        tail = np.cumsum(flex[:, ::-1], axis=1)[:, ::-1]  # tail[:, n]: the modes from n on
+        total = tail[:, 0]
+        drift = np.array([np.max(w[None, :] * memory[None, :] * k[None, :] * tail[:, n, None]
+                                 / (2 * (1 + k[None, :] * total[:, None]) ** 1.5)) for n in range(len(lam))])
+        over = np.flatnonzero(drift > phase)  # dropping mode n on would drift more than the budget
+        if over.size:
+            top = max(top, math.sqrt(lam[int(over[-1])]) / (2 * np.pi))
+    return top
 
 
 def static_hz(bridge, tail: float) -> float:
