@@ -1,20 +1,21 @@
 """The library API: what the command line does, from a script or a notebook.
 
->>> # doctest: +SKIP
->>> import vbcs_mb.api as vb
->>> sc = vb.load("scenarios/case1.toml", run={"speed_kmh": 140, "dt": 5e-4}, roughness={"class": "C"})
->>> res = vb.run(sc)                                   # in memory: no files
->>> res.summary["daf"], res["span1.mid.disp"].min()
->>> df = res.to_dataframe()                            # pandas, indexed by t
->>> hyb = vb.hybrid(sc, compensation="inverse")        # the virtual lab
->>> hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
->>> vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
+For example (a sketch, not a doctest: the README's copy runs in tests/test_readme.py)::
+
+    import vbcs_mb.api as vb
+    sc = vb.load("scenarios/case1.toml", run={"speed_kmh": 140, "dt": 5e-4}, roughness={"class": "C"})
+    res = vb.run(sc)                                   # in memory: no files
+    res.summary["daf"], res["span1.mid.disp"].min()
+    df = res.to_dataframe()                            # pandas, indexed by t
+    hyb = vb.hybrid(sc, compensation="inverse")        # the virtual lab
+    hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
+    vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
 
 A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.verify = "off"``:
 repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),
 the finest run reported on the grid asked for, notices in ``res.warnings`` (:mod:`vbcs_mb.verified`;
 docs/verification.md). A run whose error cannot be brought within ``run.tolerance`` raises
-:class:`~vbcs_mb.verified.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
+:class:`~vbcs_mb.errors.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
 
 Every function takes a :class:`~vbcs_mb.scenario.loader.Scenario` or a path, and pins the
 numerical libraries to one thread (:func:`vbcs_mb.threads.pin`), so a script gets the
@@ -23,7 +24,7 @@ written only with ``out`` (a folder, replaced atomically: :class:`~vbcs_mb.outpu
 a ``rerun`` path also records the run for the rerun viewer, and ``live``
 (:class:`~vbcs_mb.record.live.LiveOptions`) serves it to rerun's web viewer as it runs
 (:class:`vbcs_mb.record.recording`; its address goes to ``log``). A recording that failed
-raises :class:`~vbcs_mb.record.writer.RecordingError` after the results are written.
+raises :class:`~vbcs_mb.errors.RecordingError` after the results are written.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     summary adds ``hybrid``, ``tracking`` and ``metrics`` (against the fully numerical reference,
     ``result.parts["reference"]``). ``site``: "local" (the virtual lab) or "udp://HOST:PORT" with
     ``key_file`` (default: the scenario's ``hybrid.key_file``). A test that stops early raises
-    :class:`~vbcs_mb.hybrid.experiment.HybridStopped` with the result attached. ``allow_large``,
+    :class:`~vbcs_mb.errors.HybridStopped` with the result attached. ``allow_large``,
     ``log``, ``rerun``, ``live``: as for :func:`run` (the test and its reference are estimated
     together; the live view shows the state of the test and the safe ramp)."""
     from .compose import hybrid_scenario
@@ -82,6 +83,25 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     rec.linger(log)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
+
+
+def check(scenario, engine: str = "handcoded", allow_large: bool = False) -> dict:
+    """Check ``scenario`` without running it: load and validate it, build its set-up (bridge, vehicle, profile),
+    estimate its memory, disk and time (:func:`~vbcs_mb.estimate.check_resources`) and build ``engine`` (its
+    stability and accuracy pre-checks); every refusal raises the one-line error the run would. Returns what was
+    found: {"scenario", "engine", "dt", "t_end", "steps", "channels", "memory_bytes", "output_bytes",
+    "verify", "tolerance"}."""
+    from .engines import make_engine
+    from .estimate import check_resources
+    from .verified import tolerance_of
+
+    sc = _scenario(scenario)
+    setup = sc.to_setup()
+    est = check_resources(setup, engine, allow_large=allow_large or sc["run.allow_large"])
+    make_engine(engine, setup).close()
+    return {"scenario": str(sc.path), "engine": engine, "dt": setup.dt, "t_end": setup.t_end, "steps": int(est.steps),
+            "channels": est.channels, "memory_bytes": est.memory, "output_bytes": est.output, "verify": setup.verify,
+            "tolerance": tolerance_of(setup, engine)}
 
 
 def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, allow_large: bool = False,
@@ -123,9 +143,31 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
           scheduler=None, progress=False, drop_timeseries=False):
     """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
     point; runs on ``workers`` local processes (0: here) or a Dask ``scheduler``. Returns the
-    sweep's result (rows per point; ``.csv`` is the table)."""
+    sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
+    set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
     from .sweep.core import plan, run_sweep
 
-    path = scenario.path if hasattr(scenario, "to_setup") else scenario
-    pl = plan(path, axes, seeds, overrides, engine, out, drop_timeseries)
+    path, given = (scenario.path, _given(scenario, axes, seeds)) if hasattr(scenario, "to_setup") else (scenario, [])
+    pl = plan(path, axes, seeds, [*given, *overrides], engine, out, drop_timeseries)
     return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _given(scenario, axes, seeds) -> list:
+    """The overrides that turn the scenario's file into ``scenario`` (what was set on it after loading), without
+    the keys the sweep sets itself."""
+    return scenario.changes(skip={k for k, _ in axes} | ({"roughness.seed"} if seeds else set()))
+
+
+def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
+             design_speed=None):
+    """The EN 1991-2 high-speed check (``vbcs envelope``): every HSLM-A train in ``trains`` (e.g. ["A1", "A5"])
+    at every speed in ``speeds`` (km/h), each crossing solved exactly as modal oscillators. A sweep result
+    with ``envelope`` (per speed, the maximum over the trains and the train that sets it; envelope.csv) and
+    ``plots`` (envelope.png unless ``plots`` is false), written to ``out``. ``scenario``: a path (its
+    vehicle.model = "hslm") or a loaded scenario (its values are kept, as in :func:`sweep`)."""
+    from .sweep.envelope import SPEED, TRAIN, run as _envelope
+
+    if hasattr(scenario, "to_setup"):
+        overrides = [*_given(scenario, [(TRAIN, trains), (SPEED, speeds)], None), *overrides]
+        scenario = scenario.path
+    return _envelope(scenario, trains, speeds, overrides, out, progress, plots, design_speed)

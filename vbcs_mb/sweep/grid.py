@@ -25,21 +25,16 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import json
 import math
 import re
 import tomllib
 from dataclasses import dataclass, field
 from decimal import ROUND_FLOOR, Decimal, InvalidOperation
 
-from ..errors import VbcsError
+from ..errors import SweepError
 
 MAX_VALUES = 10_000  # per --values
 MAX_RUNS = 100_000  # per sweep
-
-
-class SweepError(VbcsError):
-    """A sweep that cannot be set up: bad ``--values``, ``--param`` or options. One line."""
 
 
 def parse_values(text: str) -> list:
@@ -130,16 +125,13 @@ def format_value(v) -> str:
 
 
 def toml_literal(v) -> str:
-    """A value as the right-hand side of a ``--set section.key=value`` override."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string
-    if isinstance(v, list):
-        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
-    raise SweepError(f"cannot pass {v!r} as a scenario value")
+    """A value as the right-hand side of a ``--set section.key=value`` override (:func:`vbcs_mb.params.toml_literal`)."""
+    from ..params import toml_literal as literal
+
+    try:
+        return literal(v)
+    except ValueError as e:
+        raise SweepError(str(e)) from None
 
 
 def check_key(key: str) -> str:
