@@ -329,14 +329,15 @@ def test_an_unstable_step_names_run_dt(capsys, tmp_path):
 
 
 def test_stiff_wheels_on_a_light_bridge_are_refused_before_they_diverge(capsys, tmp_path):
-    # a 1e9 N/m suspension on a 10 kg/m bridge (f1 = 72 Hz): the "auto" cut-off keeps the first four modes (to
-    # 1160 Hz); the contact spring stiffens them, the bound in the stability check says 952 Hz for the highest
-    # coupled mode the step must hold. Without the contacts' term the run would start, and diverge
+    # a 1e9 N/m suspension on a 10 kg/m bridge (f1 = 72 Hz): the "auto" cut-off keeps every FE mode (its contact
+    # rule: so stiff a spring on the bridge's point flexibility); the contact spring stiffens them, the bound in
+    # the stability check says 75 kHz for the highest coupled mode the step must hold (with the static rule's
+    # three modes it said 952 Hz). Without the contacts' term the run would start, and diverge
     refused(capsys, tmp_path, f"{CASE1}: run.dt: central difference is unstable at dt = 0.001 s: the highest mode "
-                              "(952 Hz, damping ratio 0) needs dt <= 0.000334 s; use handcoded.integrator = \"cr\" or "
-                              "\"newmark\", or run.dt <= 0.000334 s (the wheel contacts stiffen the kept modes)", "--set",
-            "vehicle.k=1e9", "--set",
-            "bridge.mass_per_length=10", "--set", 'run.verify="refuse"')  # "on" would start at a step that holds
+                              "(75028 Hz, damping ratio 0) needs dt <= 4.24e-06 s; use handcoded.integrator = \"cr\" or "
+                              "\"newmark\", or run.dt <= 4.24e-06 s (the wheel contacts stiffen the kept modes)", "--set",
+            "vehicle.k=1e9", "--set", "bridge.mass_per_length=10",
+            "--set", 'run.verify="refuse"')  # "on" would start at a step that holds
 
 
 def test_a_diverging_run_stops_with_one_line(capsys, tmp_path):
@@ -344,11 +345,13 @@ def test_a_diverging_run_stops_with_one_line(capsys, tmp_path):
     # stops the run at the first midspan beyond 300 x its static deflection (or a NaN) and says it is no result
     out = tmp_path / "out"
     # (run.tolerance = 100 %: the accuracy check, which refuses this step first, is told to let it run)
+    # (the tied wheel: under the unilateral contact this run hops 18 times and stays bounded, a 97 mm midspan
+    # peak that the guard's 0.662 m lets through; run.tolerance = 100 % and run.verify = "off" turn off what
+    # would refuse it)
     rc, stdout, err = vbcs(capsys, "run", CASE1, "--set", "vehicle.k=1e9", "--set", "bridge.mass_per_length=10",
                            "--set", 'handcoded.integrator="cr"', "--set", "run.tolerance=100", "--set", 'run.verify="off"',
-                           "--out", out)
-    # (under the unilateral contact the blow-up is slower than the tied wheel's, 4.21e6 m at 0.2560 s, but grows)
-    reason = ("the solution diverged at t = 0.3840 s: span1.mid.disp = 8.48, beyond 0.662; likely cause: a step "
+                           "--set", 'contact.law="linear"', "--out", out)
+    reason = ("the solution diverged at t = 0.0640 s: span1.mid.disp = -1.2e+08, beyond 0.662; likely cause: a step "
               "of dt = 0.001 s too large for the model (cr); reduce run.dt or check the vehicle's stiffnesses")
     assert rc == 2 and err == f"vbcs: error: {reason}\n"
     summary = json.loads((out / "summary.json").read_text())

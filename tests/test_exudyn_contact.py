@@ -40,7 +40,9 @@ def test_both_modes_fly_the_handcoded_flights_without_tension(handcoded, mode):
     assert np.abs(ours[:, :2] - theirs[:, :2]).max() < 2e-5  # s: separations and landings
     assert s["airborne_time"] == pytest.approx(h["airborne_time"], abs=1e-4)
     assert rmsd(r["car1.body.disp"], handcoded["car1.body.disp"]) < 0.02  # issue 21: within 2 %
-    assert rmsd(r["car1.body.disp"], handcoded["car1.body.disp"]) < 3e-4  # measured 0.011 %
+    # measured 0.055 % (both modes; 0.011 % when the hand-coded engine kept modes to 1 / (4 dt), 278 Hz: the static
+    # rule keeps 43 Hz, and both engines see the roughness averaged over a step's travel)
+    assert rmsd(r["car1.body.disp"], handcoded["car1.body.disp"]) < 1e-3
 
 
 def test_the_modes_agree_with_the_linear_exchange_while_the_wheel_stays_on():
