@@ -1,6 +1,6 @@
 """The contact law in the Exudyn engine (vbcs_mb/engines/exudyn_contact.py): the staggered exchange and the
 monolithic mode (unilateral connectors solved in Exudyn's Newton iteration) give the hand-coded engine's
-flights on Case 1 over class D at 300 km/h, with no tension, within 2 % car-body RMSD (issue 21's case),
+flights on Case 1 over class D at 300 km/h, with no tension, within 2 % car-body RMSD (the lift-off case the contact law was built for),
 and stay the linear exchange while every wheel is on the rail."""
 
 import numpy as np
@@ -39,7 +39,7 @@ def test_both_modes_fly_the_handcoded_flights_without_tension(handcoded, mode):
     ours, theirs = np.array(s["wheels"]["contact1"]["flights"]), np.array(h["wheels"]["contact1"]["flights"])
     assert np.abs(ours[:, :2] - theirs[:, :2]).max() < 2e-5  # s: separations and landings
     assert s["airborne_time"] == pytest.approx(h["airborne_time"], abs=1e-4)
-    assert rmsd(r["car1.body.disp"], handcoded["car1.body.disp"]) < 0.02  # issue 21: within 2 %
+    assert rmsd(r["car1.body.disp"], handcoded["car1.body.disp"]) < 0.02  # within 2 %, the acceptance bound
     # measured 0.055 % (both modes; 0.011 % when the hand-coded engine kept modes to 1 / (4 dt), 278 Hz: the static
     # rule keeps 43 Hz, and both engines see the roughness averaged over a step's travel)
     assert rmsd(r["car1.body.disp"], handcoded["car1.body.disp"]) < 1e-3

@@ -132,8 +132,10 @@ def test_the_issue_example_is_right_now():
     sys.path.insert(0, str(ROOT / "tests"))
     import input_space as space
 
+    # (the tied wheel, as found: under the unilateral default this sprung mass lifts off, and Chen-Ricles, first
+    # order through touchdowns, is 9 % off the event-located reference at this step, which verification refines)
     d = space.Draw(4, False, 0.0022, 30, "sdof", 1, 389.0, 0.000969, "file", 3, zeta_v=0.27, spacing=0.05,
-                   tolerance=2.0)
+                   tolerance=2.0, law="linear")
     folder = Path(tempfile.mkdtemp())
     sc = space.load(d, folder, "cr")
     setup = replace(sc.to_setup(), t_end=0.6)
