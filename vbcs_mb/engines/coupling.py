@@ -26,10 +26,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from .jit import kernel
+from .jit import impl, kernel
 
 from ..bridge import geometry
-from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, make_state, touchdown, views
+from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, make_state, touchdown, views
 
 
 class RoughnessTable:
@@ -306,3 +306,19 @@ def influence_sum(cx, V, t, P, G, elem_dofs, geo, out):
             d0, d1, d2, d3 = elem_dofs[e, 0], elem_dofs[e, 1], elem_dofs[e, 2], elem_dofs[e, 3]
             for j in range(G.shape[1]):
                 out[k, j] -= P[c] * (N0 * G[d0, j] + N1 * G[d1, j] + N2 * G[d2, j] + N3 * G[d3, j])
+
+
+class ContactEvents:
+    """The contact law's hooks for the Python integrators (:class:`~.integrators.BandedSystem`) of an engine
+    with a :class:`Coupling` (``engine.coupling``): accept a step (:func:`~.contact.commit`), and the
+    touchdown correction after a step with a landing (:func:`touchdown_correction`)."""
+
+    def __init__(self, engine):
+        self.engine = engine
+
+    def commit(self, t) -> bool:
+        c = self.engine.coupling
+        return bool(impl(commit)(c.law, c.sc, c.cbuf, t))
+
+    def correction(self, out) -> None:
+        impl(touchdown_correction)(self.engine.coupling, out)

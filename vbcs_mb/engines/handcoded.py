@@ -28,10 +28,10 @@ from . import jit
 from .warm import first_run_in_python
 from .base import channel_names
 from . import contact
-from .coupling import RoughnessTable, contact_forces, make_coupling, touchdown_correction
+from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
-from .stability import critical_omega, modal_damping
+from .stability import critical_omega, modal_damping, window_sum
 from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
@@ -107,7 +107,7 @@ class HandcodedEngine:
         blk = lambda A, B: sp.block_diag([A, B]).toarray()  # noqa: E731
         M, C, K = blk(self.basis.M, self.vs.M), blk(self.basis.C, self.vs.C), blk(self.basis.K, self.vs.K)
         kd = max(bd.bandwidth(M), bd.bandwidth(C), bd.bandwidth(K))
-        self.system = BandedSystem(bd.band(M, kd), bd.band(C, kd), bd.band(K, kd), self._force, _Events(self))
+        self.system = BandedSystem(bd.band(M, kd), bd.band(C, kd), bd.band(K, kd), self._force, ContactEvents(self))
         self.channel_names = channel_names(setup)
         if integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator '{integrator}', expected one of {sorted(INTEGRATORS)}")
@@ -391,31 +391,3 @@ class HandcodedEngine:
         self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
-
-
-class _Events:
-    """The contact law's hooks for the Python integrators (:class:`~.integrators.BandedSystem`)."""
-
-    def __init__(self, engine):
-        self.engine = engine
-
-    def commit(self, t) -> bool:
-        c = self.engine.coupling
-        return bool(jit.impl(contact.commit)(c.law, c.sc, c.cbuf, t))
-
-    def correction(self, out) -> None:
-        jit.impl(touchdown_correction)(self.engine.coupling, out)
-
-
-def window_sum(x, w, width) -> float:
-    """Largest sum of the weights w at positions x within any window of the given width.
-
-    >>> window_sum(np.array([0.0, -1.0, -5.0, -5.5]), np.array([1.0, 2.0, 4.0, 8.0]), 1.0)
-    12.0
-    """
-    order = np.argsort(x)
-    xs, ws = np.asarray(x, dtype=float)[order], np.asarray(w, dtype=float)[order]
-    c = np.concatenate([[0.0], np.cumsum(ws)])
-    ends = np.searchsorted(xs, xs + width, side="right")
-    return float(np.max(c[ends] - c[:-1], initial=0.0))
-

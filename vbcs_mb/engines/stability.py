@@ -55,3 +55,16 @@ def modal_damping(w, a0: float, a1: float):
     """Damping ratio of Rayleigh damping C = a0 M + a1 K at circular frequency w."""
     w = np.asarray(w, dtype=float)
     return 0.5 * (a0 / np.maximum(w, 1e-300) + a1 * w)
+
+
+def window_sum(x, w, width) -> float:
+    """Largest sum of the weights w at positions x within any window of the given width.
+
+    >>> window_sum(np.array([0.0, -1.0, -5.0, -5.5]), np.array([1.0, 2.0, 4.0, 8.0]), 1.0)
+    12.0
+    """
+    order = np.argsort(x)
+    xs, ws = np.asarray(x, dtype=float)[order], np.asarray(w, dtype=float)[order]
+    c = np.concatenate([[0.0], np.cumsum(ws)])
+    ends = np.searchsorted(xs, xs + width, side="right")
+    return float(np.max(c[ends] - c[:-1], initial=0.0))
