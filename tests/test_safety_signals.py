@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, hybrid
+from conftest import ROOT, hybrid, partial_of
 
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid.gate import MARGIN
@@ -64,12 +64,12 @@ def test_signals_during_the_ramp(tmp_path, monkeypatch, capsys, stop, test_steps
     if ramp_steps:
         assert "vbcs: finishing the safe ramp of the actuators to their start (" in err
     if completed:
-        assert ramp["steps"] == ramp["planned_steps"] and str(e.value).startswith("hybrid test stopped safely: ")
+        assert 0 < ramp["steps"] <= ramp["max_steps"] and str(e.value).startswith("hybrid test stopped safely: ")
     else:  # the 3rd during ramp step 80 (sent), checked before step 81
         assert ramp["steps"] == 80 and ramp["reason"] == "forced exit (a third Ctrl-C or SIGTERM)"
         assert str(e.value).endswith("; safe ramp not completed: forced exit (a third Ctrl-C or SIGTERM)")
         assert "safely" not in str(e.value)
-        assert f"vbcs: forced exit: the safe ramp stopped after 80 of {ramp['planned_steps']} steps" in err
+        assert f"vbcs: forced exit: the safe ramp stopped after 80 of at most {ramp['max_steps']} steps" in err
 
 
 def test_a_signal_in_the_final_ramp_keeps_the_complete_test(tmp_path, monkeypatch):
@@ -90,14 +90,13 @@ def cli_run(tmp_path, signals, ramp_time=3.0):
     commands were sent, each next one once 200 more ramp commands were. Returns (process, stderr,
     summary, commands.csv rows, wall seconds from the last signal to the exit)."""
     out = tmp_path / "run"
-    log = tmp_path / "run.partial" / "commands.csv"  # where the run writes until its summary is there
     args = [sys.executable, "-m", "vbcs_mb.cli", "hybrid", str(CASE1), "--realtime", "--no-reference", "--out",
             str(out), "--set", "run.t_end=60", "--set", "run.tolerance=100", "--set", f"hybrid.ramp_time={ramp_time}"]
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def count(phase):
-        try:
-            return log.read_text().count(f",{phase},")
+        try:  # where the run writes until its summary is there
+            return (partial_of(out) / "commands.csv").read_text().count(f",{phase},")
         except FileNotFoundError:
             return 0
 
@@ -127,7 +126,7 @@ def test_second_signal_finishes_the_ramp(tmp_path):
     assert "vbcs: finishing the safe ramp of the actuators to their start (" in err
     assert "vbcs: interrupted: hybrid test stopped safely: SIGINT; data up to t = " in err
     assert s["status"] == "interrupted" and s["reason"] == "SIGINT"
-    assert ramp["completed"] and ramp["signals"] == ["SIGINT"] and ramp["steps"] == ramp["planned_steps"]
+    assert ramp["completed"] and ramp["signals"] == ["SIGINT"] and 0 < ramp["steps"] <= ramp["max_steps"]
     cmd = np.array([float(r[3]) for r in rows])
     phase = [r[2] for r in rows]
     n = phase.index("ramp")
@@ -149,11 +148,11 @@ def test_third_signal_forces_exit(tmp_path):
     assert p.returncode == 130 and "Traceback" not in err
     assert s["status"] == "interrupted" and s["reason"] == "SIGTERM"
     assert ramp["completed"] is False and ramp["reason"] == "forced exit (a third Ctrl-C or SIGTERM)"
-    assert ramp["signals"] == ["SIGINT", "SIGTERM"] and 400 <= ramp["steps"] < ramp["planned_steps"]
+    assert ramp["signals"] == ["SIGINT", "SIGTERM"] and 400 <= ramp["steps"] < ramp["max_steps"]
     assert sum(r[2] == "ramp" for r in rows) == ramp["steps"]
     assert "vbcs: forced exit: the safe ramp stopped after " in err
     assert "vbcs: interrupted: hybrid test stopped: SIGTERM; " in err and "safely" not in err.splitlines()[-1]
     # the forced exit does not wait for the rest of the ramp (> 9 s of it; writing the files and exiting
     # take well under half of that even on a loaded machine)
-    left = (ramp["planned_steps"] - ramp["steps"]) * s["dt"]
+    left = (10.0 - ramp["duration_s"])  # ramp_time: the ramp would have taken 10 s at least
     assert left > 9.0 and after < 0.5 * left

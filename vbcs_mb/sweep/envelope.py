@@ -31,9 +31,11 @@ SPEEDS = "100:420:5"
 TRAIN, SPEED = "vehicle.train", "run.speed_kmh"
 ENVELOPE = ("max_deck_acceleration_30hz", "daf", "peak_midspan_disp", "separations")
 
+
 def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
         design_speed=None):
     """The check from Python: a core.SweepResult with ``envelope`` (rows of envelope.csv) and ``plots``."""
+    from ..resultfolder import sweep_folder
     from ..scenario.loader import load
     from .core import plan
     from .fast import ENGINE, run_fast
@@ -51,17 +53,21 @@ def run(scenario, trains, speeds, overrides=(), out="results/envelope", progress
                          f"vehicle.model = \"hslm\", got '{base['vehicle.model']}' (for another moving-force "
                          f"vehicle: vbcs sweep SCENARIO --param run.speed_kmh --values LIST --fast)")
     pl = plan(scenario, [(TRAIN, trains), (SPEED, speeds)], None, list(overrides), ENGINE, out, keep=True)
-    res = run_fast(pl, progress)
-    rows = [dict(zip((TRAIN, SPEED), (v for _, v in p.values)), **res.rows[p.index]) for p in pl.points
-            if res.rows.get(p.index, {}).get("status") == "ok"]
-    res.envelope = envelope(rows)
-    write_table(Path(out) / "envelope.csv", res.envelope)
-    if plots and rows:
-        design = design_speed or max(float(v) for v in speeds) / 1.2  # the grid's top taken as 1.2 x the line's
-        res.plots = [plot(Path(out) / "envelope.png", rows, res.envelope, Path(scenario).stem,
-                          base.to_setup().bridge, list(overrides), design)]
-    else:
-        res.plots = []
+    lock = sweep_folder(out, "envelope")  # checked and locked until envelope.csv and .png are written too
+    try:
+        res = run_fast(pl, progress, lock=False)
+        rows = [dict(zip((TRAIN, SPEED), (v for _, v in p.values)), **res.rows[p.index]) for p in pl.points
+                if res.rows.get(p.index, {}).get("status") == "ok"]
+        res.envelope = envelope(rows)
+        write_table(Path(out) / "envelope.csv", res.envelope)
+        if plots and rows:
+            design = design_speed or max(float(v) for v in speeds) / 1.2  # the grid's top taken as 1.2 x the line's
+            res.plots = [plot(Path(out) / "envelope.png", rows, res.envelope, Path(scenario).stem,
+                              base.to_setup().bridge, list(overrides), design)]
+        else:
+            res.plots = []
+    finally:
+        lock.release()
     return res
 
 
