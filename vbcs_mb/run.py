@@ -17,6 +17,7 @@ summary is written; ``diverged`` and ``failed`` then raise (:class:`DivergedErro
 
 from __future__ import annotations
 
+import inspect
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -44,7 +45,9 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     Without a driver, ``on_step`` or ``realtime``, an engine with ``advance`` is advanced a block
     at a time (its rows and checks are those of step-by-step stepping: tests/test_stepping.py).
 
-    ``on_step(engine, k)`` is called after every step (recordings). A ``driver`` (the hybrid
+    ``on_step(engine, k)`` is called after every step (recordings); a hook with a ``row`` parameter is
+    called ``on_step(engine, k, row=...)`` with the step's row as just recorded (the channels without
+    ``t``; a view of the run's rows: copy what you keep), so it need not sample it again. A ``driver`` (the hybrid
     loop) adds channels ``driver.names``: ``driver.before_step(engine, k)`` runs before step k
     (exchange with the lab; it may raise :class:`StopRun`) and ``driver.sample(engine)``
     returns its channel values. ``realtime`` paces the loop to the wall clock (a row per
@@ -77,6 +80,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     record(0)
     good, status, reason = _checked(guard, data, -1, 0, engine)  # a start that is not physical: no step
     blocks = driver is None and on_step is None and not realtime and hasattr(engine, "advance")
+    takes_row = on_step is not None and _takes_row(on_step)
 
     def checkpoint() -> bool:
         """Check the rows since the last check (the guard); write those that passed. False: stop."""
@@ -137,7 +141,10 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                     pacer.done(k, t0)
                 wall += time.perf_counter() - t0
                 if on_step is not None:
-                    on_step(engine, k)
+                    if takes_row:
+                        on_step(engine, k, row=data[k, 1:])
+                    else:
+                        on_step(engine, k)
                 if sig.count:
                     status, reason = "interrupted", sig.first
                     break
@@ -176,8 +183,8 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                    "real_time_factor": t_last / wall if wall > 0 and t_last > 0 else None},
         "versions": dict(prov.versions),
     }
-    if pacer:
-        summary["timing"]["realtime"] = pacer.report(steps)
+    if pacer:  # paced: the pacing says how fast it went; compute time alone is no real-time factor
+        summary["timing"] = {"wall_time_total": summary["timing"]["wall_time_total"], "realtime": pacer.report(steps)}
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
     if status in ("complete", "interrupted") and steps >= 2 and analyse:
         from .analysis import summarize
@@ -208,6 +215,14 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     if status == "failed":
         raise RunFailed(reason, result)
     return result
+
+
+def _takes_row(hook) -> bool:
+    """Whether ``hook`` has a parameter named ``row`` (then simulate hands it the step's row)."""
+    try:
+        return "row" in inspect.signature(hook).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def _describe(engine) -> dict:
