@@ -6,7 +6,8 @@ A set-up (:class:`Draw`) is a bridge of 1 to 5 spans of the Case 1 section (25 m
 vehicle (``moving_force``, ``sdof``, ``quarter_car`` or ``train`` with 1 to 5 cars; the sdof's
 and the quarter car's suspension damped at zeta_v 0 to 0.30); a speed of 20 to 420 km/h, dt of
 0.25 to 5 ms; roughness none, ISO classes A to D (seeded) or a file (a class B or C profile
-tabulated every 25 to 100 mm); ``run.tolerance`` 0.5 or 2 %. Each is run as
+tabulated every 25 to 100 mm); ``run.tolerance`` 0.5 or 2 %; the contact law unilateral (the
+default: rough tracks at speed lift wheels off) or linear. Each is run as
 :func:`vbcs_mb.verified.run` does for ``vbcs run`` (``run.verify = "on"``) on every integrator
 of the hand-coded engine and on the Exudyn engine, and :func:`outcome` sorts the result:
 
@@ -20,6 +21,9 @@ of the hand-coded engine and on the Exudyn engine, and :func:`outcome` sorts the
   the FE mesh);
 - anything else (a divergence, a failure, a traceback, a non-finite or absurd summary) is a
   defect, and :func:`check` raises AssertionError on it and on an accepted run out of tolerance.
+
+The reference of a unilateral draw is :mod:`flight_reference` (the modal one with event-located
+lift-off and landing: the same solution wherever every wheel stays on).
 
 The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
 when shorter), which bounds the cost of a draw. The reference keeps the modes up to 1.25 times
@@ -43,6 +47,7 @@ FINER = 4  # the truth of every channel: the same engine at a quarter of the rep
 ENGINES = (("handcoded", "central_difference"), ("handcoded", "cr"), ("handcoded", "newmark"), ("exudyn", None))
 MODELS = ("moving_force", "sdof", "quarter_car", "train")
 ROUGHNESS = ("none", "A", "B", "C", "D", "file")
+LAWS = ("unilateral", "linear")
 SPAN = dict(span_length=25.0, mass_per_length=2303.0, EI=8.323e9)
 
 
@@ -61,6 +66,7 @@ class Draw:
     zeta_v: float = 0.0  # the suspension's damping ratio (sdof, quarter car)
     spacing: float = 0.1  # m, a file profile's point spacing
     tolerance: float = 0.5  # %, run.tolerance
+    law: str = "unilateral"
 
     def label(self) -> str:
         kind = "continuous" if self.continuous and self.spans > 1 else "separate"
@@ -69,7 +75,8 @@ class Draw:
             veh += f" zeta_v {self.zeta_v:.2f}"
         rough = f"file at {self.spacing * 1e3:.0f} mm" if self.roughness == "file" else self.roughness
         return (f"{self.spans} {kind} span(s), z {self.damping:.3f}, {self.elements} el/span, {veh}, "
-                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {rough}, tol {self.tolerance:g} %")
+                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {rough}, tol {self.tolerance:g} %, "
+                f"{self.law} contact")
 
 
 RANGES = dict(spans=(1, 5), damping=(0.0, 0.05), elements=(10, 100), cars=(1, 5), speed_kmh=(20.0, 420.0),
@@ -92,7 +99,7 @@ def draws(ranges=None):
         elements=st.integers(*R["elements"]), model=st.sampled_from(MODELS), cars=st.integers(*R["cars"]),
         speed_kmh=st.floats(*R["speed_kmh"]), dt=st.floats(*R["dt"]), roughness=st.sampled_from(ROUGHNESS),
         seed=st.integers(*R["seed"]), zeta_v=st.floats(*R["zeta_v"]), spacing=st.floats(*R["spacing"]),
-        tolerance=st.sampled_from(TOLERANCES))
+        tolerance=st.sampled_from(TOLERANCES), law=st.sampled_from(LAWS))
 
 
 def uniform_draws(n: int, seed: int):
@@ -104,7 +111,7 @@ def uniform_draws(n: int, seed: int):
                    str(rng.choice(MODELS)), int(rng.integers(R["cars"][0], R["cars"][1] + 1)),
                    float(rng.uniform(*R["speed_kmh"])), float(rng.uniform(*R["dt"])), str(rng.choice(ROUGHNESS)),
                    int(rng.integers(*R["seed"])), float(rng.uniform(*R["zeta_v"])),
-                   float(rng.uniform(*R["spacing"])), float(rng.choice(TOLERANCES)))
+                   float(rng.uniform(*R["spacing"])), float(rng.choice(TOLERANCES)), str(rng.choice(LAWS)))
 
 
 def roughness_file(folder: Path, seed: int, spacing: float = 0.1) -> Path:
@@ -148,6 +155,8 @@ dt = {d.dt!r}
 tolerance = {d.tolerance!r}
 [roughness]
 {rough}
+[contact]
+law = "{d.law}"
 [handcoded]
 integrator = "{integrator}"
 """
@@ -204,8 +213,12 @@ def reference(setup, t):
     """The independent modal solution sampled at the times t (RK45 at rtol 1e-8: on these
     problems faster than DOP853, whose high order gains nothing at the kinks of a tabulated
     profile and the stiff top modes of a damped bridge; agreement between the two ~1e-9)."""
-    from modal_reference import solve
     from vbcs_mb.roughness import HarmonicProfile
+
+    if setup.contact_law == "linear":
+        from modal_reference import solve
+    else:
+        from flight_reference import solve
 
     prof = setup.profile
     if isinstance(prof, HarmonicProfile):

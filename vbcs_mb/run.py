@@ -188,8 +188,15 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
     if status in ("complete", "interrupted") and steps >= 2 and analyse:
         from .analysis import summarize
+        from .wheels import add_warning
 
-        summary.update(summarize(summary_setup or setup, channels))
+        flights = engine.flights() if hasattr(engine, "flights") else None
+        if driver is not None and hasattr(driver, "flights"):  # the specimen's wheels, in the lab
+            flights = {**(flights or {}), **driver.flights()}
+        fields = summarize(summary_setup or setup, channels, flights)
+        for line in fields.pop("warnings", ()):
+            add_warning(summary, line)
+        summary.update(fields)
     elif status in ("diverged", "failed"):
         summary["undefined"] = {"engineering outputs": f"the run {status}"}
     summary.update(extra_summary or {})

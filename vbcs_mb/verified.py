@@ -77,8 +77,11 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
     def level(h, first=False, hook=None, built=None):
         eng = built or _build(setup, engine, h)
         try:
-            return simulate(eng, stream if first else None, provenance, signals=signals, analyse=False,
-                            on_step=hook(eng) if hook else None, summary_file=False)
+            res = simulate(eng, stream if first else None, provenance, signals=signals, analyse=False,
+                           on_step=hook(eng) if hook else None, summary_file=False)
+            if hasattr(eng, "flights"):  # the wheels' flights, located within the steps (the reported run's)
+                res.parts["flights"] = eng.flights()
+            return res
         finally:
             eng.close()
 
@@ -291,7 +294,7 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
                              "runs": [{"dt": x, "wall_time": r.summary["timing"]["wall_time_total"]}
                                       for x, r in levels]}
     if res.status in ("complete", "interrupted") and len(channels["t"]) >= 3:
-        summary.update(summarize(replace(setup, dt=out_dt), channels))
+        summary.update(summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights")))
     summary["verification"] = block
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices

@@ -3,8 +3,9 @@
 Unknowns ``x = [bridge, vehicle]``: the bridge's free FE DOFs (or, with a modal cut-off,
 the modal coordinates of its modes below it), then the vehicle DOFs of
 :mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving contacts
-enter as forces (:mod:`vbcs_mb.engines.coupling`). Settings (scenario section
-``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`).
+enter as forces (:mod:`vbcs_mb.engines.coupling`), the contact springs by the contact law
+(:mod:`vbcs_mb.engines.contact`: a wheel may lift off; its flights are logged). Settings (scenario
+section ``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`).
 """
 
 from __future__ import annotations
@@ -26,10 +27,11 @@ from . import banded as bd
 from . import jit
 from .warm import first_run_in_python
 from .base import channel_names
-from .coupling import RoughnessTable, contact_forces, make_coupling
+from . import contact
+from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
-from .stability import critical_omega, modal_damping
+from .stability import critical_omega, modal_damping, window_sum
 from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
@@ -105,7 +107,7 @@ class HandcodedEngine:
         blk = lambda A, B: sp.block_diag([A, B]).toarray()  # noqa: E731
         M, C, K = blk(self.basis.M, self.vs.M), blk(self.basis.C, self.vs.C), blk(self.basis.K, self.vs.K)
         kd = max(bd.bandwidth(M), bd.bandwidth(C), bd.bandwidth(K))
-        self.system = BandedSystem(bd.band(M, kd), bd.band(C, kd), bd.band(K, kd), self._force)
+        self.system = BandedSystem(bd.band(M, kd), bd.band(C, kd), bd.band(K, kd), self._force, ContactEvents(self))
         self.channel_names = channel_names(setup)
         if integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator '{integrator}', expected one of {sorted(INTEGRATORS)}")
@@ -122,6 +124,8 @@ class HandcodedEngine:
         r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
+        c = self.coupling
+        jit.impl(contact.init)(c.law, c.sc, c.cbuf, 0.0)
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()
@@ -213,7 +217,8 @@ class HandcodedEngine:
             np.array([sp_.pitch, sp_.span_length, sp_.elements_per_span, sp_.spans, b.h], dtype=float),
             np.where(b.elem_dofs < b.n, b.elem_dofs, -1), bb.Phi, bb.mlo, bb.mhi, bool(bb.modal),
             np.array([self.rough.x0, self.rough.dx]), self.rough.r, self.rough.rx, Bi, Bv,
-            vs.spring_contact, vs.spring_k, vs.spring_c, vs.static_loads)
+            vs.spring_contact, vs.spring_k, vs.spring_c, vs.static_loads, vs.spring_static, s.contact_law,
+            np.array([c.load for c in s.vehicle.contacts], dtype=float))
 
     # --- the force function f(t, x, v) --------------------------------------------
     def contact_positions(self, t=None):
@@ -316,6 +321,10 @@ class HandcodedEngine:
         """Current contact forces (N, pressing down, weight and injected forces included)."""
         return self.R.copy()
 
+    def flights(self) -> dict:
+        """The contacts' loss of contact so far (:func:`~.contact.flight_log`)."""
+        return contact.flight_log(self.coupling.cs, [c.name for c in self.setup.vehicle.contacts], self.t)
+
     def predict_contacts(self):
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
         u1, v1 = self.integrator.predict(self.state)
@@ -382,17 +391,3 @@ class HandcodedEngine:
         self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self.setup.speed * self.t, self.w, self.R)
         return self._row
-
-
-def window_sum(x, w, width) -> float:
-    """Largest sum of the weights w at positions x within any window of the given width.
-
-    >>> window_sum(np.array([0.0, -1.0, -5.0, -5.5]), np.array([1.0, 2.0, 4.0, 8.0]), 1.0)
-    12.0
-    """
-    order = np.argsort(x)
-    xs, ws = np.asarray(x, dtype=float)[order], np.asarray(w, dtype=float)[order]
-    c = np.concatenate([[0.0], np.cumsum(ws)])
-    ends = np.searchsorted(xs, xs + width, side="right")
-    return float(np.max(c[ends] - c[:-1], initial=0.0))
-
