@@ -37,7 +37,7 @@ import time
 from dataclasses import dataclass
 
 from vbcs_mb.errors import LabLinkError
-from vbcs_mb.hybrid.link.remote import SiteUrl, parse_site_url, resolve
+from vbcs_mb.hybrid.link.address import SiteUrl, parse_site_url, resolve
 
 __all__ = ["Faults", "FaultRelay"]
 

@@ -13,3 +13,10 @@ def test_ruff_finds_nothing():
                        capture_output=True, text=True)
     assert "No module named ruff" not in p.stderr, "ruff is a test dependency: pip install -e '.[test]'"
     assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_no_module_is_over_400_lines():
+    # small modules: a file that grows past this has two roles; split it by role (docs/architecture.md)
+    long = {str(p.relative_to(ROOT)): n for p in (ROOT / "vbcs_mb").rglob("*.py")
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) > 400}
+    assert not long

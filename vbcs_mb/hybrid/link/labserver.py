@@ -27,7 +27,6 @@ The server runs in a thread (``start()``/``stop()``, or ``with LabServer(...) as
 from __future__ import annotations
 
 import collections
-import secrets
 import socket
 import threading
 import time
@@ -35,21 +34,21 @@ import time
 from ...errors import LabLinkError
 from ...pacing import RealTime
 from .address import SiteUrl, is_loopback, parse_site_url, resolve
-from .auth import as_key, hello_key, nonce, session_key, weakness
+from .auth import as_key, weakness
 from .labsession import LabSession, Refusal, layout_mismatch
 from .limits import Envelope
-from .protocol import (SAME_LAYOUT, VERSION, Code, Flag, MsgType, ProtocolError, pack_bye, pack_error,
-                       pack_hello_ack, pack_v1_error, read_header, unpack)
+from .protocol import (VERSION, Code, Flag, MsgType, ProtocolError, pack_bye, pack_error,
+                       read_header, unpack)
+from .labhello import Greeter, close_site as _close, where as _where
 from .ratelimit import Console, TokenBucket
 
 __all__ = ["LabServer", "run_lab", "serve", "layout_mismatch", "check_listen"]
 
 RCVBUF = 1 << 22  # bytes of receive buffer asked for: a burst of junk must not push out the session's datagrams
-NONCES = 65536  # client nonces remembered (16 bytes each): a HELLO carrying one of them is a replay
 ENDED = 8  # ended sessions remembered, to tell their client why (ERROR NO_SESSION)
 
 
-class LabServer:
+class LabServer(Greeter):
     """site_factory: () -> a LocalSite-like object (``actuators``, ``dt``, ``connect``, ``set_trial``,
     ``get_daq``, ``close``), called once per offered session. key: the link's key (None: none, loopback
     only). envelope: the lab's own limits (default: none). hold_timeout: s without a datagram that end
@@ -217,74 +216,6 @@ class LabServer:
         else:
             self._end(s, f"the client reported an error: {m.reason}")
 
-    def _hello(self, data, h, addr, now) -> None:
-        if h.key_id != self.key.id:
-            self.counts["unauthenticated"] += 1
-            self._note("key", f"lab: dropped a HELLO from {_where(addr)} under another key (key id {h.key_id:#010x}, "
-                              f"this lab's {self.key.id:#010x})", now)
-            return
-        if not self._hellos.take(now):
-            self.counts["rate_limited"] += 1
-            return
-        try:
-            m = unpack(data, self.key, h)
-        except ProtocolError:
-            self.counts["unauthenticated"] += 1
-            return
-        for s in (self.offer, self.session):
-            if s is not None and m.nonce == s.client_nonce:
-                if s is self.offer and tuple(addr[:2]) == tuple(s.addr[:2]):  # a re-send: the same answer
-                    self.counts["replays"] += 1
-                    self._send(addr, s.ack_replay)
-                else:
-                    self.counts["replayed_hello"] += 1
-                return
-        if m.nonce in self._nonces:
-            self.counts["replayed_hello"] += 1
-            self._note("replay", f"lab: dropped a replayed HELLO from {_where(addr)}", now)
-            return
-        self._nonces[m.nonce] = None
-        if len(self._nonces) > NONCES:
-            self._nonces.popitem(last=False)
-        hkey = hello_key(self.key, m.nonce)
-        if self.session is not None:
-            s = self.session
-            self._error(addr, 0, m.seq, Code.BUSY, f"session {s.id:#010x} from {_where(s.addr)} holds the actuators "
-                        f"(last datagram {now - s.rx:.1f} s ago); this lab ends a session after "
-                        f"{self.hold_timeout:g} s without a datagram", hkey)
-            return
-        if self.offer is not None:
-            self.counts["withdrawn"] += 1
-            self._end(self.offer, f"offer withdrawn: a newer HELLO from {_where(addr)}")
-        try:
-            site = self.factory()
-        except Exception as e:  # the lab's own failure, reported to the client
-            self._error(addr, 0, m.seq, Code.LAB_FAULT, f"cannot make the lab's site: {e}", hkey)
-            return
-        why = layout_mismatch(m.dt, m.actuators, site.dt, site.actuators)
-        if why:
-            self._error(addr, 0, m.seq, Code.BAD_LAYOUT, why, hkey)
-            _close(site)
-            return
-        try:
-            site.connect()
-            daq = site.get_daq()
-        except Exception as e:
-            self._error(addr, 0, m.seq, Code.LAB_FAULT, f"the lab's site failed to start: {e}", hkey)
-            _close(site)
-            return
-        sid, lab_nonce = self._fresh_id(), nonce()
-        s = LabSession(sid, session_key(self.key, m.nonce, lab_nonce, sid), m.nonce, addr, site, daq.disp, daq.force,
-                       now)
-        s.age(m.send_ns, now)  # the client's clock against the lab's, from the HELLO on
-        s.ack = pack_hello_ack(sid, m.seq, lab_nonce, s.rest_disp, s.rest_force, key=hkey)
-        s.ack_replay = pack_hello_ack(sid, m.seq, lab_nonce, s.rest_disp, s.rest_force, key=hkey, flags=Flag.REPLAY)
-        self.offer = s
-        self.counts["offers"] += 1
-        self.log(f"lab: offered session {sid:#010x} to {_where(addr)}: {len(site.actuators)} actuators, "
-                 f"dt {site.dt * 1e3:g} ms")
-        self._send(addr, s.ack)
-
     def _trial(self, s: LabSession, m) -> None:
         out = s.trial(m, self.envelope, self.max_gap, self.counts)
         if isinstance(out, Refusal):
@@ -337,38 +268,6 @@ class LabServer:
                 return s
         return self._ended.get(sid)
 
-    def _fresh_id(self) -> int:
-        while True:
-            sid = secrets.randbits(32)
-            if sid and self._lookup(sid) is None:
-                return sid
-
-    def _old_version(self, data, addr, version) -> None:
-        self.counts["old_version"] += 1
-        self._note("version", f"lab: dropped a protocol version {version} datagram from {_where(addr)}: this lab "
-                              f"speaks version {VERSION}; run the same vbcs version at both ends", time.monotonic())
-        if version in SAME_LAYOUT and data[5] == MsgType.HELLO:  # laid out as ours: answer in its version,
-            return self._other_hello(data, addr, version)  # if it authenticates
-        # only a lab without a key answers: it listens on loopback, where no one off this host can send
-        if not self.key.keyed and len(data) >= 16 and data[5] == MsgType.HELLO:
-            self._send(addr, pack_v1_error(int.from_bytes(data[8:12], "little"), int.from_bytes(data[12:16], "little"),
-                                           Code.BAD_VERSION, f"this lab speaks protocol version {VERSION}, the "
-                                                             f"HELLO version {version}"))
-
-    def _other_hello(self, data, addr, version) -> None:
-        """A HELLO of another version laid out as ours (SAME_LAYOUT), under this lab's key (at most
-        ``hello_rate`` a second are checked): ERROR BAD_VERSION in the HELLO's own version, under its K_h."""
-        try:
-            h = read_header(data, SAME_LAYOUT)
-            if h.key_id != self.key.id or not self._hellos.take(time.monotonic()):
-                return
-            m = unpack(data, self.key, h)
-        except ProtocolError:
-            return
-        self._send(addr, pack_error(0, m.seq, Code.BAD_VERSION, f"this lab speaks protocol version {VERSION}, the "
-                                                                 f"HELLO version {version}",
-                                    key=hello_key(self.key, m.nonce), version=version))
-
     def _note(self, kind: str, msg: str, now: float, every: float = 5.0) -> None:
         """Log at most one line of a kind per ``every`` s (a flood must not flood the console)."""
         self.log.note(kind, msg, now, every)
@@ -401,17 +300,6 @@ def check_listen(listen, key):
         raise LabLinkError(f"{url}: not a loopback address: a lab on the network needs a key no one can guess, this "
                            f"one is weak ({weakness(key.secret)}); make one with vbcs lab --make-key FILE")
     return family, addr
-
-
-def _close(site) -> None:
-    try:
-        site.close()
-    except Exception:
-        pass
-
-
-def _where(addr) -> str:
-    return f"{addr[0]}:{addr[1]}"
 
 
 def run_lab(url: str, site_factory, stop_event: threading.Event | None = None, *, log=None, should_abort=None,
