@@ -127,7 +127,7 @@ def rough_factor(setup, w: float) -> float:
     a0, a1 = setup.bridge.rayleigh()
     z = 0.5 * (a0 / w + a1 * w)
     ring = min(setup.t_end, 1.0 / (z * w)) if z > 0 else setup.t_end
-    return ring * setup.speed / V_REF
+    return ring * setup.v_max / V_REF
 
 
 def max_step(s: float, K: float, tolerance: float) -> float:
@@ -142,7 +142,7 @@ def bridge_drift(setup) -> float:
     first mode's damping ratio (the drift stops accumulating once the free vibration has died out)."""
     b = setup.bridge
     f1 = b.frequency(1)
-    w1, alpha = 2 * np.pi * f1, setup.speed / (2 * f1 * b.span_length)
+    w1, alpha = 2 * np.pi * f1, setup.v_max / (2 * f1 * b.span_length)
     a0, a1 = b.rayleigh()
     z1 = 0.5 * (a0 / w1 + a1 * w1)
     ring = min(setup.t_end, 1.0 / (z1 * w1)) if z1 > 0 else setup.t_end
@@ -153,7 +153,7 @@ def drift_cap(setup) -> float:
     """The most a phase drift can cost (%): the free vibration (share ~alpha of the response) fully
     out of phase, 2 alpha, times DRIFT. A slow crossing has almost no free vibration to drift."""
     b = setup.bridge
-    return 100.0 * DRIFT * 2.0 * setup.speed / (2 * b.frequency(1) * b.span_length)
+    return 100.0 * DRIFT * 2.0 * setup.v_max / (2 * b.frequency(1) * b.span_length)
 
 
 #: with verification on (``run.verify``), the rules only catch hopeless steps: a step above SLACK x the

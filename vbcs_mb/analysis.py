@@ -24,8 +24,9 @@ from .filters import butter_sos, sosfiltfilt
 from .vehicle.matrices import vehicle_system
 
 
-def quasi_static_midspan(vehicle, bridge, speed, t) -> np.ndarray:
-    """Static midspan deflections (len(t), spans) in m (up) under the vehicle's static loads.
+def quasi_static_midspan(vehicle, bridge, speed, t, motion=None) -> np.ndarray:
+    """Static midspan deflections (len(t), spans) in m (up) under the vehicle's static loads, the front
+    contact at ``speed t`` (m/s, s) or at ``motion.position(t)`` (a :class:`~vbcs_mb.motion.Motion`).
 
     By Maxwell's reciprocity (K symmetric) the midspan deflection under a unit load at x is the
     deflection at x under a unit load at midspan, ``N(x) G`` with ``G = K^-1 I_mid^T``: one
@@ -41,8 +42,10 @@ def quasi_static_midspan(vehicle, bridge, speed, t) -> np.ndarray:
     G = np.ascontiguousarray(np.vstack([G, np.zeros((1, G.shape[1]))]))  # row n: a removed (support) DOF
     out = np.zeros((len(t), G.shape[1]))
     geo = np.array([bridge.pitch, bridge.span_length, bridge.elements_per_span, bridge.spans, beam.h])
-    jit.impl(influence_sum)(np.array([c.x for c in vehicle.contacts], dtype=float), float(speed),
-                  np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(P, dtype=float), G,
+    t = np.asarray(t, dtype=float)
+    s = float(speed) * t if motion is None else motion.position(t)
+    jit.impl(influence_sum)(np.array([c.x for c in vehicle.contacts], dtype=float),
+                  np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(P, dtype=float), G,
                   np.ascontiguousarray(beam.elem_dofs, dtype=np.int64), geo, out)
     return out
 
@@ -113,7 +116,7 @@ def summarize(setup, data: dict) -> dict:
     """Peaks, DAF, filtered deck acceleration and contact-force extremes of a run."""
     t = data["t"]
     spans = setup.bridge.spans
-    qs = quasi_static_midspan(setup.vehicle, setup.bridge, setup.speed, t)
+    qs = quasi_static_midspan(setup.vehicle, setup.bridge, setup.speed, t, setup.motion)
     peaks = {n: float(np.max(np.abs(x))) for n, x in data.items() if n != "t" and not n.startswith("contact")}
     daf = {}
     for j in range(spans):

@@ -238,11 +238,12 @@ def _roughness(setup, engine) -> tuple:
     """(what each engine builds: the hand-coded roughness table, what the set-up shares: the bands)."""
     p, v = setup.profile, setup.vehicle
     bands = float(getattr(p, "bands", 0))
-    track = v.length + setup.speed * setup.t_end + 2 * (1.0 + setup.speed * setup.dt * 4)
+    travel = setup.travelled(setup.t_end)
+    track = v.length + travel + 2 * (1.0 + setup.v_max * setup.dt * 4)
     parts, shared = [], []
     if engine == "handcoded":
         points = track / TABLE_DX + 2
-        key = ("vehicle.model" if v.length > setup.speed * setup.t_end else "run.speed_kmh" if setup.speed > 1e3
+        key = ("vehicle.model" if v.length > travel else "run.speed_kmh" if setup.speed > 1e3
                else steps_key(setup).replace("run.dt", "run.t_end"))
         per = 120.0 if bands else 48.0
         parts.append(Part(f"roughness table: {points:.3g} points over {track:.3g} m", per * points, key,

@@ -41,7 +41,7 @@ def roughness_bound(setup) -> float:
     if hasattr(prof, "bound"):
         b = float(prof.bound())
     else:
-        lo, hi = -setup.vehicle.length - 1.0, setup.speed * setup.t_end + 1.0
+        lo, hi = -setup.vehicle.length - 1.0, setup.travelled(setup.t_end) + 1.0
         x = np.linspace(lo, hi, int(min(1e5, max(2.0, (hi - lo) / 0.05))))
         with np.errstate(invalid="ignore"):
             b = float(np.nanmax(np.abs(np.asarray(prof(x), dtype=float)), initial=0.0))

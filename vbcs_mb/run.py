@@ -158,6 +158,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
         "dt": setup.dt,
         "steps": steps,
         "t_end": t_last,
+        "motion": setup.law.describe(t_last),  # the speed range (km/h) of the crossing that was run
         "timing": {"wall_time": wall, "wall_time_total": time.perf_counter() - start,
                    "us_per_step": wall / max(steps, 1) * 1e6,
                    "real_time_factor": t_last / wall if wall > 0 and t_last > 0 else None},

@@ -4,8 +4,9 @@ For each contact c at track position ``x_c`` on element e (local ``xi``), with t
 Hermite shape functions N and their slopes N_x (the element lookup and the shape
 functions are :mod:`vbcs_mb.bridge.geometry`'s, compiled here)::
 
+    x_c   = x_c0 + s(t)                          the contact's track position (s: the motion law)
     w_c   = N u_e + r(x_c)                       track point, m (up)
-    w_c'  = N u_e' + V (N_x u_e + r'(x_c))       its rate along the moving contact
+    w_c'  = N u_e' + v(t) (N_x u_e + r'(x_c))    its rate along the contact moving at v(t) = s'(t)
     e_s   = B_s q - w_c(s),  F_s = k_s e_s + c_s (B_s q' - w_c(s)')   spring tension
     R_c   = P_c + f_c - sum_{s at c} F_s         force pressing the bridge down (N)
 
@@ -15,6 +16,12 @@ spring forces that :mod:`vbcs_mb.vehicle.matrices` leaves out of K and C,
 Roughness comes from a table: :class:`RoughnessTable` samples r and r' of a profile
 on a fine grid once and interpolates with cubic Hermite polynomials. Everything of a
 step is one compiled call, :func:`contact_forces` (about 5 us for 80 contacts).
+
+The rate w_c' is d/dt of N(x_c(t)) u_e(t) + r(x_c(t)) with dx_c/dt = v(t): the local speed, so an
+accelerating or braking train needs nothing else; the acceleration v' would first enter w_c''
+(N u'' + 2 v N_x u' + v^2 (N_xx u + r'') + v' (N_x u + r')), which no scheme here uses (the contact
+springs see w and w' only). :func:`travel` evaluates the motion law's table
+(:meth:`vbcs_mb.motion.Motion.table`) once per call.
 """
 
 from __future__ import annotations
@@ -88,8 +95,9 @@ class Coupling(NamedTuple):
     removed DOF; with modes (``modal``), element e's four DOFs are ``PE[e] @ x[elo[e]:elo[e] +
     ew[e]]`` (its span's modes: ``PE[e, i, m] = Phi[elem_dofs[e, i], elo[e] + m]``, 0 for a removed
     DOF); ``tab`` = (x0, dx) of the roughness table ``rr``, ``rrx`` (``rough``: not all zero, else
-    the table is skipped: r = r' = 0 exactly as the table would give); contacts at ``cx + V t`` plus
-    their carriage's longitudinal DOF ``cxdof`` (-1: none); ``Bi``, ``Bv``: the spring rows B
+    the table is skipped: r = r' = 0 exactly as the table would give); contacts at ``cx + s(t)`` plus
+    their carriage's longitudinal DOF ``cxdof`` (-1: none), s(t) and v(t) by :func:`travel` of the motion
+    table ``mot`` (4, segments); ``Bi``, ``Bv``: the spring rows B
     as (index, value) pairs, ``sc``, ``sk``, ``scc``: each contact spring's contact, k, c;
     ``P``: the contacts' static loads (N); ``nb``: the number of bridge unknowns. ``el``, ``Nk``,
     ``psi``: per-step scratch (each contact's element, shape functions and mode weights).
@@ -98,7 +106,7 @@ class Coupling(NamedTuple):
     nb: int
     cx: np.ndarray
     cxdof: np.ndarray
-    V: float
+    mot: np.ndarray
     geo: np.ndarray
     elem_dofs: np.ndarray
     modal: bool
@@ -120,7 +128,7 @@ class Coupling(NamedTuple):
     psi: np.ndarray
 
 
-def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P):
+def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P):
     """A :class:`Coupling` from the bridge basis (``Phi`` with each physical DOF's mode range
     ``mlo:mhi``, block-diagonal per span) and the vehicle's spring rows; every array contiguous,
     so the kernel compiles once."""
@@ -139,7 +147,7 @@ def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, r
     else:
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 4, 1))
     c = np.ascontiguousarray
-    return Coupling(int(nb), c(cx, float), c(cxdof, np.int64), float(V), c(geo, float), c(elem_dofs, np.int64),
+    return Coupling(int(nb), c(cx, float), c(cxdof, np.int64), c(mot, float), c(geo, float), c(elem_dofs, np.int64),
                     bool(modal), PE, c(elo, np.int64), c(ew, np.int64), bool(np.any(rr != 0) or np.any(rrx != 0)),
                     c(tab, float), c(rr, float), c(rrx, float),
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(sk, float), c(scc, float), c(P, float),
@@ -154,7 +162,8 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     generalised DOFs), vehicle] at time t; ``fext``: extra forces at the contacts (N, pressing
     down). Writes ``w``, ``wd``, ``R`` (per contact) and the force vector ``out``.
     """
-    nb, V = c.nb, c.V
+    nb = c.nb
+    st, V = travel(c.mot, t)
     pitch, L, ne, spans, h = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4]
     elem_dofs, PE, elo, ew, modal = c.elem_dofs, c.PE, c.elo, c.ew, c.modal
     el, N, psi = c.el, c.Nk, c.psi
@@ -162,7 +171,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     for i in range(out.size):
         out[i] = 0.0
     for k in range(nc):
-        xc = c.cx[k] + V * t + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
+        xc = c.cx[k] + st + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
         r0, r1 = table_at(xc, c.tab[0], c.tab[1], c.rr, c.rrx) if c.rough else (0.0, 0.0)
         on, ef, xi = element_at(xc, pitch, L, ne, spans, h)
         e = int(ef) if on else -1
@@ -214,14 +223,26 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             out[lo + m] -= R[k] * psi[k, m]
 
 
+@kernel(inline="always")
+def travel(mot, t):
+    """(s(t), v(t)) of the motion table ``mot`` = [t_i; s_i; v_i; a_i] (:class:`vbcs_mb.motion.Motion`):
+    s_i + v_i tau + a_i tau^2 / 2 and v_i + a_i tau, tau = t - t_i in the segment holding t."""
+    i = 0
+    while i + 1 < mot.shape[1] and t >= mot[0, i + 1]:
+        i += 1
+    tau = t - mot[0, i]
+    return mot[1, i] + mot[2, i] * tau + 0.5 * mot[3, i] * tau * tau, mot[2, i] + mot[3, i] * tau
+
+
 @kernel
-def influence_sum(cx, V, t, P, G, elem_dofs, geo, out):
-    """out[k, j] = -sum_c P_c N(x_c) G[dofs(x_c), j] at x_c = cx_c + V t_k: loads P (N, down) on the
-    influence lines G (n + 1, m), whose row n (a removed DOF) is 0 (the analysis's static crawl)."""
+def influence_sum(cx, s, P, G, elem_dofs, geo, out):
+    """out[k, j] = -sum_c P_c N(x_c) G[dofs(x_c), j] at x_c = cx_c + s_k (s_k: the front's travel at
+    sample k): loads P (N, down) on the influence lines G (n + 1, m), whose row n (a removed DOF) is 0
+    (the analysis's static crawl)."""
     pitch, L, ne, spans, h = geo[0], geo[1], int(geo[2]), int(geo[3]), geo[4]
-    for k in range(t.size):
+    for k in range(s.size):
         for c in range(cx.size):
-            on, ef, xi = element_at(cx[c] + V * t[k], pitch, L, ne, spans, h)
+            on, ef, xi = element_at(cx[c] + s[k], pitch, L, ne, spans, h)
             if not on:
                 continue
             e = int(ef)

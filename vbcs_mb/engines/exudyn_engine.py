@@ -110,7 +110,9 @@ class ExudynEngine:
         self.setup = setup
         self.channel_names = channel_names(setup)
         self.dt = float(setup.dt)
-        self.v = float(setup.speed)
+        self.v = float(setup.speed)  # at t = 0
+        self.law = setup.law
+        self._mot = self.law.table()
         self.predictor = int(predictor)  # order of the Taylor step predicting the exchange (0, 1, 2)
         self.newton_tol = float(newton_tolerance)
         self.spectral_radius = float(spectral_radius)
@@ -122,9 +124,9 @@ class ExudynEngine:
         if self._rough:  # the profile as a step sees it: averaged over the contacts' travel in one step
             from .coupling import RoughnessTable
 
-            margin = 1.0 + self.v * self.dt * 4
-            self._table = RoughnessTable(prof, -veh.length - margin, self.v * setup.t_end + margin,
-                                         travel=self.v * self.dt)
+            margin = 1.0 + setup.v_max * self.dt * 4
+            self._table = RoughnessTable(prof, -veh.length - margin, setup.travelled(setup.t_end) + margin,
+                                         travel=setup.v_max * self.dt)
             self._r = lambda x: self._table.evaluate(x)[0]
         with _Quiet(exu):
             self._build(veh)
@@ -146,7 +148,8 @@ class ExudynEngine:
         r0 = np.asarray(self._r(self.x0), dtype=float) if self._rough else np.zeros(len(veh.contacts))
         preload, y0, th0 = static_state(veh, r0, lambda: _settings(exu, self.dt, setup.t_end))
         self.preload = preload
-        self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None)
+        self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None,
+                                   prescribed=not self.law.constant_speed)
         mbs.Assemble()
         self.bridge.finish(mbs)
         vm.finish(mbs)
@@ -195,7 +198,7 @@ class ExudynEngine:
         q, qd, qdd = self.q, self.qd, self.qdd = (sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(),
                                                    sd.GetODE2Coordinates_tt())
         n, b = self.n_contacts, self._buf
-        xc.positions(q, qd, qdd, self.t, self.v, self.dt, self._h, self._carx, self.x0, b["x"], b["Xd"])
+        xc.positions(q, qd, qdd, self.t, self._mot, self.dt, self._h, self._carx, self.x0, b["x"], b["Xd"])
         if self._rough:
             b["r"][:], b["rx"][:] = self._table.evaluate(b["x"])
         big = xc.contacts(q, qd, qdd, self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs,
@@ -259,6 +262,8 @@ class ExudynEngine:
         t1 = self.t + self.dt
         try:
             solver.it.currentStepIndex = self.k + 1
+            if self.vm.lead is not None and not self.law.constant_speed:  # carriage 1 held at s(t1)
+                mbs.SetObjectParameter(self.vm.lead, "offset", float(self.law.position(t1)))
             solver.InitializeStep(mbs, ss)
             ok = solver.DiscontinuousIteration(mbs, ss)
             if ok:
@@ -334,7 +339,7 @@ class ExudynEngine:
         x, xd = np.zeros(n), np.zeros(n)
         for car, i in self.vm.car_load_x.items():
             j = self.vm.car_x[car]
-            x[car - 1], xd[car - 1] = self.q[j] - self.v * self.t, self.qd[j] - self.v
+            x[car - 1], xd[car - 1] = self.q[j] - self.law.position(self.t), self.qd[j] - self.law.speed(self.t)
         return x, xd
 
     def set_car_forces(self, f) -> None:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .coupling import element_at, hermite_terms
+from .coupling import element_at, hermite_terms, travel
 from .jit import kernel
 
 
@@ -30,15 +30,18 @@ def _pred(q, qd, qdd, i, nxt, h1, h2, h3):
 
 
 @kernel
-def positions(q, qd, qdd, t, V, dt, h, carx, x0, x, Xd):
-    """Track positions x (2n) and their rates Xd of the contacts now and at t + dt; h = (h1, h2, h3)."""
+def positions(q, qd, qdd, t, mot, dt, h, carx, x0, x, Xd):
+    """Track positions x (2n) and their rates Xd of the contacts now and at t + dt; h = (h1, h2, h3);
+    a contact without a carriage coordinate follows the motion table ``mot`` (:func:`.coupling.travel`)."""
     n = x0.size
+    s0, v0 = travel(mot, t)
+    s1, v1 = travel(mot, t + dt)
     for k in range(2 * n):
         c, nxt = k % n, k >= n
         if carx[c] >= 0:
             X, Xd[k] = _pred(q, qd, qdd, carx[c], nxt, h[0], h[1], h[2])
         else:
-            X, Xd[k] = V * (t + (dt if nxt else 0.0)), V
+            X, Xd[k] = (s1, v1) if nxt else (s0, v0)
         x[k] = x0[c] + X
 
 

@@ -16,7 +16,9 @@ Longitudinally each carriage is one rigid unit: its bogies' x coordinates are ti
 to its main body's by ``CoordinateConstraint``; couplers are Cartesian
 spring-dampers in x between consecutive carriages' main bodies; carriage 1 (the
 leading one) keeps the prescribed speed exactly (velocity-level constraint), the
-others are free.
+others are free; under a speed that changes (``prescribed=True``) the constraint is on its
+position instead, its offset set to the motion law's s(t) before every step, so carriage 1
+follows s(t) exactly.
 
 Static equilibrium: :func:`static_state` solves the vehicle alone on rigid, smooth
 ground with Exudyn's static solver; the dynamic model preloads every spring with
@@ -50,6 +52,7 @@ class VehicleModel:
     car_load: object = None  # ObjectGenericODE2 on the free carriages' main bodies (longitudinal forces)
     car_load_x: dict = field(default_factory=dict)  # car -> index of its x force in car_load's force vector
     main_body: dict = field(default_factory=dict)  # car -> index into vehicle.bodies
+    lead: object = None  # the CoordinateConstraint that moves carriage 1 (None: no bodies)
 
     def finish(self, mbs) -> None:
         """Index arrays into the global ODE2 vector; call after ``mbs.Assemble()``."""
@@ -88,10 +91,13 @@ def main_bodies(v) -> dict:
     return out
 
 
-def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, static=False) -> VehicleModel:
+def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, static=False,
+                prescribed=False) -> VehicleModel:
     """Add vehicle ``v`` to ``mbs``. ``preload``: static tension (N) of each spring (None: unloaded).
 
     ``static=True`` builds the variant for the static solve: every carriage held in x.
+    ``prescribed=True``: carriage 1's x is held at the constraint's offset (the engine sets it to s(t)
+    each step) instead of its speed at ``speed``.
     """
     import exudyn.itemInterface as ei
 
@@ -146,8 +152,9 @@ def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, stat
         if static:
             mbs.AddObject(ei.CoordinateConstraint(markerNumbers=[ground_coordinate, mx]))
         elif car == 1:
-            mbs.AddObject(ei.CoordinateConstraint(markerNumbers=[ground_coordinate, mx], velocityLevel=True,
-                                                  offset=speed))
+            vm.lead = mbs.AddObject(ei.CoordinateConstraint(markerNumbers=[ground_coordinate, mx],
+                                                            velocityLevel=not prescribed,
+                                                            offset=0.0 if prescribed else speed))
     for k in v.couplers:
         if k.front_car in vm.main_body and k.rear_car in vm.main_body:
             i, j = vm.main_body[k.front_car], vm.main_body[k.rear_car]

@@ -199,9 +199,9 @@ class HandcodedEngine:
     def _prepare_coupling(self):
         s, vs, b = self.setup, self.vs, self.beam
         sp_ = s.bridge
-        margin = 1.0 + s.speed * s.dt * 4
-        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin,
-                                    travel=s.speed * s.dt)  # averaged over a step's travel
+        margin = 1.0 + s.v_max * s.dt * 4
+        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.travelled(s.t_end) + margin,
+                                    travel=s.v_max * s.dt)  # averaged over a step's (longest) travel
         nc = len(vs.static_loads)
         self.fext = np.zeros(nc)
         self.w, self.wd, self.R = np.zeros(nc), np.zeros(nc), np.zeros(nc)
@@ -209,7 +209,7 @@ class HandcodedEngine:
         Bi, Bv = vs.sparse_rows()
         bb = self.basis
         self.coupling = make_coupling(
-            self.nb, vs.contact_x, self._cxdof, float(s.speed),
+            self.nb, vs.contact_x, self._cxdof, s.law.table(),
             np.array([sp_.pitch, sp_.span_length, sp_.elements_per_span, sp_.spans, b.h], dtype=float),
             np.where(b.elem_dofs < b.n, b.elem_dofs, -1), bb.Phi, bb.mlo, bb.mhi, bool(bb.modal),
             np.array([self.rough.x0, self.rough.dx]), self.rough.r, self.rough.rx, Bi, Bv,
@@ -221,7 +221,7 @@ class HandcodedEngine:
         t = self.t if t is None else t
         q = self.state.u
         has = self._cxdof >= 0
-        return self.vs.contact_x + self.setup.speed * t + np.where(has, q[np.maximum(self._cxdof, 0)], 0.0)
+        return self.vs.contact_x + self.setup.law.position(t) + np.where(has, q[np.maximum(self._cxdof, 0)], 0.0)
 
     def _force(self, t, x, v, out, w=None, wd=None, R=None):
         self._contact_forces(self.coupling, t, x, v, self.fext, self.w if w is None else w, self.wd if wd is None else wd,
@@ -283,7 +283,7 @@ class HandcodedEngine:
         tup = lambda b: (np.ascontiguousarray(b.ab), b.lo, b.hi)  # noqa: E731 - one layout, one specialisation
         f1, f2 = (it.Ef, it.Ef) if self._method == CENTRAL_DIFFERENCE else (it.Mf, it.Df)
         self._bands = (tup(sy.C), tup(sy.K), tup(sy.M), tup(f1), tup(f2))
-        self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof, float(self.setup.speed))
+        self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof, self.coupling.mot)
         self._no_rows = np.empty((1, 1 + len(self.channel_names)))
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
@@ -357,6 +357,7 @@ class HandcodedEngine:
     def _prepare_sampling(self):
         s, v = self.setup, self.setup.vehicle
         self._mid = self.basis.operator(s.bridge.midspans())
+        self._law = s.law  # the carriages' prescribed travel s(t) in the car{k}.x channels
         idx = {name: i for i, name in enumerate(self.vs.dof_names)}
         rows = []
         for b in v.bodies:
@@ -380,7 +381,7 @@ class HandcodedEngine:
     def sample(self) -> np.ndarray:
         st = self.state
         self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
-                 self.setup.speed * self.t, self.w, self.R)
+                 self._law.at(self.t), self.w, self.R)
         return self._row
 
 

@@ -17,7 +17,8 @@ The arguments are tuples of arrays (built once by the engine: :func:`pack`):
   (``car_f[i]`` at unknown ``car_idx[i]``; both empty when none are applied);
 - ``bands`` = the (ab, lo, hi) of C, K, M and the factor of the step's matrix
   (central differences: M + dt/2 C; Chen-Ricles: the factor of M, then of 4M + 2dt C + dt^2 K);
-- ``smp`` = (mid, body_dofs, car_x0, car_dof, V): what :func:`fill_row` needs.
+- ``smp`` = (mid, body_dofs, car_x0, car_dof, mot): what :func:`fill_row` needs (``mot``: the motion
+  table, :func:`~vbcs_mb.engines.coupling.travel` gives the front's travel s(t) the carriages follow).
 
 A Case 2 step (70 unknowns, 80 contacts) takes a few microseconds this way; through
 Python, one call per operation, it took 17-26 us (docs/performance.md).
@@ -28,7 +29,7 @@ from __future__ import annotations
 from .jit import kernel
 
 from .banded import _matvec, _solve
-from .coupling import contact_forces
+from .coupling import contact_forces, travel
 
 CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
@@ -126,7 +127,7 @@ def _advance(step, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every
     failing channel or -1); after a failure the state is the failing step's."""
     u, v, a = st[0], st[1], st[2]
     w, R = fx[1], fx[3]
-    mid, body_dofs, car_x0, car_dof, V = smp
+    mid, body_dofs, car_x0, car_dof, mot = smp
     for i in range(m):
         k = k0 + i + 1
         t1 = k * dt
@@ -135,7 +136,7 @@ def _advance(step, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every
         if keep or check:
             row = rows[i] if keep else rows[0]
             row[0] = t1
-            fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, V * t1, w, R)
+            fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(mot, t1)[0], w, R)
             if check:
                 for j in range(limits.size):
                     if not (abs(row[j + 1]) <= limits[j]):

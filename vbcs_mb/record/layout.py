@@ -147,7 +147,7 @@ class Layout:
         s, b, v, w = self.setup, self.setup.bridge, self.setup.vehicle, self.view
         lines = [
             f"# {self.name}",
-            f"`{s.source}`: {v.name}, {v.n_cars} car(s), {len(v.contacts)} contacts, {s.speed * 3.6:g} km/h over "
+            f"`{s.source}`: {v.name}, {v.n_cars} car(s), {len(v.contacts)} contacts, {s.speed * 3.6:g} km/h{'' if s.motion is None else f' at {s.law.a[0]:g} m/s^2'} over "
             f"{b.spans} x {b.span_length:g} m; dt {s.dt * 1e3:g} ms.",
             "",
             f"- Deck deflection drawn **x{self.deck_exaggeration:g}**, the vehicle's and the track's displacements "

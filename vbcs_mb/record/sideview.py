@@ -25,7 +25,7 @@ def track_grid(setup) -> np.ndarray:
     """Track positions (m) from behind the vehicle's start to beyond its end, every ROUGHNESS_GRID."""
     half = max([b.size[0] / 2 for b in setup.vehicle.bodies], default=0.0)
     lo = -(setup.vehicle.length + half) - 2.0
-    hi = setup.speed * setup.t_end + half + 2.0
+    hi = setup.travelled(setup.t_end) + half + 2.0
     return np.arange(lo, hi + ROUGHNESS_GRID / 2, ROUGHNESS_GRID)
 
 
@@ -150,7 +150,7 @@ class SideView:
         self.surface_x = track_grid(setup) if self.rough else np.zeros(0)
         self.surface_r = np.asarray(setup.profile(self.surface_x), dtype=float) if self.rough else np.zeros(0)
         self.x_lo = float(self.surface_x[0]) if self.rough else float(track_grid(setup)[0])
-        self.x_hi = max(setup.speed * setup.t_end, b.length) + 2.0
+        self.x_hi = max(setup.travelled(setup.t_end), b.length) + 2.0
         self.mid_cols = np.array([col(f"span{j}.mid.disp") for j in range(1, b.spans + 1)], dtype=int)
         self.W_deck, self.W_surface = self._linear_deck(self.deck_x), self._linear_deck(self.surface_x)
         self.specimen = specimen_car
@@ -191,7 +191,7 @@ class SideView:
         margin = 0.02 * (b.length + train) + 1.0
         low, high = self.vertical_range()
         x0 = min(-train, self.x_lo + 2.0) - margin
-        x1 = max(b.length, self.setup.speed * self.setup.t_end) + margin  # where the front is at the end
+        x1 = max(b.length, self.setup.travelled(self.setup.t_end)) + margin  # where the front is at the end
         return (x0, x1), (s * low, s * high)
 
     def closeup_bounds(self) -> tuple:
@@ -279,7 +279,7 @@ class SideView:
         s, E, Ed = self.setup, self.E, self.Ed
         G = len(t)
         shift = np.where(self.car_xcol >= 0, R[:, np.maximum(self.car_xcol, 0)],
-                         self.car_centre + s.speed * t[:, None])  # (G, cars)
+                         self.car_centre + s.law.position(t)[:, None])  # (G, cars)
         out = {}
         mid = self._take(R, self.mid_cols)
         if deck is None:

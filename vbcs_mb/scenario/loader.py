@@ -64,47 +64,69 @@ class Scenario:
     def speed(self) -> float:
         return self["run.speed_kmh"] / 3.6
 
+    def motion(self):
+        """The motion law (:class:`~vbcs_mb.motion.Motion`), or None for a constant speed (the default)."""
+        from ..motion import Motion
+
+        a = self["run.acceleration"]
+        return None if a == 0 else Motion.accelerating(self.speed(), a)
+
     def to_setup(self) -> Setup:
         from ..roughness import make_profile
 
         vehicle = self.model.vehicle({k: v for k, v in self.values["vehicle"].items() if k != "model"}, self.path)
         v = self.speed()
         r = self.values["roughness"]
-        dt, auto = self["run.dt"], self["run.dt"] == "auto"
-        if auto:
-            dt = 1.0 / (10.0 * v * r["n_upper"])  # paper Eq. (13): the verification's starting step
-            if not 0 < dt < math.inf:
-                raise ScenarioError(self.path, "run.dt", f'"auto" (1 / (10 v n_upper), paper Eq. 13) gives {dt:g} s '
-                                                         f"at run.speed_kmh = {self['run.speed_kmh']:g}; expected a positive step")
         bridge = self.bridge()
         profile = make_profile(r["class"], r["seed"], _file(self.path, r["file"]), r["n_lower"], r["n_upper"],
                                r["bands"], r["n0"], r["waviness"], scenario_file=str(self.path))
         tol = self["run.tolerance"]
-        if auto and self["run.verify"] != "off":
-            from ..accuracy import floor3
-
-            dt = floor3(dt)
-        setup = Setup(vehicle, bridge, v, dt, self["run.t_end"], profile, self.engine_options(), str(self.path),
-                      None if tol == "auto" else float(tol), auto, self["run.verify"])
+        motion = self.motion()
+        setup = Setup(vehicle, bridge, v, 1.0, self["run.t_end"], profile, self.engine_options(), str(self.path),
+                      None if tol == "auto" else float(tol), self["run.dt"] == "auto", self["run.verify"], motion)
         if setup.t_end == "auto":
-            from ..analysis import free_vibration_tail
+            setup = replace(setup, t_end=self._auto_end(setup))
+        dt = self["run.dt"]
+        if dt == "auto":
+            v_max = setup.v_max
+            dt = 1.0 / (10.0 * v_max * r["n_upper"])  # paper Eq. (13) at the highest speed: the verification's start
+            if not 0 < dt < math.inf:
+                raise ScenarioError(self.path, "run.dt", f'"auto" (1 / (10 v n_upper), paper Eq. 13) gives {dt:g} s '
+                                                         f"at the highest speed {v_max * 3.6:g} km/h; expected a "
+                                                         "positive step")
+            if self["run.verify"] != "off":
+                from ..accuracy import floor3
 
-            crossing = setup.crossing_time
-            what = f"the crossing ({bridge.length:g} m of bridge + {vehicle.length:g} m of vehicle)"
-            if crossing < dt:
-                fastest = (bridge.length + vehicle.length) / dt * 3.6
-                raise ScenarioError(self.path, "run.speed_kmh", f"expected a speed at which {what} takes at least "
-                                    f"one step of {dt:g} s (at most {fastest:.4g} km/h), got {self['run.speed_kmh']:g}")
-            if not crossing < math.inf:
-                raise ScenarioError(self.path, "run.speed_kmh", f"expected a speed at which {what} takes a finite "
-                                    f"time, got {self['run.speed_kmh']:g}")
-            tail = self["run.tail"]
-            tail = free_vibration_tail(bridge) if tail == "auto" else tail
-            setup = replace(setup, t_end=crossing + tail)
+                dt = floor3(dt)
+        setup = replace(setup, dt=dt)
+        if self["run.t_end"] == "auto" and setup.t_end - self._tail(bridge) < dt:
+            fastest = (bridge.length + vehicle.length) / dt * 3.6
+            raise ScenarioError(self.path, "run.speed_kmh", f"expected a speed at which the crossing "
+                                f"({bridge.length:g} m of bridge + {vehicle.length:g} m of vehicle) takes at least "
+                                f"one step of {dt:g} s (at most {fastest:.4g} km/h), got {self['run.speed_kmh']:g}")
         if setup.t_end < dt:
             raise ScenarioError(self.path, "run.t_end",
                                 f"expected at least one step (dt = {dt:g} s), got {setup.t_end:g} s")
         return setup
+
+    def _tail(self, bridge) -> float:
+        from ..analysis import free_vibration_tail
+
+        tail = self["run.tail"]
+        return free_vibration_tail(bridge) if tail == "auto" else tail
+
+    def _auto_end(self, setup) -> float:
+        """``run.t_end = "auto"``: when the last contact leaves the bridge, or (a braking train that comes to
+        rest before) when it stops, plus ``run.tail``."""
+        crossing = setup.crossing_time
+        rest = setup.law.rest
+        if not crossing < math.inf and rest is not None:
+            crossing = rest[0]
+        if not crossing < math.inf:
+            what = f"the crossing ({setup.bridge.length:g} m of bridge + {setup.vehicle.length:g} m of vehicle)"
+            raise ScenarioError(self.path, "run.speed_kmh", f"expected a speed at which {what} takes a finite "
+                                f"time, got {self['run.speed_kmh']:g}")
+        return crossing + self._tail(setup.bridge)
 
 
 def load(path, overrides=(), values=None) -> Scenario:

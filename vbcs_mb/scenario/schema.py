@@ -30,12 +30,18 @@ SECTIONS = {
                        "str"),
     },
     "run": {
-        "speed_kmh": Param(100.0, "km/h", "vehicle speed", "float", "positive"),
+        "speed_kmh": Param(100.0, "km/h", "vehicle speed (with run.acceleration: the speed as the front contact "
+                                          "enters the first span, t = 0)", "float", "positive"),
+        "acceleration": Param(0.0, "m/s^2", "constant acceleration from the front contact's entry onto the first "
+                                            "span (t = 0); negative: braking, the train comes to rest at "
+                                            "v0 / |a| and stands there (it never reverses)", "float"),
         "dt": Param(0.001, "s", "time step (and the output grid), or \"auto\": the coarsest step whose measured "
                                 "error meets run.tolerance, searched from paper Eq. 13's 1 / (10 v n_upper) "
+                                "at the run's highest speed v "
                                 "(with run.verify = \"off\": Eq. 13 itself)", "float|auto", "positive"),
         "t_end": Param("auto", "s", "duration, or \"auto\": until the last contact leaves the bridge, plus "
-                                    "run.tail", "float|auto", "positive"),
+                                    "run.tail (a train that comes to rest before: until it stops, plus run.tail)",
+                       "float|auto", "positive"),
         "tail": Param("auto", "s", "with t_end = \"auto\": free vibration after the last contact leaves the bridge; "
                                    "\"auto\" = one period of the first mode + the 30 Hz filter's settle time (0.1 s)",
                       "float|auto", "nonneg"),

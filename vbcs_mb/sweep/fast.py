@@ -68,7 +68,7 @@ def series(setup, bridges=None) -> dict:
     P, x0 = axle_forces(setup)
     mb = (bridges or Bridges())(setup)
     n = setup.n_steps
-    f, qs = mb.loads(P, x0, setup.speed, n)
+    f, qs = mb.loads(P, x0, setup.speed, n, setup.motion)
     disp, vel, acc = mb.respond(f)
     out = {"t": np.arange(n + 1) * setup.dt}
     for j in range(setup.bridge.spans):

@@ -8,7 +8,7 @@ couple::
     q_m'' + c_m q_m' + k_m q_m = f_m(t),   k_m = w_m^2,   c_m = a0 + a1 w_m^2,
     f_m(t) = - sum_a P_a psi_m(x_a(t)),   psi_m(x) = N(x) . Phi_m[element DOFs at x]
 
-(P_a pressing down, x_a = x_a0 + V t, N the Hermite shape functions of
+(P_a pressing down, x_a = x_a0 + s(t), s = V t or the motion law's, N the Hermite shape functions of
 :mod:`vbcs_mb.bridge.fe`). Between two samples the force is taken linear (first-order
 hold), and each step is the exact solution of the oscillator under that force:
 
@@ -102,21 +102,28 @@ class ModalBridge:
         self._W = np.vstack([np.hstack([basis.Phi, g]), np.zeros((1, basis.n + g.shape[1]))])
         self.A, self.B0, self.B1 = foh(self.k, self.c, dt)
 
-    def loads(self, P, x0, speed: float, n: int):
+    def loads(self, P, x0, speed: float, n: int, motion=None):
         """Modal forces (modes, n+1) and quasi-static midspan deflections (n+1, spans) at t_k = k dt.
 
-        ``P`` (N, down) and ``x0`` (m, track position at t = 0) per force.
+        ``P`` (N, down) and ``x0`` (m, track position at t = 0) per force, moving at ``speed`` (m/s) or
+        by ``motion`` (a :class:`~vbcs_mb.motion.Motion`).
         """
         beam, dt = self.beam, self.dt
         P, x0 = np.asarray(P, float), np.asarray(x0, float)
         # the steps each force spends on the bridge (one step of margin either side; locate decides)
-        lo = np.clip(np.floor(-x0 / (speed * dt)).astype(np.int64) - 1, 0, n)
-        hi = np.clip(np.ceil((self.spec.length - x0) / (speed * dt)).astype(np.int64) + 1, 0, n)
+        if motion is None:
+            lo = np.clip(np.floor(-x0 / (speed * dt)).astype(np.int64) - 1, 0, n)
+            hi = np.clip(np.ceil((self.spec.length - x0) / (speed * dt)).astype(np.int64) + 1, 0, n)
+        else:
+            s_k = motion.position(np.arange(n + 1) * dt)  # non-decreasing
+            lo = np.clip(np.searchsorted(s_k, -x0, side="left") - 1, 0, n)
+            hi = np.clip(np.searchsorted(s_k, self.spec.length - x0, side="right") + 1, 0, n)
         count = np.maximum(hi - lo + 1, 0)
         which = np.repeat(np.arange(len(P)), count)
         start = np.repeat(np.cumsum(count) - count, count)
         k = np.repeat(lo, count) + (np.arange(count.sum()) - start)
-        x = x0[which] + speed * (k * dt)  # as the engine places its contacts: x0 + V t
+        # as the engine places its contacts: x0 + V t, or x0 + s(t)
+        x = x0[which] + (speed * (k * dt) if motion is None else s_k[k])
         e, xi = beam.locate(x)
         on = e >= 0
         e, xi, k, which = e[on], xi[on], k[on], which[on]
