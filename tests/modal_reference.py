@@ -7,7 +7,12 @@ description (:mod:`vbcs_mb.vehicle.builder` data classes) and the bridge data
 
 Model
 -----
-Track position x (m), y up, g = 9.81 m/s^2. Contact c is at ``x_c(t) = contact.x + v t``;
+Track position x (m), y up, g = 9.81 m/s^2. Contact c is at ``x_c(t) = contact.x + s(t)``, the
+position law of a constant acceleration a from the speed v at t = 0 (a = 0: s = v t)::
+
+    s(t) = v t + a t^2 / 2,  s'(t) = v + a t     until a braking train (a < 0) stops at t = v / |a|,
+    s = v^2 / (2 |a|), s' = 0                      from then on;
+
 span j (0-based) occupies ``[j (L + gap), j (L + gap) + L]``; everywhere else (approach,
 gaps, exit) is rigid ground. The roughness r(x) lies on top of both.
 
@@ -23,7 +28,8 @@ acting on every span: ``q_i'' + 2 zeta_i w_i q_i' + w_i^2 q_i = -sum_c R_c phi_i
 
 *Contacts*: the track point under contact c moves by
 ``w_c = sum_n phi_n(s_c) q_jn + r(x_c)`` (bridge term only while on span j) at the rate
-``w_c' = sum_n [phi_n q_jn' + v phi_n'(s_c) q_jn] + v r'(x_c)`` (convective terms).
+``w_c' = sum_n [phi_n q_jn' + s' phi_n'(s_c) q_jn] + s' r'(x_c)`` (convective terms at the local
+speed s'(t)).
 
 *Vehicle*: generalised coordinates z (bounce y of every body, plus pitch theta of every
 body with inertia > 0), measured from static equilibrium on rigid smooth ground. Every
@@ -115,8 +121,9 @@ def vehicle_matrices(vehicle):
 class Model:
     """The coupled vehicle + modal bridge system; state ``[z, z', q, q']``, q by (span, mode)."""
 
-    def __init__(self, vehicle, bridge, speed, profile=None, modes=40):
-        self.vehicle, self.bridge, self.v = vehicle, bridge, float(speed)
+    def __init__(self, vehicle, bridge, speed, profile=None, modes=40, accel=0.0):
+        self.vehicle, self.bridge, self.v, self.a = vehicle, bridge, float(speed), float(accel)
+        self.t_stop = self.v / -self.a if self.a < 0 else np.inf
         self.profile = _Smooth() if profile is None else profile
         vm = vehicle_matrices(vehicle)
         self.__dict__.update(vm)
@@ -164,6 +171,25 @@ class Model:
             nz = np.flatnonzero(self.B[s])
             self.Bi[s, : nz.size], self.Bv[s, : nz.size] = nz, self.B[s, nz]
 
+    # ---- the position law
+    def s(self, t):
+        """Travel (m) of every contact at time t: v t + a t^2 / 2, held after a stop."""
+        tt = np.minimum(np.asarray(t, dtype=float), self.t_stop)
+        return self.v * tt + 0.5 * self.a * tt * tt
+
+    def speed(self, t):
+        return np.maximum(self.v + self.a * np.minimum(np.asarray(t, dtype=float), self.t_stop), 0.0)
+
+    def time_at(self, d):
+        """First time the travel reaches d (m, array); inf where it never does."""
+        d = np.asarray(d, dtype=float)
+        if self.a == 0:
+            return d / self.v
+        disc = self.v**2 + 2 * self.a * d
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.where(disc >= 0, (np.sqrt(np.maximum(disc, 0.0)) - self.v) / self.a, np.inf)
+        return np.where(t <= self.t_stop, t, np.inf)
+
     # ---- contact-span assignment
     def span_index(self, x):
         """0-based span under each position, -1 off the bridge."""
@@ -173,9 +199,9 @@ class Model:
         return np.where(on, j, -1)
 
     def events(self, t_end):
-        """Instants in (0, t_end) when a contact crosses a span end."""
+        """Instants in (0, t_end) when a contact crosses a span end, or the train comes to rest."""
         ends = np.concatenate([self.starts, self.starts + self.L])
-        te = ((ends[None, :] - self.x0[:, None]) / self.v).ravel()
+        te = np.append(self.time_at(ends[None, :] - self.x0[:, None]).ravel(), self.t_stop)  # and the stop
         te = np.unique(te[(te > 0) & (te < t_end)])
         if te.size:  # merge near-coincident instants (round-off)
             keep = np.concatenate([[True], np.diff(te) > 1e-12 * max(1.0, t_end)])
@@ -184,7 +210,7 @@ class Model:
 
     def segment(self, t_mid):
         """Frozen assignment for a time piece: contacts on the bridge, their spans."""
-        j = self.span_index(self.x0 + self.v * t_mid)
+        j = self.span_index(self.x0 + self.s(t_mid))
         on = np.flatnonzero(j >= 0)
         return dict(on=on, span=j[on], start=self.starts[j[on]], phi=np.empty((on.size, self.nm)))
 
@@ -194,14 +220,14 @@ class Model:
         if self.smooth:
             r, rx = self._zero, self._zero
         else:
-            x = self.x0 + self.v * t
+            x = self.x0 + self.s(t)
             if hasattr(self.profile, "evaluate"):  # r and r' in one pass (a harmonic profile shares the work)
                 r, rx = (np.asarray(a, dtype=float) for a in self.profile.evaluate(x))
             else:
                 r, rx = np.asarray(self.profile(x), dtype=float), np.asarray(self.profile.slope(x), dtype=float)
         dy = np.empty_like(y)
         w, wd, R = np.empty(self.nc), np.empty(self.nc), np.empty(self.nc)
-        _rhs(t, y, self.nd, self.nq, self.x0, self.v, seg["on"], seg["start"], seg["span"], self.base, self.nm,
+        _rhs(float(self.s(t)), y, self.nd, self.nq, self.x0, float(self.speed(t)), seg["on"], seg["start"], seg["span"], self.base, self.nm,
              not self.continuous, self.kn, self.kq, self.coef, self.L, self.fac, self.c2, self.w2, self.Bi, self.Bv, self.k,
              self.c, self.spring_contact,
              self.R0, self.M, r, rx, seg["phi"], dy, w, wd, R)
@@ -223,7 +249,7 @@ class Model:
         load, or the roughness amplitude met, whichever is larger) times rtol, times
         the first bridge circular frequency for velocities."""
         D = abs(self.R0.sum()) * self.L**3 / (48 * self.EI)
-        xs = np.linspace(self.x0.min(), self.x0.max() + self.v * t_end, 2001)
+        xs = np.linspace(self.x0.min(), self.x0.max() + self.s(t_end), 2001)
         D = max(D, float(np.max(np.abs(self.profile(xs)))), 1e-9)
         atol = np.full(self.n_state, rtol * D)
         atol[self.nd : 2 * self.nd] *= self.wq.min()
@@ -238,9 +264,10 @@ class Model:
 
 
 @njit(cache=True)
-def _rhs(t, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, fac, c2, w2, Bi, Bv, k, c, sc, R0, M,
+def _rhs(st, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, fac, c2, w2, Bi, Bv, k, c, sc, R0, M,
          r, rx, phi, dy, w, wd, R):
-    """The right-hand side (see the module docstring), loops compiled by numba.
+    """The right-hand side (see the module docstring), loops compiled by numba; ``st`` the travel s(t)
+    (m) and ``v`` the speed s'(t) (m/s) now.
 
     ``on``/``start``/``span``: contacts on the bridge in this time piece, their span's
     start (m) and index; the modes acting on span j are ``base[j] : base[j] + nm``;
@@ -255,7 +282,7 @@ def _rhs(t, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, 
         R[i] = R0[i]
     for a in range(on.size):
         ci = on[a]
-        xs = x0[ci] + v * t - start[a]  # local position on the span (m)
+        xs = x0[ci] + st - start[a]  # local position on the span (m)
         b0 = 2 * nd + base[span[a]]
         sw = 0.0
         swd = 0.0
@@ -325,14 +352,15 @@ def _rayleigh(bridge):
 
 
 # --------------------------------------------------------------------------- solve
-def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP853"):
+def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP853", accel=0.0):
     """Integrate a crossing and sample it at the times ``t`` (s, sorted, t[0] >= 0).
 
     Returns channels: ``t``; ``span{j}.mid.disp|vel|acc`` (j from 1); ``{body}.disp``
     (m) and ``{body}.pitch`` (rad, pitching bodies); ``car{k}.x`` (track position of
     carriage k's mass centre, cars with bodies); ``contact{c}.disp`` (m, bridge +
     roughness under it) and ``contact{c}.force`` (N, pressing down, static included).
-    Accelerations are the right-hand side at the sample times. ``profile`` is any
+    Accelerations are the right-hand side at the sample times. ``accel`` (m/s^2): a constant
+    acceleration from ``speed`` at t = 0 (negative: braking to rest, see the module docstring). ``profile`` is any
     object with ``profile(x)`` and ``profile.slope(x)`` (None for a smooth track).
 
     ``rtol`` (default 1e-9) with ``atol`` scaled per state (:meth:`Model.tolerances`).
@@ -345,7 +373,7 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP85
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size == 0 or t[0] < 0 or np.any(np.diff(t) < 0):
         raise ValueError("t must be a non-empty sorted 1-D array of times >= 0")
-    mdl = Model(vehicle, bridge, speed, profile, modes)
+    mdl = Model(vehicle, bridge, speed, profile, modes, accel)
     t_end = float(t[-1])
     cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]]) if t_end > 0 else np.array([0.0, 0.0])
     atol = mdl.tolerances(t_end, rtol)
@@ -394,7 +422,7 @@ def _channels(mdl, t, Y, seg_of, segs):
     for k in sorted({b.car for b in veh.bodies}):
         parts = [b for b in veh.bodies if b.car == k]
         xc = sum(b.mass * b.x for b in parts) / sum(b.mass for b in parts)
-        out[f"car{k}.x"] = xc + mdl.v * t
+        out[f"car{k}.x"] = xc + mdl.s(t)
     for c, ct in enumerate(veh.contacts):
         out[f"{ct.name}.disp"] = W[:, c].copy()
         out[f"{ct.name}.force"] = R[:, c].copy()
