@@ -5,19 +5,21 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..hybrid.names import COMPENSATIONS
 from .common import common, out_dir, say, timing_line
 
 
 def register(sub) -> None:
     p = sub.add_parser("hybrid", help="a substructured hybrid test: one carriage in the (virtual or remote) lab")
     common(p, "hybrid-<compensation>")
-    p.add_argument("--compensation", default=None, help="none | polynomial | inverse | adaptive (default: scenario)")
+    p.add_argument("--compensation", default=None,
+                   help=" | ".join(COMPENSATIONS) + " (default: scenario)")
     p.add_argument("--site", default=None, help="local | udp://HOST:PORT (default: scenario)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to the wall clock at dt")
     p.add_argument("--no-reference", action="store_true", help="skip the fully numerical reference run")
     p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
-    from ..estimate import add_arguments as resource_arguments
-    from ..record.live import add_arguments as live_arguments
+    from .common import resource_arguments
+    from .live import add_arguments as live_arguments
     from ..studies.perturb import add_arguments
 
     add_arguments(p)
@@ -58,7 +60,7 @@ def cmd_hybrid(args) -> int:
 
         return run_cli(args, out.with_name(out.name + "-perturb"))
     from ..hybrid.experiment import HybridStopped
-    from ..record.live import options_from_args
+    from .live import options_from_args
 
     live = options_from_args(args)
     try:
