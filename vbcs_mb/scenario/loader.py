@@ -99,10 +99,16 @@ class Scenario:
 
                 dt = floor3(dt)
         setup = replace(setup, dt=dt)
-        if self["run.t_end"] == "auto" and setup.t_end - self._tail(bridge) < dt:
+        crossing = setup.t_end - self._tail(bridge) if self["run.t_end"] == "auto" else math.inf
+        if crossing < dt:
+            what = f"the crossing ({bridge.length:g} m of bridge + {vehicle.length:g} m of vehicle)"
+            if motion is not None:
+                how = "comes to rest" if setup.crossing_time == math.inf else "is over"
+                raise ScenarioError(self.path, "run.acceleration", f"expected an acceleration at which {what} takes "
+                                    f"at least one step of {dt:g} s, got {self['run.acceleration']:g} m/s^2 (it "
+                                    f"{how} after {crossing:.3g} s)")
             fastest = (bridge.length + vehicle.length) / dt * 3.6
-            raise ScenarioError(self.path, "run.speed_kmh", f"expected a speed at which the crossing "
-                                f"({bridge.length:g} m of bridge + {vehicle.length:g} m of vehicle) takes at least "
+            raise ScenarioError(self.path, "run.speed_kmh", f"expected a speed at which {what} takes at least "
                                 f"one step of {dt:g} s (at most {fastest:.4g} km/h), got {self['run.speed_kmh']:g}")
         if setup.t_end < dt:
             raise ScenarioError(self.path, "run.t_end",

@@ -35,7 +35,7 @@ SECTIONS = {
                                           "enters the first span, t = 0)", "float", "positive"),
         "acceleration": Param(0.0, "m/s^2", "constant acceleration from the front contact's entry onto the first "
                                             "span (t = 0); negative: braking, the train comes to rest at "
-                                            "v0 / |a| and stands there (it never reverses)", "float"),
+                                            "t = -v0 / a and stands there for the rest of the run (it never reverses)", "float"),
         "dt": Param(0.001, "s", "time step (and the output grid), or \"auto\": the coarsest step whose measured "
                                 "error meets run.tolerance, searched from paper Eq. 13's 1 / (10 v n_upper) "
                                 "at the run's highest speed v "
