@@ -174,3 +174,54 @@ def test_hybrid_test_of_an_accelerating_carriage(tmp_path):
                compensation="inverse")
     assert s["status"] == "complete" and s["motion"]["speed_max_kmh"] > 139.0
     assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.01  # as at constant speed (tests/test_hybrid.py)
+
+
+# --- run.speed_profile: any other history, as a table t,v ------------------------------------------
+def profile_scenario(tmp_path, rows, extra=""):
+    (tmp_path / "speeds.csv").write_text("t,v\n" + "".join(f"{t!r},{v!r}\n" for t, v in rows))
+    path = tmp_path / "p.toml"
+    path.write_text(f'[vehicle]\nmodel = "sdof"\n[run]\nspeed_profile = "speeds.csv"\nverify = "off"\n{extra}')
+    return load(path)
+
+
+def test_a_profile_of_constant_acceleration_is_run_acceleration_bit_for_bit(tmp_path):
+    # one interval from 100 km/h at +10 m/s^2 for 2 s (longer than the run): the same segment, the same numbers
+    sc = profile_scenario(tmp_path, [(0.0, V100), (2.0, V100 + 20.0)])
+    a = scenario(a=10.0, cutoff='"auto"').to_setup()
+    p = sc.to_setup()
+    assert p.t_end == a.t_end < 2.0 and p.speed == a.speed
+    da, dp = run_engine(make_engine("handcoded", a)), run_engine(make_engine("handcoded", p))
+    assert all(np.array_equal(da[k], dp[k]) for k in da)
+
+
+def test_a_train_starting_from_rest_on_the_bridge(tmp_path):
+    sc = profile_scenario(tmp_path, [(0.0, 0.0), (3.0, 15.0)])  # 0 -> 54 km/h in 3 s, then on at 54 km/h
+    setup = sc.to_setup()
+    assert setup.speed == 0.0 and setup.crossing_time == pytest.approx(3.0 + (25.0 - 22.5) / 15.0)
+    from vbcs_mb.compose import run_scenario
+
+    res, _ = run_scenario(sc, out=tmp_path / "r")
+    m = res.summary["motion"]
+    assert res.summary["status"] == "complete" and m["law"] == "tabulated"
+    assert (m["speed_min_kmh"], m["speed_max_kmh"]) == (0.0, pytest.approx(54.0))
+    assert res.summary["peaks"]["span1.mid.disp"] > 2.2e-3  # the static 2.206 mm, and a little more
+
+
+@pytest.mark.parametrize("rows, extra, message", [
+    ([(0.0, 20.0), (1.0, -1.0)], "", r"line 3: expected a speed >= 0 m/s, got -1 at t = 1 s \(a train brakes to rest"),
+    ([(0.5, 20.0), (1.0, 20.0)], "", r"line 2: the first row must be at t = 0 \(the front contact's entry\), got 0.5 s"),
+    ([(0.0, 20.0), (0.0, 20.0)], "", "line 3: t must be strictly increasing, got 0 s after 0 s"),
+    ([(0.0, 0.0), (1.0, 0.0)], "", r"expected a speed above 0 somewhere \(the train never moves\)"),
+    ([(0.0, 20.0), (1.0, 20.0)], "acceleration = -3.0\n", r"run.acceleration: expected no value with run.speed_profile"),
+    ([(0.0, 20.0), (1.0, 20.0)], "speed_kmh = 80.0\n", r"run.speed_kmh: expected no value with run.speed_profile"),
+])
+def test_a_bad_profile_is_refused_in_one_line(tmp_path, rows, extra, message):
+    with pytest.raises(ScenarioError, match=message) as e:
+        profile_scenario(tmp_path, rows, extra).to_setup()
+    assert "\n" not in str(e.value) and "run." in str(e.value)
+
+
+def test_a_missing_profile_is_refused(tmp_path):
+    (tmp_path / "p.toml").write_text('[run]\nspeed_profile = "nowhere.csv"\n')
+    with pytest.raises(ScenarioError, match="run.speed_profile: file not found: .*nowhere.csv"):
+        load(tmp_path / "p.toml")

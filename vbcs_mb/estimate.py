@@ -185,7 +185,7 @@ def steps_key(setup) -> str:
     if setup.t_end > 2 * setup.crossing_time:  # a duration the user chose
         ratio["run.t_end"] = setup.t_end / 10.0
     else:  # the crossing: speed, bridge and vehicle lengths
-        ratio |= {"run.speed_kmh": 10.0 / setup.speed, "bridge.spans": b.spans / 10.0,
+        ratio |= {"run.speed_kmh": 10.0 / max(setup.v_max, 1e-9), "bridge.spans": b.spans / 10.0,
                   "bridge.span_length": b.span_length / 50.0, "vehicle.model": v.length / 200.0}
     key = max(ratio, key=lambda k: ratio[k])
     return key if ratio[key] > 1 else "run.t_end"  # nothing unusual: the duration
@@ -242,7 +242,7 @@ def _roughness(setup, engine) -> tuple:
     parts, shared = [], []
     if engine == "handcoded":
         points = track / TABLE_DX + 2
-        key = ("vehicle.model" if v.length > travel else "run.speed_kmh" if setup.speed > 1e3
+        key = ("vehicle.model" if v.length > travel else "run.speed_kmh" if setup.v_max > 1e3
                else steps_key(setup).replace("run.dt", "run.t_end"))
         per = 120.0 if bands else 48.0
         parts.append(Part(f"roughness table: {points:.3g} points over {track:.3g} m", per * points, key,

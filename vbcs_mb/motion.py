@@ -38,7 +38,8 @@ class Motion:
     """Piecewise constant acceleration: segment starts ``t`` (s, increasing, t[0] = 0), positions
     ``s`` (m), speeds ``v`` (m/s, >= 0) and accelerations ``a`` (m/s^2); see the module docstring."""
 
-    def __init__(self, t, s, v, a):
+    def __init__(self, t, s, v, a, kind="tabulated"):
+        self.kind = kind  # "constant speed", "constant acceleration" or "tabulated" (the summary's law)
         self.t, self.s, self.v, self.a = (np.asarray(x, dtype=float).copy() for x in (t, s, v, a))
         for x in (self.t, self.s, self.v, self.a):
             x.setflags(write=False)
@@ -46,16 +47,18 @@ class Motion:
 
     @classmethod
     def constant(cls, speed: float) -> Motion:
-        return cls([0.0], [0.0], [float(speed)], [0.0])
+        return cls([0.0], [0.0], [float(speed)], [0.0], "constant speed")
 
     @classmethod
     def accelerating(cls, v0: float, a: float) -> Motion:
         """Speed v0 (m/s) at t = 0, then acceleration a (m/s^2); braking (a < 0) ends at rest."""
         v0, a = float(v0), float(a)
-        if a >= 0:
-            return cls([0.0], [0.0], [v0], [a])
+        if a == 0:
+            return cls.constant(v0)
+        if a > 0:
+            return cls([0.0], [0.0], [v0], [a], "constant acceleration")
         t_stop = v0 / -a
-        return cls([0.0, t_stop], [0.0, v0 * v0 / (-2.0 * a)], [v0, 0.0], [a, 0.0])
+        return cls([0.0, t_stop], [0.0, v0 * v0 / (-2.0 * a)], [v0, 0.0], [a, 0.0], "constant acceleration")
 
     @classmethod
     def tabulated(cls, t, v) -> Motion:
@@ -65,6 +68,54 @@ class Motion:
         a = np.append(np.diff(v) / dt, 0.0)
         s = np.concatenate([[0.0], np.cumsum(0.5 * (v[:-1] + v[1:]) * dt)])
         return cls(t, s, v, a)
+
+    @classmethod
+    def from_csv(cls, path, key: str = "run.speed_profile") -> Motion:
+        """The tabulated law of a CSV file with header exactly ``t,v`` (s, m/s), one point per line:
+        t from 0, strictly increasing, v >= 0 (a train that brakes comes to rest; it never reverses).
+        Every problem is one :class:`~vbcs_mb.errors.ScenarioError` naming the file, the key and the line."""
+        import csv
+
+        from .errors import ScenarioError
+
+        def bad(message):
+            return ScenarioError(path, key, message)
+
+        try:
+            with open(path, newline="", encoding="utf-8-sig") as fh:
+                reader = csv.reader(fh)
+                rows = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
+        except FileNotFoundError:
+            raise bad("file not found") from None
+        except (UnicodeDecodeError, OSError) as e:
+            raise bad(f"cannot read the file as UTF-8 text ({type(e).__name__})") from None
+        header = [c.strip() for c in rows[0][1]] if rows else []
+        if header != ["t", "v"]:
+            raise bad(f"header must be exactly 't,v' (s, m/s), got '{','.join(header)}'")
+        points = []
+        for line, row in rows[1:]:
+            if len(row) != 2:
+                raise bad(f"line {line}: expected 2 cells 't,v', got {len(row)}")
+            try:
+                t, v = float(row[0]), float(row[1])
+            except ValueError:
+                t = v = math.nan
+            if not (math.isfinite(t) and math.isfinite(v)):
+                raise bad(f"line {line}: expected two finite numbers, got '{','.join(c.strip() for c in row)}'")
+            if v < 0:
+                raise bad(f"line {line}: expected a speed >= 0 m/s, got {v:g} at t = {t:g} s (a train brakes to "
+                          "rest, it does not reverse)")
+            if points and not t > points[-1][0]:
+                raise bad(f"line {line}: t must be strictly increasing, got {t:g} s after {points[-1][0]:g} s")
+            if not points and t != 0:
+                raise bad(f"line {line}: the first row must be at t = 0 (the front contact's entry), got {t:g} s")
+            points.append((t, v))
+        if len(points) < 2:
+            raise bad(f"need at least 2 data rows, got {len(points)}")
+        if max(v for _, v in points) <= 0:
+            raise bad("expected a speed above 0 somewhere (the train never moves)")
+        t, v = np.array(points).T
+        return cls.tabulated(t, v)
 
     # --- evaluation ------------------------------------------------------------------
     def _segment(self, t):
@@ -130,10 +181,8 @@ class Motion:
     def describe(self, t_end: float) -> dict:
         """The summary's ``motion`` block: the speed range (km/h) over the run, the law, where it rests."""
         lo, hi = self.speed_range(t_end)
-        out = {"speed_min_kmh": lo * 3.6, "speed_max_kmh": hi * 3.6,
-               "law": "constant speed" if self.constant_speed else
-               ("constant acceleration" if self.t.size <= 2 and self.a[0] != 0 else "tabulated"),
-               "acceleration": float(self.a[0]) if self.t.size <= 2 else None,
+        out = {"speed_min_kmh": lo * 3.6, "speed_max_kmh": hi * 3.6, "law": self.kind,
+               "acceleration": float(self.a[0]) if self.kind != "tabulated" else None,
                "distance": float(self.position(t_end))}
         if self.rest is not None and self.rest[0] <= t_end:
             out["rest_time"], out["rest_position"] = self.rest

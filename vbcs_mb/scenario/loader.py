@@ -68,6 +68,8 @@ class Scenario:
         """The motion law (:class:`~vbcs_mb.motion.Motion`), or None for a constant speed (the default)."""
         from ..motion import Motion
 
+        if self["run.speed_profile"]:
+            return Motion.from_csv(_file(self.path, self["run.speed_profile"]))
         a = self["run.acceleration"]
         return None if a == 0 else Motion.accelerating(self.speed(), a)
 
@@ -82,6 +84,7 @@ class Scenario:
                                r["bands"], r["n0"], r["waviness"], scenario_file=str(self.path))
         tol = self["run.tolerance"]
         motion = self.motion()
+        v = v if motion is None else float(motion.v[0])  # the speed at the entry
         setup = Setup(vehicle, bridge, v, 1.0, self["run.t_end"], profile, self.engine_options(), str(self.path),
                       None if tol == "auto" else float(tol), self["run.dt"] == "auto", self["run.verify"], motion)
         if setup.t_end == "auto":
@@ -216,6 +219,11 @@ def validate(raw: dict, path) -> Scenario:
     if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.scenario.ranges)
         values[PERTURB] = {k: list(v) for k, v in check_ranges(raw[PERTURB], tables, path).items()}
     _cross_checks(values, path)
+    if values["run"]["speed_profile"]:  # the profile is the speed: a second source of it would be ignored
+        for k in ("speed_kmh", "acceleration"):
+            if k in raw.get("run", {}):
+                raise ScenarioError(path, f"run.{k}", "expected no value with run.speed_profile (the profile gives "
+                                                      "the speed at every time)")
     return Scenario(path, values, model)
 
 
@@ -223,6 +231,9 @@ def _cross_checks(values, path) -> None:
     r = values["roughness"]
     if r["n_upper"] <= r["n_lower"]:
         raise ScenarioError(path, "roughness.n_upper", f"expected more than n_lower = {r['n_lower']}, got {r['n_upper']}")
+    sp = values["run"]["speed_profile"]
+    if sp and not _file(path, sp).is_file():
+        raise ScenarioError(path, "run.speed_profile", f"file not found: {_file(path, sp)}")
     if r["file"] and not _file(path, r["file"]).is_file():
         raise ScenarioError(path, "roughness.file", f"file not found: {_file(path, r['file'])}")
     b = values["bridge"]

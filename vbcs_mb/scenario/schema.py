@@ -36,6 +36,10 @@ SECTIONS = {
         "acceleration": Param(0.0, "m/s^2", "constant acceleration from the front contact's entry onto the first "
                                             "span (t = 0); negative: braking, the train comes to rest at "
                                             "t = -v0 / a and stands there for the rest of the run (it never reverses)", "float"),
+        "speed_profile": Param("", "-", "CSV of any other speed history (header t,v: s, m/s; t from 0 at the "
+                                        "front contact's entry, increasing; v >= 0, linear in between, held after the "
+                                        "last row), relative to the scenario; replaces run.speed_kmh and "
+                                        "run.acceleration (leave both unset)", "str"),
         "dt": Param(0.001, "s", "time step (and the output grid), or \"auto\": the coarsest step whose measured "
                                 "error meets run.tolerance, searched from paper Eq. 13's 1 / (10 v n_upper) "
                                 "at the run's highest speed v "
