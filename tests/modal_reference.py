@@ -177,6 +177,13 @@ class Model:
         tt = np.minimum(np.asarray(t, dtype=float), self.t_stop)
         return self.v * tt + 0.5 * self.a * tt * tt
 
+    def at(self, t):
+        """(s(t), s'(t)) of one time t (s) in Python floats (the right-hand side's; v t as before at a = 0)."""
+        if self.a == 0:
+            return self.v * t, self.v
+        tt = min(t, self.t_stop)
+        return self.v * tt + 0.5 * self.a * tt * tt, max(self.v + self.a * tt, 0.0)
+
     def speed(self, t):
         return np.maximum(self.v + self.a * np.minimum(np.asarray(t, dtype=float), self.t_stop), 0.0)
 
@@ -220,14 +227,15 @@ class Model:
         if self.smooth:
             r, rx = self._zero, self._zero
         else:
-            x = self.x0 + self.s(t)
+            x = self.x0 + self.at(t)[0]
             if hasattr(self.profile, "evaluate"):  # r and r' in one pass (a harmonic profile shares the work)
                 r, rx = (np.asarray(a, dtype=float) for a in self.profile.evaluate(x))
             else:
                 r, rx = np.asarray(self.profile(x), dtype=float), np.asarray(self.profile.slope(x), dtype=float)
         dy = np.empty_like(y)
         w, wd, R = np.empty(self.nc), np.empty(self.nc), np.empty(self.nc)
-        _rhs(float(self.s(t)), y, self.nd, self.nq, self.x0, float(self.speed(t)), seg["on"], seg["start"], seg["span"], self.base, self.nm,
+        st, vt = self.at(t)
+        _rhs(st, y, self.nd, self.nq, self.x0, vt, seg["on"], seg["start"], seg["span"], self.base, self.nm,
              not self.continuous, self.kn, self.kq, self.coef, self.L, self.fac, self.c2, self.w2, self.Bi, self.Bv, self.k,
              self.c, self.spring_contact,
              self.R0, self.M, r, rx, seg["phi"], dy, w, wd, R)
