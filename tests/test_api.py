@@ -177,3 +177,71 @@ def test_a_sweep_of_a_loaded_scenario_runs_its_values_not_only_its_file(monkeypa
         assert p.digest == load(case1, values={"run.speed_kmh": v, "roughness.class": "C"}).digest()
     assert vb.sweep(case1, [("run.speed_kmh", [90])], out=tmp_path).points[0].digest == \
         load(case1, values={"run.speed_kmh": 90}).digest()  # a path: its file as it is
+
+
+def _synthetic(scale=1.0, shift=0.0):
+    from vbcs_mb.result import Result
+
+    t = np.linspace(0.0, 1.0, 1001)
+    w = np.sin(2 * np.pi * 3 * t) * 1e-3
+    return Result({"t": t + shift, "span1.mid.disp": scale * w, "span2.mid.disp": -scale * w,
+                   "car1.body.acc": scale * np.cos(2 * np.pi * 3 * t)}, {"engine": "handcoded", "status": "complete"})
+
+
+def test_result_compare_gives_the_papers_metrics_on_the_common_channels():
+    ref, test = _synthetic(), _synthetic(1.1)
+    m = test.compare(ref)
+    assert list(m) == ["span1.mid.disp", "span2.mid.disp"]  # default: the midspan displacements
+    for v in m.values():
+        assert v["pve"] == pytest.approx(0.1) and v["rmsd"] == pytest.approx(0.1) and v["cc"] == pytest.approx(1.0)
+    assert test.compare(ref, "car1.*")["car1.body.acc"]["rmsd"] == pytest.approx(0.1)
+    # another time grid: compared on the reference's, samples outside it left out
+    late = _synthetic(1.0, shift=0.1).compare(ref, "span1.mid.disp")["span1.mid.disp"]
+    assert late["rmsd"] > 0.5
+    with pytest.raises(VbcsError, match=r"^no channel matches deck\.\*; the result has span1.mid.disp"):
+        test.compare(ref, "deck.*")
+
+
+def test_result_plot_draws_each_channel_against_the_reference_with_its_metrics():
+    test, ref = _synthetic(1.1), _synthetic()
+    fig = test.plot(["span*.mid.disp", "car1.body.acc"], reference=ref)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == 3 and titles[0].startswith("span1.mid.disp\nhandcoded: PVE 10.00 %, RMSD 10.00 %")
+    assert fig.axes[0].get_ylabel() == "mm" and fig.axes[2].get_ylabel() == "m/s²"
+    test.parts["reference"] = ref  # a hybrid test's own reference is the default
+    assert [ax.get_title() for ax in test.plot().axes] == titles[:2]
+    alone = ref.plot("car1.body.acc")
+    assert len(alone.axes) == 1 and alone.axes[0].get_title() == "car1.body.acc"
+
+
+def test_check_says_what_a_run_would_do_without_running_it(tmp_path, monkeypatch):
+    from vbcs_mb import run as run_module
+
+    monkeypatch.setattr(run_module, "simulate", lambda *a, **k: pytest.fail("check ran the scenario"))
+    case1 = ROOT / "scenarios" / "case1.toml"
+    c = vb.check(vb.load(case1, run={"dt": 5e-4}))
+    assert (c["engine"], c["dt"], c["verify"], c["tolerance"]) == ("handcoded", 5e-4, "on", 2.0)
+    assert abs(c["steps"] - c["t_end"] / 5e-4) <= 1 and c["channels"] >= 8 and c["memory_bytes"] > 0
+    with pytest.raises(VbcsError, match=r"run\.dt: central difference is unstable at dt = 0\.01 s"):
+        vb.check(vb.load(case1, run={"dt": 0.01}))
+
+
+def test_a_scenario_built_in_code_runs_as_its_toml_file_does(tmp_path):
+    from vbcs_mb.scenario.loader import load, to_toml
+
+    sections = {"bridge": {"span_length": 20.0, "elements_per_span": 10},
+                "vehicle": {"model": "sdof", "mass": 4000.0, "k": 1.2e6},
+                "run": {"speed_kmh": 120.0, "verify": "off"}, "roughness": {"class": "none"}}
+    sc = vb.scenario(sections)
+    (tmp_path / "same.toml").write_text(to_toml(sc))
+    from_file = load(tmp_path / "same.toml")
+    assert from_file.digest() == sc.digest()  # to_toml reads back to the same scenario
+    a, b = vb.run(sc), vb.run(from_file)
+    assert np.array_equal(a["span1.mid.disp"], b["span1.mid.disp"]) and a.summary["daf"] > 1.0
+    assert np.array_equal(vb.run(sections)["span1.mid.disp"], a["span1.mid.disp"])  # a plain dict too
+    with pytest.raises(VbcsError, match=r"bridge\.span_lenght: unknown key, did you mean 'span_length'\?"):
+        vb.scenario({"bridge": {"span_lenght": 20.0}})
+    # a sweep of it: its points load the resolved copy written beside the results
+    res = vb.sweep(sc, [("run.speed_kmh", [100.0, 120.0])], workers=0, out=tmp_path / "sweep")
+    assert (tmp_path / "sweep" / "scenario.toml").is_file()
+    assert list(res.to_dataframe()["daf"])[1] == pytest.approx(a.summary["daf"], rel=1e-12)

@@ -43,10 +43,24 @@ def load(path, overrides=(), **sections):
     return _load(path, list(overrides), values)
 
 
+def scenario(sections: dict, path=None):
+    """A scenario built in code, no file needed: ``{section: {key: value}}`` as a TOML file holds it (every key
+    left out takes its default), e.g. ``vb.scenario({"bridge": {"span_length": 30.0}, "run": {"speed_kmh": 250}})``;
+    ``path``: where it counts as being (its relative files, its ``models/``; default the working directory).
+    Every function here takes it as it takes a loaded file."""
+    from .scenario.loader import from_dict
+
+    return from_dict(sections, path)
+
+
 def _scenario(scenario):
     from .threads import pin
 
     pin()
+    if isinstance(scenario, dict):
+        from .scenario.loader import from_dict
+
+        return from_dict(scenario)
     return scenario if hasattr(scenario, "to_setup") else load(scenario)
 
 
@@ -83,6 +97,25 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     rec.linger(log)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
+
+
+def check(scenario, engine: str = "handcoded", allow_large: bool = False) -> dict:
+    """Check ``scenario`` without running it: load and validate it, build its set-up (bridge, vehicle, profile),
+    estimate its memory, disk and time (:func:`~vbcs_mb.estimate.check_resources`) and build ``engine`` (its
+    stability and accuracy pre-checks); every refusal raises the one-line error the run would. Returns what was
+    found: {"scenario", "engine", "dt", "t_end", "steps", "channels", "memory_bytes", "output_bytes",
+    "verify", "tolerance"}."""
+    from .engines import make_engine
+    from .estimate import check_resources
+    from .verified import tolerance_of
+
+    sc = _scenario(scenario)
+    setup = sc.to_setup()
+    est = check_resources(setup, engine, allow_large=allow_large or sc["run.allow_large"])
+    make_engine(engine, setup).close()
+    return {"scenario": str(sc.path), "engine": engine, "dt": setup.dt, "t_end": setup.t_end, "steps": int(est.steps),
+            "channels": est.channels, "memory_bytes": est.memory, "output_bytes": est.output, "verify": setup.verify,
+            "tolerance": tolerance_of(setup, engine)}
 
 
 def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, allow_large: bool = False,
@@ -123,26 +156,40 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
 def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="results/sweep", workers=None,
           scheduler=None, progress=False, drop_timeseries=False):
     """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
-    point; runs on ``workers`` local processes (0: here) or a Dask ``scheduler``. Returns the
+    point, of a path, a loaded scenario or one built in code (:func:`scenario`; written to
+    ``out``/scenario.toml for the points to load); runs on ``workers`` local processes (0: here) or a Dask
+    ``scheduler``. Returns the
     sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
     set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
     from .sweep.core import plan, run_sweep
 
-    path, given = (scenario.path, _given(scenario, axes, seeds)) if hasattr(scenario, "to_setup") else (scenario, [])
+    path, given = _source(scenario, axes, seeds, out)
     pl = plan(path, axes, seeds, [*given, *overrides], engine, out, drop_timeseries)
     return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
 
 
-def _given(scenario, axes, seeds) -> list:
-    """The ``section.key=value`` overrides that turn the scenario's file into ``scenario`` (what was set on
-    it after loading), leaving out the keys the sweep sets itself."""
-    from .scenario.loader import load as _load
-    from .sweep.grid import toml_literal
+def _source(scenario, axes, seeds, out) -> tuple:
+    """(the file a sweep's points load, the overrides that make it ``scenario``): a path as it is; a loaded
+    scenario's own file and what was set on it; a scenario built in code (no file) written to
+    ``out``/scenario.toml, resolved."""
+    if isinstance(scenario, dict):
+        scenario = _scenario(scenario)
+    if not hasattr(scenario, "to_setup"):
+        return scenario, []
+    if Path(scenario.path).is_file():
+        return scenario.path, _given(scenario, axes, seeds)
+    from .scenario.loader import to_toml
 
-    base, swept = _load(scenario.path).values, {k for k, _ in axes} | ({"roughness.seed"} if seeds else set())
-    return [f"{section}.{key}={toml_literal(value)}" for section, table in scenario.values.items()
-            for key, value in table.items()
-            if f"{section}.{key}" not in swept and base.get(section, {}).get(key, object()) != value]
+    Path(out).mkdir(parents=True, exist_ok=True)
+    src = Path(out) / "scenario.toml"
+    src.write_text(to_toml(scenario), encoding="utf-8")
+    return src, []
+
+
+def _given(scenario, axes, seeds) -> list:
+    """The overrides that turn the scenario's file into ``scenario`` (what was set on it after loading), without
+    the keys the sweep sets itself."""
+    return scenario.changes(skip={k for k, _ in axes} | ({"roughness.seed"} if seeds else set()))
 
 
 def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", progress=False, plots=True,
@@ -151,10 +198,8 @@ def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", pro
     at every speed in ``speeds`` (km/h), each crossing solved exactly as modal oscillators. A sweep result
     with ``envelope`` (per speed, the maximum over the trains and the train that sets it; envelope.csv) and
     ``plots`` (envelope.png unless ``plots`` is false), written to ``out``. ``scenario``: a path (its
-    vehicle.model = "hslm") or a loaded scenario (its values are kept, as in :func:`sweep`)."""
+    vehicle.model = "hslm"), a loaded scenario or one built in code (its values are kept, as in :func:`sweep`)."""
     from .sweep.envelope import SPEED, TRAIN, run as _envelope
 
-    if hasattr(scenario, "to_setup"):
-        overrides = [*_given(scenario, [(TRAIN, trains), (SPEED, speeds)], None), *overrides]
-        scenario = scenario.path
-    return _envelope(scenario, trains, speeds, overrides, out, progress, plots, design_speed)
+    path, given = _source(scenario, [(TRAIN, trains), (SPEED, speeds)], None, out)
+    return _envelope(path, trains, speeds, [*given, *overrides], out, progress, plots, design_speed)
