@@ -212,13 +212,22 @@ def test_a_train_starting_from_rest_on_the_bridge(tmp_path):
     ([(0.5, 20.0), (1.0, 20.0)], "", r"line 2: the first row must be at t = 0 \(the front contact's entry\), got 0.5 s"),
     ([(0.0, 20.0), (0.0, 20.0)], "", "line 3: t must be strictly increasing, got 0 s after 0 s"),
     ([(0.0, 0.0), (1.0, 0.0)], "", r"expected a speed above 0 somewhere \(the train never moves\)"),
-    ([(0.0, 20.0), (1.0, 20.0)], "acceleration = -3.0\n", r"run.acceleration: expected no value with run.speed_profile"),
-    ([(0.0, 20.0), (1.0, 20.0)], "speed_kmh = 80.0\n", r"run.speed_kmh: expected no value with run.speed_profile"),
+    ([(0.0, 20.0), (1.0, 20.0)], "acceleration = -3.0\n", r"run.acceleration: expected it unset \(0\) with run.speed_profile .*, got -3$"),
+    ([(0.0, 20.0), (1.0, 20.0)], "speed_kmh = 80.0\n", r"run.speed_kmh: expected it unset \(100\) with run.speed_profile .*, got 80$"),
 ])
 def test_a_bad_profile_is_refused_in_one_line(tmp_path, rows, extra, message):
     with pytest.raises(ScenarioError, match=message) as e:
         profile_scenario(tmp_path, rows, extra).to_setup()
     assert "\n" not in str(e.value) and "run." in str(e.value)
+
+
+def test_a_profile_survives_the_round_trip_through_toml(tmp_path):
+    # api/Dask workers write a scenario's resolved values (every key) elsewhere: the profile's path becomes absolute
+    from vbcs_mb.scenario.loader import to_toml
+
+    sc = profile_scenario(tmp_path, [(0.0, 20.0), (1.0, 10.0)])
+    again = load_text(to_toml(sc), tmp_path / "elsewhere" / "x.toml")
+    assert again.to_setup().law == sc.to_setup().law
 
 
 def test_a_missing_profile_is_refused(tmp_path):

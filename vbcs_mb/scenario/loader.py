@@ -201,7 +201,7 @@ def to_toml(scenario: Scenario) -> str:
     for section, table in scenario.values.items():
         lines.append(f"[{section}]")
         for key, value in table.items():
-            if key.endswith("file") and isinstance(value, str) and value:
+            if (key.endswith("file") or (section, key) == ("run", "speed_profile")) and isinstance(value, str) and value:
                 value = str(_file(scenario.path, value).resolve())
             lines.append(f"{json.dumps(key) if '.' in key else key} = {toml_literal(value)}")
         lines.append("")
@@ -267,9 +267,10 @@ def validate(raw: dict, path) -> Scenario:
     _cross_checks(values, path)
     if values["run"]["speed_profile"]:  # the profile is the speed: a second source of it would be ignored
         for k in ("speed_kmh", "acceleration"):
-            if k in raw.get("run", {}):
-                raise ScenarioError(path, f"run.{k}", "expected no value with run.speed_profile (the profile gives "
-                                                      "the speed at every time)")
+            if values["run"][k] != SECTIONS["run"][k].default:
+                raise ScenarioError(path, f"run.{k}", f"expected it unset ({SECTIONS['run'][k].default:g}) with "
+                                                      "run.speed_profile (the profile gives the speed at every "
+                                                      f"time), got {values['run'][k]:g}")
     return Scenario(path, values, model)
 
 
