@@ -74,21 +74,13 @@ class Motion:
         """The tabulated law of a CSV file with header exactly ``t,v`` (s, m/s), one point per line:
         t from 0, strictly increasing, v >= 0 (a train that brakes comes to rest; it never reverses).
         Every problem is one :class:`~vbcs_mb.errors.ScenarioError` naming the file, the key and the line."""
-        import csv
-
         from .errors import ScenarioError
+        from .roughness import csv_rows
 
         def bad(message):
             return ScenarioError(path, key, message)
 
-        try:
-            with open(path, newline="", encoding="utf-8-sig") as fh:
-                reader = csv.reader(fh)
-                rows = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
-        except FileNotFoundError:
-            raise bad("file not found") from None
-        except (UnicodeDecodeError, OSError) as e:
-            raise bad(f"cannot read the file as UTF-8 text ({type(e).__name__})") from None
+        rows = csv_rows(path, bad)
         header = [c.strip() for c in rows[0][1]] if rows else []
         if header != ["t", "v"]:
             raise bad(f"header must be exactly 't,v' (s, m/s), got '{','.join(header)}'")

@@ -260,16 +260,7 @@ class TabulatedProfile(Profile):
         def bad(message):
             return ScenarioError(path, "roughness.file", message)
 
-        try:
-            with open(path, newline="", encoding="utf-8-sig") as fh:
-                reader = csv.reader(fh)
-                rows = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
-        except FileNotFoundError:
-            raise bad("file not found") from None
-        except UnicodeDecodeError:
-            raise bad("file is not UTF-8 text") from None
-        except OSError as exc:
-            raise bad(f"cannot read file: {exc.strerror}") from None
+        rows = csv_rows(path, bad)
         header = [c.strip() for c in rows[0][1]] if rows else []
         if header != ["x", "r"]:
             raise bad(f"header must be exactly 'x,r', got '{','.join(header)}'")
@@ -299,6 +290,21 @@ class TabulatedProfile(Profile):
         i = np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, self.x.size - 2)
         inside = (x >= self.x[0]) & (x <= self.x[-1])
         return np.where(inside, self._segment_slope[i], 0.0)
+
+
+def csv_rows(path, bad) -> list:
+    """[(line number, cells)] of a CSV file's non-blank lines (UTF-8, a byte-order mark allowed); a missing
+    or unreadable file raises ``bad(message)`` (the caller's one-line error naming its key)."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            return [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
+    except FileNotFoundError:
+        raise bad("file not found") from None
+    except UnicodeDecodeError:
+        raise bad("file is not UTF-8 text") from None
+    except OSError as exc:
+        raise bad(f"cannot read file: {exc.strerror}") from None
 
 
 MAX_R = 1.0  # m: beyond any track or road irregularity; a profile is measured from the track's line
