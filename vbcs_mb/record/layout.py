@@ -148,7 +148,7 @@ class Layout:
         s, b, v, w = self.setup, self.setup.bridge, self.setup.vehicle, self.view
         lines = [
             f"# {self.name}",
-            f"`{s.source}`: {v.name}, {v.n_cars} car(s), {len(v.contacts)} contacts, {s.speed * 3.6:g} km/h{'' if s.motion is None else f' at {s.law.a[0]:g} m/s^2'} over "
+            f"`{s.source}`: {v.name}, {v.n_cars} car(s), {len(v.contacts)} contacts, {_speeds(s)} over "
             f"{b.spans} x {b.span_length:g} m; dt {s.dt * 1e3:g} ms.",
             "",
             f"- Deck deflection drawn **x{self.deck_exaggeration:g}**, the vehicle's and the track's displacements "
@@ -165,3 +165,11 @@ class Layout:
                       "(wide grey), command (orange), measured (red)."]
         lines += ["", "Entity paths: docs/recordings.md."]
         return "\n".join(lines)
+
+
+def _speeds(s) -> str:
+    """The run's speed for the recording's README: "100 km/h", or "100-139.5 km/h (constant acceleration)"."""
+    if s.motion is None:
+        return f"{s.speed * 3.6:g} km/h"
+    m = s.law.describe(s.t_end)
+    return f"{m['speed_min_kmh']:.4g}-{m['speed_max_kmh']:.4g} km/h ({m['law']})"
