@@ -234,3 +234,19 @@ def test_a_missing_profile_is_refused(tmp_path):
     (tmp_path / "p.toml").write_text('[run]\nspeed_profile = "nowhere.csv"\n')
     with pytest.raises(ScenarioError, match="run.speed_profile: file not found: .*nowhere.csv"):
         load(tmp_path / "p.toml")
+
+
+def test_trailing_carriages_feel_the_braking_in_both_engines():
+    # the leader follows the law exactly; the others are pushed forward through the couplers by their own
+    # inertia (the hand-coded engine's d'Alembert -m a on their deviation DOFs, Exudyn's absolute coordinates)
+    sc = load(ROOT / "scenarios/case2.toml", ["run.t_end=0.6", "run.acceleration=-3.0", "bridge.elements_per_span=10"],
+              {"run.verify": "off"})
+    setup = sc.to_setup()
+    d = {e: run_engine(make_engine(e, setup)) for e in ("handcoded", "exudyn")}
+    dev = {e: {k: d[e][f"car{k}.x"] - d[e][f"car{k}.x"][0] - setup.law.position(d[e]["t"]) for k in (1, 2, 5)}
+           for e in d}
+    for e in d:
+        assert np.max(np.abs(dev[e][1])) < 1e-9
+        assert dev[e][5][-1] > dev[e][2][-1] > 5e-3  # centimetres forward, the last carriage the most
+    for k in (2, 5):
+        assert dev["handcoded"][k][-1] == pytest.approx(dev["exudyn"][k][-1], rel=0.01)

@@ -21,7 +21,10 @@ The rate w_c' is d/dt of N(x_c(t)) u_e(t) + r(x_c(t)) with dx_c/dt = v(t): the l
 accelerating or braking train needs nothing else; the acceleration v' would first enter w_c''
 (N u'' + 2 v N_x u' + v^2 (N_xx u + r'') + v' (N_x u + r')), which no scheme here uses (the contact
 springs see w and w' only). :func:`travel` evaluates the motion law's table
-(:meth:`vbcs_mb.motion.Motion.table`) once per call.
+(:meth:`vbcs_mb.motion.Motion.table`) once per call. The trailing carriages' longitudinal DOFs are
+deviations from the prescribed motion, so in that accelerating frame each carries its d'Alembert force
+``-m_k a(t)`` (``ix``, ``im``; the leader follows the law exactly): the couplers stretch under it as in
+the Exudyn engine's absolute coordinates.
 """
 
 from __future__ import annotations
@@ -100,7 +103,8 @@ class Coupling(NamedTuple):
     table ``mot`` (4, segments); ``Bi``, ``Bv``: the spring rows B
     as (index, value) pairs, ``sc``, ``sk``, ``scc``: each contact spring's contact, k, c;
     ``P``: the contacts' static loads (N); ``nb``: the number of bridge unknowns. ``el``, ``Nk``,
-    ``psi``: per-step scratch (each contact's element, shape functions and mode weights).
+    ``psi``: per-step scratch (each contact's element, shape functions and mode weights). ``ix``, ``im``:
+    the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
     """
 
     nb: int
@@ -126,9 +130,19 @@ class Coupling(NamedTuple):
     el: np.ndarray
     Nk: np.ndarray
     psi: np.ndarray
+    ix: np.ndarray
+    im: np.ndarray
 
 
-def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P):
+def trailing(vs, nb):
+    """(unknowns, masses in kg) of the trailing carriages' longitudinal DOFs of vehicle system ``vs``
+    (:mod:`vbcs_mb.vehicle.matrices`) after ``nb`` bridge unknowns: where :func:`contact_forces` puts -m a(t)."""
+    i = np.array([j for j, name in enumerate(vs.dof_names) if name.endswith(".x")], dtype=np.int64)
+    return i + nb, np.array([vs.M[j, j] for j in i], dtype=float)
+
+
+def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P,
+                  ix=(), im=()):
     """A :class:`Coupling` from the bridge basis (``Phi`` with each physical DOF's mode range
     ``mlo:mhi``, block-diagonal per span) and the vehicle's spring rows; every array contiguous,
     so the kernel compiles once."""
@@ -151,7 +165,7 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                     bool(modal), PE, c(elo, np.int64), c(ew, np.int64), bool(np.any(rr != 0) or np.any(rrx != 0)),
                     c(tab, float), c(rr, float), c(rrx, float),
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(sk, float), c(scc, float), c(P, float),
-                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)))
+                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)), c(ix, np.int64), c(im, float))
 
 
 @kernel
@@ -170,6 +184,10 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     nc = c.cx.size
     for i in range(out.size):
         out[i] = 0.0
+    if c.ix.size:
+        A = acceleration(c.mot, t)
+        for i in range(c.ix.size):  # d'Alembert in the carriages' frame (module docstring); 0 at constant speed
+            out[c.ix[i]] -= c.im[i] * A
     for k in range(nc):
         xc = c.cx[k] + st + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
         r0, r1 = table_at(xc, c.tab[0], c.tab[1], c.rr, c.rrx) if c.rough else (0.0, 0.0)
@@ -232,6 +250,15 @@ def travel(mot, t):
         i += 1
     tau = t - mot[0, i]
     return mot[1, i] + mot[2, i] * tau + 0.5 * mot[3, i] * tau * tau, mot[2, i] + mot[3, i] * tau
+
+
+@kernel(inline="always")
+def acceleration(mot, t):
+    """a(t) (m/s^2) of the motion table ``mot``: the acceleration of the segment holding t."""
+    i = 0
+    while i + 1 < mot.shape[1] and t >= mot[0, i + 1]:
+        i += 1
+    return mot[3, i]
 
 
 @kernel

@@ -26,7 +26,7 @@ from . import banded as bd
 from . import jit
 from .warm import first_run_in_python
 from .base import channel_names
-from .coupling import RoughnessTable, contact_forces, make_coupling
+from .coupling import RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
 from .stability import critical_omega, modal_damping
@@ -213,7 +213,7 @@ class HandcodedEngine:
             np.array([sp_.pitch, sp_.span_length, sp_.elements_per_span, sp_.spans, b.h], dtype=float),
             np.where(b.elem_dofs < b.n, b.elem_dofs, -1), bb.Phi, bb.mlo, bb.mhi, bool(bb.modal),
             np.array([self.rough.x0, self.rough.dx]), self.rough.r, self.rough.rx, Bi, Bv,
-            vs.spring_contact, vs.spring_k, vs.spring_c, vs.static_loads)
+            vs.spring_contact, vs.spring_k, vs.spring_c, vs.static_loads, *trailing(vs, self.nb))
 
     # --- the force function f(t, x, v) --------------------------------------------
     def contact_positions(self, t=None):
