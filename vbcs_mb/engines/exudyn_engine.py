@@ -111,8 +111,8 @@ class ExudynEngine:
         self.channel_names = channel_names(setup)
         self.dt = float(setup.dt)
         self.v = float(setup.speed)  # at t = 0
-        self.law = setup.law
-        self._mot = self.law.table()
+        self.motion = setup.law  # the motion law s(t), v(t)
+        self._mot = self.motion.table()
         self.predictor = int(predictor)  # order of the Taylor step predicting the exchange (0, 1, 2)
         self.newton_tol = float(newton_tolerance)
         self.spectral_radius = float(spectral_radius)
@@ -149,7 +149,7 @@ class ExudynEngine:
         preload, y0, th0 = static_state(veh, r0, lambda: _settings(exu, self.dt, setup.t_end))
         self.preload = preload
         self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None,
-                                   prescribed=not self.law.constant_speed)
+                                   prescribed=not self.motion.constant_speed)
         mbs.Assemble()
         self.bridge.finish(mbs)
         vm.finish(mbs)
@@ -262,8 +262,8 @@ class ExudynEngine:
         t1 = self.t + self.dt
         try:
             solver.it.currentStepIndex = self.k + 1
-            if self.vm.lead is not None and not self.law.constant_speed:  # carriage 1 held at s(t1)
-                mbs.SetObjectParameter(self.vm.lead, "offset", float(self.law.position(t1)))
+            if self.vm.lead is not None and not self.motion.constant_speed:  # carriage 1 held at s(t1)
+                mbs.SetObjectParameter(self.vm.lead, "offset", float(self.motion.position(t1)))
             solver.InitializeStep(mbs, ss)
             ok = solver.DiscontinuousIteration(mbs, ss)
             if ok:
@@ -339,7 +339,7 @@ class ExudynEngine:
         x, xd = np.zeros(n), np.zeros(n)
         for car, i in self.vm.car_load_x.items():
             j = self.vm.car_x[car]
-            x[car - 1], xd[car - 1] = self.q[j] - self.law.position(self.t), self.qd[j] - self.law.speed(self.t)
+            x[car - 1], xd[car - 1] = self.q[j] - self.motion.position(self.t), self.qd[j] - self.motion.speed(self.t)
         return x, xd
 
     def set_car_forces(self, f) -> None:

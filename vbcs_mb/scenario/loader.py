@@ -99,7 +99,7 @@ class Scenario:
         motion = self.motion()
         v = v if motion is None else float(motion.v[0])  # the speed at the entry
         setup = Setup(vehicle, bridge, v, 1.0, self["run.t_end"], profile, self.engine_options(), str(self.path),
-                      None if tol == "auto" else float(tol), self["run.dt"] == "auto", self["run.verify"], motion)
+                      None if tol == "auto" else float(tol), self["run.dt"] == "auto", self["run.verify"], motion=motion)
         if setup.t_end == "auto":
             setup = replace(setup, t_end=self._auto_end(setup))
         dt = self["run.dt"]
