@@ -52,6 +52,8 @@ def handler(args) -> int:
     res = envelope(args.scenario, parse_values(args.trains), parse_values(args.speeds), args.overrides, out,
                    progress=not args.quiet, plots=not args.no_plots, design_speed=args.design_speed)
     env = res.envelope
+    for note in res.notes:  # e.g. the folder held another sweep, whose table this one replaces
+        print(f"vbcs: {note}", file=sys.stderr)
     line = f"envelope: {len(res.plan.points)} crossings in {time.perf_counter() - t0:.1f} s"
     if env:
         top = max(env, key=lambda r: r["max_deck_acceleration_30hz"])
