@@ -107,6 +107,7 @@ def vehicle_matrices(vehicle):
     nc = len(vehicle.contacts)
     R0 = np.array([ct.load for ct in vehicle.contacts], dtype=float)
     z0 = np.zeros(nd)
+    T0 = np.zeros(ns)
     if nd:
         Kv = B.T @ (k[:, None] * B)
         f = np.array([-G * M[i] if kind == "disp" else 0.0 for i, (_, kind) in enumerate(dofs)])
@@ -114,7 +115,7 @@ def vehicle_matrices(vehicle):
         T0 = k * (B @ z0)  # static tension (negative: springs compressed)
         on = spring_contact >= 0
         R0 = R0 - np.bincount(spring_contact[on], T0[on], minlength=nc)
-    return dict(dofs=dofs, M=M, B=B, spring_contact=spring_contact, k=k, c=c, R0=R0, z0=z0)
+    return dict(dofs=dofs, M=M, B=B, spring_contact=spring_contact, k=k, c=c, R0=R0, z0=z0, S0=-T0)
 
 
 # --------------------------------------------------------------------------- model
@@ -161,6 +162,7 @@ class Model:
         self.c2 = 2 * self.zeta * self.wq
         self.w2 = self.wq**2
         self.n_state = 2 * self.nd + 2 * self.nq
+        self.opened = np.zeros(self.B.shape[0])  # 1: a contact spring off the rail, carrying nothing (flight_reference)
         self.smooth = profile is None or isinstance(profile, _Smooth)
         self._zero = np.zeros(self.nc)
         # sparse rows of B: each spring touches at most 4 coordinates
@@ -238,7 +240,7 @@ class Model:
         _rhs(st, y, self.nd, self.nq, self.x0, vt, seg["on"], seg["start"], seg["span"], self.base, self.nm,
              not self.continuous, self.kn, self.kq, self.coef, self.L, self.fac, self.c2, self.w2, self.Bi, self.Bv, self.k,
              self.c, self.spring_contact,
-             self.R0, self.M, r, rx, seg["phi"], dy, w, wd, R)
+             self.R0, self.M, r, rx, seg["phi"], dy, w, wd, R, self.opened, self.S0)
         return (dy, w, R, wd) if rates else (dy, w, R)
 
     def initial_state(self):
@@ -273,7 +275,7 @@ class Model:
 
 @njit(cache=True)
 def _rhs(st, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L, fac, c2, w2, Bi, Bv, k, c, sc, R0, M,
-         r, rx, phi, dy, w, wd, R):
+         r, rx, phi, dy, w, wd, R, opened, S0):
     """The right-hand side (see the module docstring), loops compiled by numba; ``st`` the travel s(t)
     (m) and ``v`` the speed s'(t) (m/s) now.
 
@@ -282,7 +284,8 @@ def _rhs(st, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L,
     ``sine``: separate spans, phi_n = sin(kn[n] s), from the rotation recurrence (round-off
     ~ n eps); otherwise global modes ``coef`` (nq, J, 4) at wavenumbers ``kq``
     (continuous_modes). ``fac``: 1 / modal mass. ``phi`` scratch (len(on) x nm); outputs
-    dy, w, wd, R.
+    dy, w, wd, R. ``opened[s]``: spring s is off the rail (its total tension is zero: its dynamic
+    tension is minus its static one, ``S0`` its static compression).
     """
     for i in range(x0.size):
         w[i] = r[i]
@@ -335,7 +338,7 @@ def _rhs(st, y, nd, nq, x0, v, on, start, span, base, nm, sine, kn, kq, coef, L,
         if sc[s] >= 0:
             e -= w[sc[s]]
             ed -= wd[sc[s]]
-        T = k[s] * e + c[s] * ed
+        T = S0[s] if opened[s] else k[s] * e + c[s] * ed
         for j in range(4):
             dy[nd + Bi[s, j]] -= Bv[s, j] * T
         if sc[s] >= 0:
@@ -382,20 +385,12 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP85
     if t.ndim != 1 or t.size == 0 or t[0] < 0 or np.any(np.diff(t) < 0):
         raise ValueError("t must be a non-empty sorted 1-D array of times >= 0")
     mdl = Model(vehicle, bridge, speed, profile, modes, accel)
-    t_end = float(t[-1])
-    cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]]) if t_end > 0 else np.array([0.0, 0.0])
-    atol = mdl.tolerances(t_end, rtol)
+    atol = mdl.tolerances(float(t[-1]), rtol)
     Y = np.empty((t.size, mdl.n_state))
     seg_of = np.empty(t.size, dtype=int)
     segs = []
     y = mdl.initial_state()
-    for i in range(len(cuts) - 1):
-        ta, tb = cuts[i], cuts[i + 1]
-        seg = mdl.segment(0.5 * (ta + tb))
-        segs.append(seg)
-        last = i == len(cuts) - 2
-        sel = np.flatnonzero((t >= ta) & ((t <= tb) if last else (t < tb)))
-        seg_of[sel] = i
+    for ta, tb, seg, sel in pieces(mdl, t, segs, seg_of):
         if tb <= ta:
             Y[sel] = y
             continue
@@ -409,12 +404,31 @@ def solve(vehicle, bridge, speed, profile, t, modes=40, rtol=1e-9, method="DOP85
     return _channels(mdl, t, Y, seg_of, segs)
 
 
-def _channels(mdl, t, Y, seg_of, segs):
+def pieces(mdl, t, segs, seg_of):
+    """The time axis cut at every instant a contact crosses a span end: per piece (ta, tb, its frozen
+    contact-span assignment, the indices of the samples t in it); ``segs`` and ``seg_of`` (each sample's
+    piece) are filled as it goes."""
+    t_end = float(t[-1])
+    cuts = np.concatenate([[0.0], mdl.events(t_end), [t_end]]) if t_end > 0 else np.array([0.0, 0.0])
+    for i in range(len(cuts) - 1):
+        ta, tb = cuts[i], cuts[i + 1]
+        seg = mdl.segment(0.5 * (ta + tb))
+        segs.append(seg)
+        last = i == len(cuts) - 2
+        sel = np.flatnonzero((t >= ta) & ((t <= tb) if last else (t < tb)))
+        seg_of[sel] = i
+        yield ta, tb, seg, sel
+
+
+def _channels(mdl, t, Y, seg_of, segs, opened=None):
+    """The output channels at the samples; ``opened``: each sample's open springs (flight_reference)."""
     nt = t.size
     acc = np.empty((nt, mdl.nq))
     W = np.empty((nt, mdl.nc))
     R = np.empty((nt, mdl.nc))
     for i in range(nt):
+        if opened is not None:
+            mdl.opened[:] = opened[i]
         dy, W[i], R[i] = mdl.evaluate(t[i], Y[i], segs[seg_of[i]])
         acc[i] = dy[2 * mdl.nd + mdl.nq :]
     nd, nq = mdl.nd, mdl.nq

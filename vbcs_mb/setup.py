@@ -21,6 +21,8 @@ class Setup:
     ``[handcoded]`` and ``[exudyn]`` sections); missing keys take the engine's defaults.
     ``tolerance``: the midspan-displacement accuracy (RMSD, %) a step must be fine enough for
     (``run.tolerance``); None: the engine's own (:data:`vbcs_mb.accuracy.TOLERANCE`).
+    ``contact_law``: the wheel-rail law of every contact spring, ``"unilateral"`` (it only pushes: a
+    wheel may lift off) or ``"linear"`` (tied to the rail), ``[contact] law`` (:mod:`vbcs_mb.engines.contact`).
     ``verify``: ``run.verify`` (:mod:`vbcs_mb.verified`); with "on" or "refuse" the a-priori rules
     only refuse hopeless steps (:data:`vbcs_mb.accuracy.SLACK`), the run's measured error decides.
     """
@@ -36,6 +38,7 @@ class Setup:
     tolerance: float | None = None
     dt_auto: bool = False  # run.dt = "auto": dt is the verification's starting step (verified.py)
     verify: str = "off"  # run.verify: "on" (measure the error, refine until it holds), "refuse", "off"
+    contact_law: str = "unilateral"
     motion: object = None  # vbcs_mb.motion.Motion, or None: constant speed
 
     @cached_property

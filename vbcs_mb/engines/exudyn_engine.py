@@ -9,7 +9,7 @@ Design ("ANCF + staggered contact exchange", docs/exudyn.md):
   attachment points and massless wheel points on the track (:mod:`.exudyn_vehicle`),
   preloaded with the forces of an Exudyn static solve on rigid smooth ground, so the
   start is the static equilibrium and coordinates are measured from it.
-- Contact (bilateral, no separation): between two steps the engine prescribes every
+- Contact: between two steps the engine prescribes every
   wheel point's position, ``w = bridge deflection + roughness`` at the contact's
   track position for the end of the step, and loads the cable elements under the
   contacts with the contact forces (Hermite-consistent generalised forces, one
@@ -18,11 +18,13 @@ Design ("ANCF + staggered contact exchange", docs/exudyn.md):
   exchange error is below the integrator's (Case 1: midspan RMSD 4e-4 against modal
   superposition, the same as a moving force without any exchange). The explicit
   exchange is stable for suspension stiffnesses up to ~1e9 N/m per wheel at dt = 1 ms.
-  Contacts off the spans (approach, gaps, exit) ride on rigid ground plus roughness.
+  Contacts off the spans (approach, gaps, exit) ride on rigid ground plus roughness. The
+  contact law (``[contact] law``, unilateral by default) acts on the predicted spring forces,
+  or inside Exudyn's Newton iteration (``exudyn.contact``, :mod:`.exudyn_contact`).
 - Time integration: Exudyn's generalized-alpha (spectral radius 0.9, index 3), fixed
   step, modified Newton, driven step by step through ``MainSolverImplicitSecondOrder``
   (bit-identical to ``SolveDynamic``). Settings (scenario section ``[exudyn]``):
-  ``newton_tolerance``, ``spectral_radius``.
+  ``newton_tolerance``, ``spectral_radius``, ``contact``.
 - Start: at rest in static equilibrium on the roughness under the wheels at t = 0
   (zero on smooth ground), bridge undeformed; initial accelerations zero.
 
@@ -41,58 +43,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..bridge.geometry import hermite, locate
-from ..errors import DivergedError, ModelError, StabilityError, VbcsError
+from ..errors import ModelError, VbcsError
 from ..guard import displacement_bound, roughness_bound
+from . import contact
 from . import exudyn_exchange as xc
 from .base import channel_names
 from .exudyn_bridge import add_bridge
+from .exudyn_contact import check_exchange, law_forces
+from .exudyn_solver import ExudynDiverged, ExudynSolverError, _Quiet, _settings  # noqa: F401 - re-exported
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
-
-
-class ExudynSolverError(StabilityError):
-    """Exudyn could not take a step (Newton failure)."""
-
-
-class ExudynDiverged(ExudynSolverError, DivergedError):
-    """The solution diverged (a displacement beyond the guard's bound, or a non-finite input)."""
-
-
-class _Quiet:
-    """Silence Exudyn's console output inside the block (Exudyn's switch is process-wide; restored after)."""
-
-    def __init__(self, exu):
-        self.config = exu.config
-
-    def __enter__(self):
-        self.before = self.config.printToConsole
-        self.config.printToConsole = False
-
-    def __exit__(self, *exc):
-        self.config.printToConsole = self.before
-        return False
-
-
-def _settings(exu, dt: float, t_end: float, newton_tol: float = 1e-6, spectral_radius: float = 0.9):
-    ss = exu.SimulationSettings()
-    ss.solution.file.write = False  # text solution files make runs 4x slower
-    ss.solution.sensors.active = False
-    ss.solution.solverInformationFileName = ""
-    for show in ("computationTime", "globalTimers", "statistics"):
-        setattr(ss.show, show, False)
-    ti = ss.timeIntegration
-    ti.verboseMode = 0
-    ti.verboseModeFile = 0
-    ti.adaptiveStep = False
-    ti.numberOfSteps = max(1, int(round(t_end / dt)))
-    ti.endTime = ti.numberOfSteps * dt
-    ti.newton.relativeTolerance = newton_tol  # the default 1e-8 stalls at round-off (docs/exudyn.md)
-    ti.newton.absoluteTolerance = 1.0  # N (L2 norm of the residual); round-off floor ~0.1 N with EA = 1e11
-    ti.generalizedAlpha.spectralRadius = spectral_radius
-    ti.generalizedAlpha.computeInitialAccelerations = False  # massless wheel points; the start is in equilibrium
-    ss.staticSolver.verboseMode = 0
-    ss.staticSolver.newton.relativeTolerance = 1e-6
-    ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
-    return ss
 
 
 class ExudynEngine:
@@ -100,11 +59,13 @@ class ExudynEngine:
 
     name = "exudyn"
 
-    def __init__(self, setup, newton_tolerance: float = 1e-6, spectral_radius: float = 0.9, predictor: int = 2):
+    def __init__(self, setup, newton_tolerance: float = 1e-6, spectral_radius: float = 0.9, predictor: int = 2,
+                 contact: str = "staggered"):
         import exudyn as exu
 
         from ..accuracy import check_step
 
+        self.mode = contact  # how the contact law acts (staggered, monolithic: vbcs_mb/engines/exudyn_contact.py)
         check_step(setup, "exudyn", "exudyn")  # refuse a step too coarse for 1 % on this roughness
         self.exu = exu
         self.setup = setup
@@ -120,6 +81,7 @@ class ExudynEngine:
         self.t = 0.0
         prof = setup.profile
         veh = setup.vehicle
+        self.law = setup.contact_law
         self._rough = prof is not None
         if self._rough:  # the profile as a step sees it: averaged over the contacts' travel in one step
             from .coupling import RoughnessTable
@@ -148,7 +110,10 @@ class ExudynEngine:
         r0 = np.asarray(self._r(self.x0), dtype=float) if self._rough else np.zeros(len(veh.contacts))
         preload, y0, th0 = static_state(veh, r0, lambda: _settings(exu, self.dt, setup.t_end))
         self.preload = preload
+        mono = self.mode == "monolithic"
         self.vm = vm = add_vehicle(mbs, veh, self.v, ground, preload=preload if len(preload) else None,
+                                   law_forces=self.law != "linear" and not mono,
+                                   implicit_law=mono and self.law != "linear",
                                    prescribed=not self.motion.constant_speed)
         mbs.Assemble()
         self.bridge.finish(mbs)
@@ -202,11 +167,18 @@ class ExudynEngine:
         if self._rough:
             b["r"][:], b["rx"][:] = self._table.evaluate(b["x"])
         big = xc.contacts(q, qd, qdd, self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs,
-                          self._cs, self._body_y, self.load, self._extra, b["w"], b["wd"], b["on"], b["e"], b["S"],
-                          b["F"])
+                          self._cs, self._body_y, self.load, self._extra, self._law,
+                          b["w"], b["wd"], b["on"], b["e"], b["S"], b["F"], b["Ft"], b["sg"], b["sF"], b["dlt"])
         x, Xd, w, wd, on, e, S, F = (b[k].copy() for k in ("x", "Xd", "w", "wd", "on", "e", "S", "F"))
         self._now = (x[:n], w[:n], wd[:n], F[:n])
         self._next = (x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], F[n:] - self.load)
+        ns = len(b["dlt"])
+        sg = b["sg"][:ns]
+        check_exchange(self, b["sF"][:ns])
+        self._sF_next = b["sF"][ns:].copy()
+        cs = self.contacts
+        contact.observe(cs.law, cs.sc, cs.buf, sg, b["sF"][:ns], x[:n])
+        (contact.commit if self.k else contact.init)(cs.law, cs.sc, cs.buf, self.t)
         self._sizes = (self._sizes + [big])[-3:]
         if not big < self._bound:
             raise ExudynDiverged(
@@ -232,12 +204,22 @@ class ExudynEngine:
         self._mid_dofs, self._mid_S = i64(self._mid_dofs), f64(self._mid_S)
         self._buf = {k: np.zeros(2 * n) for k in ("x", "Xd", "r", "rx", "w", "wd", "F")}
         self._buf.update(on=np.zeros(2 * n, np.bool_), e=np.zeros(2 * n, np.int64), S=np.zeros((2 * n, 4)))
+        ns = len(vm.cs_k)
+        self._buf.update(Ft=np.zeros(n), sg=np.zeros(2 * ns), sF=np.zeros(2 * ns), dlt=np.zeros(ns))
+        self.contacts = contact.make_state(self.law, vm.cs_contact, self.load)
+        self._law = contact.law_code(self.law)
+        self._top = np.zeros(len(self.mbs.GetObjectParameter(vm.top_load, "forceVector"))) if vm.top_load is not None \
+            else None
+        self._top_on = False
+        self._misses = 0
+        C0 = np.abs(np.asarray(self.cs_C0, dtype=float))
+        self._sF_scale = np.maximum(C0, 1e-3 * (C0.max() if len(C0) else 0.0) + 1e-30)
         self._fb = np.zeros(self.bridge.n_coords)
         self._mid = np.zeros(3 * len(self._mid_dofs))
 
     # ---------------------------------------------------------------- stepping
     def step(self) -> None:
-        x, Xd, w, wd, on, e, S, Fs = self._next  # Fs: predicted spring compression per contact
+        x, Xd, w, wd, on, e, S, Fs = self._next  # Fs: predicted spring compression per contact (the law's)
         F = self.load + self._extra + Fs
         if not (np.isfinite(w).all() and np.isfinite(F).all()):
             bad = int(np.flatnonzero(~(np.isfinite(w) & np.isfinite(F)))[0])
@@ -253,9 +235,21 @@ class ExudynEngine:
             f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
             # the tie carries the predicted wheel load itself, so its stiffness only absorbs the prediction
             # error: the wheel point sits on the track to ~(error / K_TIE), not (load / K_TIE)
-            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + Fs[wi]
+            f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
+            # the connectors' predicted push: the linear ones' (staggered), the law's (monolithic)
+            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + (Fs if self.mode == "monolithic" else self._buf["Ft"])[wi]
             mbs.SetObjectParameter(self.vm.tie, "forceVector", f)
+        if self._top is not None:
+            self._law_forces()
         self._advance()
+
+    def _law_forces(self):
+        """The contact law's force minus the linear connector's at the springs' top points, predicted to the
+        end of the step; set when it is not zero, or was not (:func:`.exudyn_contact.law_forces`)."""
+        on = law_forces(self, self._top)
+        if on or self._top_on:
+            self.mbs.SetObjectParameter(self.vm.top_load, "forceVector", self._top)
+        self._top_on = on
 
     def _advance(self):
         mbs, ss, solver = self.mbs, self.ss, self.solver
@@ -307,6 +301,10 @@ class ExudynEngine:
     def contact_forces(self) -> np.ndarray:
         """Current contact forces (N, pressing down, weight and injected forces included)."""
         return self._now[3].copy()
+
+    def flights(self) -> dict:
+        """The contacts' loss of contact so far (:func:`~.contact.flight_log`)."""
+        return contact.flight_log(self.contacts, [c.name for c in self.setup.vehicle.contacts], self.t)
 
     def _deck_operator(self, x):
         on, e, xi = locate(self.setup.bridge, np.asarray(x, dtype=float).ravel())

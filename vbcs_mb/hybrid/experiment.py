@@ -85,7 +85,7 @@ def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> Local
     acts = exp_setup.actuators
     xs = np.array([c.x for c in own.contacts])
     w0 = np.asarray(setup.profile(xs), dtype=float) if cfg.lab_rest == "track" else np.zeros(len(xs))
-    specimen = VehicleSpecimen(own, acts, w0=w0)
+    specimen = VehicleSpecimen(own, acts, w0=w0, law=setup.contact_law)
     if cfg.actuator == "servo_hydraulic":
         from .lab.csi import ServoLab
         from .lab.servo import ServoParams
