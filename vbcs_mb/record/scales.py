@@ -18,7 +18,7 @@ def track_grid(setup) -> np.ndarray:
     """Track positions (m) from behind the vehicle's start to beyond its end, every ROUGHNESS_GRID."""
     half = max([b.size[0] / 2 for b in setup.vehicle.bodies], default=0.0)
     lo = -(setup.vehicle.length + half) - 2.0
-    hi = setup.speed * setup.t_end + half + 2.0
+    hi = setup.travelled(setup.t_end) + half + 2.0
     return np.arange(lo, hi + ROUGHNESS_GRID / 2, ROUGHNESS_GRID)
 
 
