@@ -142,9 +142,10 @@ def roughness_paper_seed1(work, png):
 def hslm_envelope(work, png):
     """`vbcs envelope scenarios/hslm_a1.toml --design-speed 300`: HSLM-A1..A10, 100-420 km/h."""
     from vbcs_mb.sweep import envelope
+    from vbcs_mb.sweep.grid import parse_values
 
-    res = envelope.run(ROOT / "scenarios/hslm_a1.toml", envelope.parse_values(envelope.TRAINS),
-                       envelope.parse_values(envelope.SPEEDS), out=work / "envelope", design_speed=300.0)
+    res = envelope.run(ROOT / "scenarios/hslm_a1.toml", parse_values(envelope.TRAINS),
+                       parse_values(envelope.SPEEDS), out=work / "envelope", design_speed=300.0)
     shutil.copyfile(res.plots[0], png)
 
 
