@@ -62,13 +62,22 @@ FADE = 0.02  # s, compensation faded in after a reset (see fade_in)
 
 # ------------------------------------------------------------------ the math
 
-def band_lowpass(band, dt, n=None):
-    """The low-pass F of a band-limited compensator: Butterworth order 3 at ROLL_OFF x band."""
+def band_lowpass(band, dt, n=None, notches=()):
+    """The low-pass F of a band-limited compensator: Butterworth order 3 at ROLL_OFF x band, then a
+    notch (``scipy.signal.iirnotch``, quality factor Q: -3 dB over f0 / Q) at each (f0 Hz, Q) of
+    ``notches`` (a lightly damped mode of the loaded plant above the band: the correction Q F then
+    does not excite it; docs/actuator-csi.md)."""
     band, dt = positive("compensation band", band), positive("compensator dt", dt)
     if not ROLL_OFF * band < 0.5 / dt:
         raise VbcsError(f"compensation band {band:g} Hz must be below {0.5 / dt / ROLL_OFF:g} Hz "
                         f"(its low-pass at {ROLL_OFF:g} x the band must be below the Nyquist frequency)")
-    return LowPass(ROLL_OFF * band, dt, order=3, n=n)
+    lp = LowPass(ROLL_OFF * band, dt, order=3, n=n)
+    for f0, q in notches:
+        if not 0 < f0 < 0.5 / dt:
+            raise VbcsError(f"compensation notch at {f0:g} Hz must be between 0 and {0.5 / dt:g} Hz")
+        b, a = signal.iirnotch(f0, q, fs=1.0 / dt)
+        lp.sos = np.vstack([lp.sos, signal.tf2sos(b, a)])  # the block runs any second-order sections
+    return lp
 
 
 def frequency_response(sos, taps, f, dt, direct=1.0) -> np.ndarray:
@@ -176,9 +185,10 @@ class BandLimited:
     (at rest when rate = 0), so a loop that starts moving does not see a step.
     """
 
-    def __init__(self, C, dt, band, n=None, taps=None, fade=FADE):
-        self.lowpass = band_lowpass(band, dt, n)
+    def __init__(self, C, dt, band, n=None, taps=None, fade=FADE, notches=()):
+        self.lowpass = band_lowpass(band, dt, n, notches)
         self.dt, self.band, self.n = self.lowpass.dt, float(band), n
+        self.notches = tuple(notches)
         self.weights = fit_taps(C, self.band, self.dt, self.lowpass.sos, taps or TAPS)
         self.fade_steps = max(1, int(round(float(fade) / self.dt)))
         self.state = None
