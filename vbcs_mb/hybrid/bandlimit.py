@@ -179,17 +179,20 @@ class BandLimited:
     """A compensator ``step(target, measured=None) -> command`` that is the ideal compensator
     ``C`` (a function of f in Hz, e.g. :meth:`Inverse.response`) inside ``band`` Hz and the
     plain target beyond it: command = x + phi_k Q F x, see the module doc and :func:`fade_in`.
+    ``notches``: (f0 Hz, Q) pairs in F (:func:`band_lowpass`); ``weights``: Q's taps as designed
+    elsewhere (:mod:`vbcs_mb.hybrid.design`) instead of fitted to ``C``.
 
     Every block of :mod:`~vbcs_mb.hybrid.control` carries its dt and keeps its state in a
     dataclass with clone(); ``reset(x0, rate)`` puts it on the straight past x0 - j dt rate
     (at rest when rate = 0), so a loop that starts moving does not see a step.
     """
 
-    def __init__(self, C, dt, band, n=None, taps=None, fade=FADE, notches=()):
+    def __init__(self, C, dt, band, n=None, taps=None, fade=FADE, notches=(), weights=None):
         self.lowpass = band_lowpass(band, dt, n, notches)
         self.dt, self.band, self.n = self.lowpass.dt, float(band), n
         self.notches = tuple(notches)
-        self.weights = fit_taps(C, self.band, self.dt, self.lowpass.sos, taps or TAPS)
+        self.weights = (np.asarray(weights, dtype=float) if weights is not None
+                        else fit_taps(C, self.band, self.dt, self.lowpass.sos, taps or TAPS))
         self.fade_steps = max(1, int(round(float(fade) / self.dt)))
         self.state = None
 

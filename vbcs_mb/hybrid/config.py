@@ -33,6 +33,15 @@ class HybridConfig:
     site: str  # "local" or "udp://HOST:PORT"
     # the controller
     compensation: str  # none | polynomial | inverse | adaptive
+    compensation_design: str  # plant | eq15
+    plant_file: str  # "auto" | a path | ""
+    loop_check: str  # perturb | nominal | off
+    loop_limit: float  # -
+    identify_period: float  # s
+    identify_band_hz: float  # Hz
+    identify_amplitude: float  # m
+    identify_periods: int  # -
+    identify_max_order: int  # -
     compensation_order: int
     compensation_band_hz: float  # Hz, 0: unbounded
     compensation_delay: float | str  # s, or "auto"

@@ -196,13 +196,15 @@ class LoopController:
     PID on the tracking error) and the filter on the measured displacements and forces that go
     back to the numerical substructure.
 
-    ``cfg``: the test's :class:`~vbcs_mb.hybrid.config.HybridConfig`; ``lag``: the actuator model's low-frequency lag
+    ``cfg``: the test's :class:`~vbcs_mb.hybrid.config.HybridConfig`; ``design``: a
+    :class:`~vbcs_mb.hybrid.design.Design` (band, notches, taps) for the compensator instead of
+    ``cfg``'s; ``lag``: the actuator model's low-frequency lag
     (s) at this loop's timing (``ActuatorModel.lag`` = 2 xi / w + tau - dt / 2). The
     compensated delay ("auto") is that lag plus the filter's group delay: the command then
     leads by what the actuator and the filter together lag.
     """
 
-    def __init__(self, n: int, cfg, dt: float, lag: float):
+    def __init__(self, n: int, cfg, dt: float, lag: float, design=None):
         fc = cfg.filter_hz
         self.filters = (LowPass(fc, dt, n=n), LowPass(fc, dt, n=n)) if fc > 0 else None
         delay = cfg.compensation_delay
@@ -216,7 +218,14 @@ class LoopController:
             params["order"] = cfg.compensation_order
         if cfg.compensation == "adaptive" and band:  # start from the model's inverse
             params["a_init"] = (1.0, lag, 1.0 / cfg.actuator_w ** 2)
-        comp = make_compensator(cfg.compensation, **params)
+        if design is not None:  # designed on the identified plant (:mod:`~vbcs_mb.hybrid.design`)
+            from .bandlimit import BandLimited
+            from .compensators import NoCompensation
+
+            comp = (BandLimited(None, dt, design.band, n, notches=design.notches, weights=design.weights)
+                    if design.band > 0 else NoCompensation(dt, n))
+        else:
+            comp = make_compensator(cfg.compensation, **params)
         pid = PID(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, dt, n=n)
         self.ctl = Controller(comp, pid, LowPass(fc, dt, n=n) if fc > 0 else None)
 

@@ -32,6 +32,7 @@ from .link.auth import link_key
 from .link.remote import open_site, parse_site_url
 from .link.remote import site_options as remote_options
 from .loop import HybridDriver
+from .prepare import prepare
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
 from .rig import ExperimentalSetup
 
@@ -57,6 +58,7 @@ class Experiment:
     gate: CommandGate
     driver: HybridDriver = None
     engine_name: str = "handcoded"
+    prepared: object = None  # :class:`~.prepare.Prepared`: the plant, the design, the loop check
 
 
 def specimen_car(setup, cfg: HybridConfig, path) -> int:
@@ -132,12 +134,22 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
     except VbcsError as e:
         raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
     options = {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
-    site = open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
-    site.connect()
+
+    def make_site():
+        return open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
+
     n = len(xs.actuators)
-    controller = LoopController(n, cfg, setup.dt, actuator_bank(cfg, setup.dt, n).lag)
+    lag = actuator_bank(cfg, setup.dt, n).lag
+    try:
+        prep = prepare(scenario, setup, cfg, xs, make_site, lambda d: LoopController(n, cfg, setup.dt, lag, d), log)
+    except BaseException:
+        engine.close()
+        raise
+    site = make_site()
+    site.connect()
+    controller = LoopController(n, cfg, setup.dt, lag, prep.design)
     gate = CommandGate(xs.actuators, limits(cfg), setup.dt)
-    exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name)
+    exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name, prepared=prep)
     channels = site.channels() if hasattr(site, "channels") else ()
     exp.driver = HybridDriver(engine, site, controller, xs, gate, channels)
     return exp
@@ -165,6 +177,7 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         gate.audit = AuditLog(out / "commands.csv", exp.exp_setup.actuators)
+        _write_identification(exp, out)
     error = None
     with Signals() as sig:
         try:
@@ -254,10 +267,40 @@ def _safe_ramp(exp, sig, log, realtime) -> dict:
     return ramp
 
 
+def _write_identification(exp, out) -> None:
+    """The identification before the test: ``identify/plant.json`` and its commands, ``identify/commands.csv``."""
+    prep = exp.prepared
+    if prep is None or prep.plant is None:
+        return
+    (out / "identify").mkdir(exist_ok=True)
+    prep.plant.save(out / "identify" / "plant.json")
+    if prep.audit:
+        log = AuditLog(out / "identify" / "commands.csv", exp.exp_setup.actuators)
+        for row in prep.audit:
+            log.write(*row)
+        log.close()
+
+
+def _prepared(prep) -> dict:
+    if prep is None or prep.plant is None:
+        return {"plant": None}
+    p = prep.plant
+    out = {"plant": {"order": p.order, "fit": {k: v for k, v in p.fit.items() if k != "scores"}, "site": p.site,
+                     "modes": [m for m in p.modes if 0 < m["hz"] <= float(p.excitation.get("f_max_hz", 0) or 1e9)]}}
+    if prep.design is not None:
+        out["design"] = prep.design.as_dict()
+    if prep.check:
+        out["loop_check"] = prep.check
+    return out
+
+
 def _section(exp, ramp) -> dict:
     cfg, site = exp.config, exp.site
+    design = exp.prepared.design if exp.prepared is not None else None
     out = {"specimen_car": exp.exp_setup.car, "site": cfg.site, "compensation": cfg.compensation,
-           "compensation_delay": exp.controller.delay, "compensation_band_hz": cfg.compensation_band_hz,
+           "compensation_delay": exp.controller.delay,
+           "compensation_band_hz": design.band if design is not None else cfg.compensation_band_hz,
+           **_prepared(exp.prepared),
            "actuators": [a.__dict__ for a in exp.exp_setup.actuators],
            "limits": exp.gate.limits.__dict__, "commands_sent": exp.gate.sent}
     plant = getattr(site, "plant", None)

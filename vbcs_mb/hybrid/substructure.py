@@ -73,6 +73,25 @@ class FrozenSubstructure:
         Out[:, :nb] = self.S @ Nsp
         return M, C, K, In, Out
 
+    def discrete(self, t):
+        """(Phi, Gam, Cs): the engine's step frozen at t, sigma_{k+1} = Phi sigma_k + Gam F_k, T_k = Cs sigma_k.
+
+        sigma_k = (u, v, a) at t_k; the central differences of the hand-coded engine (explicit
+        Newmark, damping at the new velocity): u+ = u + dt v + dt^2/2 a, (M + dt/2 C) a+ = In F -
+        C (v + dt/2 a) - K u+, v+ = v + dt/2 (a + a+), F the force measured at step k (at t_{k+1});
+        the target T_k = Out (u + dt v + dt^2/2 a) is the predicted u_{k+1}."""
+        M, C, K, In, Out = self.matrices(t)
+        dt, N = self.setup.dt, M.shape[0]
+        I, Z = np.eye(N), np.zeros((N, N))
+        U1 = np.hstack([I, dt * I, 0.5 * dt * dt * I])
+        Ei = np.linalg.inv(M + 0.5 * dt * C)
+        Arow = -Ei @ (K @ U1 + C @ np.hstack([Z, I, 0.5 * dt * I]))
+        AF = Ei @ In
+        Vrow = np.hstack([Z, I, 0.5 * dt * I]) + 0.5 * dt * Arow
+        Phi = np.vstack([U1, Vrow, Arow])
+        Gam = np.vstack([np.zeros_like(In), 0.5 * dt * AF, AF])
+        return Phi, Gam, Out @ U1
+
     def receptance(self, t, f) -> np.ndarray:
         """T / F (lines, n_v, n_v), m/N, at f (Hz) with central differences' frequency (module doc)."""
         M, C, K, In, Out = self.matrices(t)

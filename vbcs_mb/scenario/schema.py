@@ -64,8 +64,31 @@ SECTIONS = {
         "horizontal": Param(True, "-", "horizontal actuators at the specimen's couplers (force control)", "bool"),
         "site": Param("local", "-", "\"local\" (virtual lab: actuator model + virtual specimen) or "
                                     "\"udp://HOST:PORT\" (a remote lab)", "str"),
-        "compensation": Param("none", "-", "delay compensation: none, polynomial, inverse or adaptive", "choice",
+        "compensation": Param("inverse", "-", "delay compensation: none, polynomial, inverse or adaptive (inverse: "
+                                             "designed on the identified plant, see compensation_design)", "choice",
                               "none|polynomial|inverse|adaptive"),
+        "compensation_design": Param("plant", "-", "inverse compensation: \"plant\" = band, taps and notches "
+                                                   "designed on the identified plant for the least predicted tracking "
+                                                   "error (docs/actuator-csi.md; needs plant_file), \"eq15\" = "
+                                                   "Eq. 15's inverse over compensation_band_hz", "choice",
+                                     "plant|eq15"),
+        "plant_file": Param("auto", "-", "the loaded plant the design and the loop check use: \"auto\" = identify "
+                                         "it on the site before the test, a path = a file of vbcs identify "
+                                         "(relative to the scenario), \"\" = none (Eq. 15, no loop check)", "str"),
+        "loop_check": Param("perturb", "-", "before the first command: the compensated loop's growth along the "
+                                            "crossing, \"perturb\" = nominal and the [perturb] box's corners, "
+                                            "\"nominal\", \"off\"", "choice", "perturb|nominal|off"),
+        "loop_limit": Param(1000.0, "-", "the loop check refuses a loop that would amplify a disturbance more "
+                                         "than this over the crossing", "float", "positive"),
+        "identify_period": Param(1.0, "s", "identification: the multisine's period (its line spacing 1 / period)",
+                                 "float", "positive"),
+        "identify_band_hz": Param(100.0, "Hz", "identification: its highest line", "float", "positive"),
+        "identify_amplitude": Param(1.0e-3, "m", "identification: the largest excursion from the start (and a "
+                                                 "quarter of the velocity and acceleration limits at most)", "float",
+                                    "positive"),
+        "identify_periods": Param(2, "-", "identification: measured periods per block (after one faded in)", "int",
+                                  "positive"),
+        "identify_max_order": Param(40, "-", "identification: the largest model order tried", "int", "positive"),
         "compensation_order": Param(1, "-", "polynomial extrapolation order (1: rough targets; higher orders "
                                             "amplify the roughness' high-frequency content)", "int", "positive"),
         "compensation_band_hz": Param(6.0, "Hz", "band-limited compensation: invert the actuator only up to this "

@@ -81,6 +81,8 @@ def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded",
     from ..sweep.core import run_sweep
     from .draws import plan_draws
 
+    if not any(o.split("=", 1)[0].strip() == "hybrid.loop_check" for o in overrides):
+        overrides = [*overrides, 'hybrid.loop_check="nominal"']  # each draw checks its own loop; the box is the study
     plan = plan_draws(scenario, n, seed, overrides, engine, out)
     res = run_sweep(plan, workers=workers if workers is not None else (os.cpu_count() or 1), scheduler=scheduler,
                     progress=progress)

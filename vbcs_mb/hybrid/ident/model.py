@@ -45,6 +45,9 @@ def servo_model(lab) -> IdentifiedPlant:
     """The exact discrete model of a :class:`~vbcs_mb.hybrid.lab.csi.ServoLab` (module doc)."""
     M = output_map(lab)
     Phi, G1, G2, d, n = lab.Phi, lab.G1, lab.G2, lab.d, lab.n
+    if lab.p.ki == 0:  # the inner loop's integral then feeds nothing: a pole at z = 1 no output sees
+        keep = np.r_[0:Phi.shape[0] - n]
+        Phi, G1, G2, M = Phi[np.ix_(keep, keep)], G1[keep], G2[keep], M[:, keep]
     nz = Phi.shape[0]
     nx = nz + (d + 1) * n
     A = np.zeros((nx, nx))

@@ -1,0 +1,184 @@
+"""Before the first command of a test: the loaded plant, the compensation designed on it, the loop check.
+
+:func:`prepare` is what :func:`~.experiment.assemble` does before anything moves:
+
+1. **the plant** (``hybrid.plant_file``): ``"auto"`` identifies it on the test's own site
+   (:func:`~.ident.session.identify`: its own session, through the gate with the test's limits,
+   ramped to safe and closed; a virtual lab, deterministic, is identified once per process);
+   a path reads a plant file (``vbcs identify``); ``""`` none: the compensators then invert
+   Eq. 15 and there is no loop check (the former behaviour);
+2. **the design** (``hybrid.compensation = "inverse"`` and ``compensation_design = "plant"``):
+   :func:`~.design.design` picks band, taps and notches from the plant;
+3. **the loop check** (``hybrid.loop_check``: ``"perturb"``, ``"nominal"`` or ``"off"``): the
+   frozen loop's growth along the crossing (:mod:`.loopcheck`), integrated: a loop that would
+   amplify a disturbance more than ``hybrid.loop_limit`` times over the crossing is refused
+   (:class:`~.loopcheck.LoopRefused`, one line). ``"perturb"`` checks the corners of the
+   ``[perturb]`` box too: the numerical side's keys change the substructure, the lab's keys (on the
+   virtual servo-hydraulic lab) its model (:func:`~.ident.model.servo_model`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .loopcheck import LoopRefused, amplification, growth_along
+from .substructure import FrozenSubstructure, crossing_times
+
+__all__ = ["Prepared", "prepare", "loop_plant"]
+
+TIMES = 12  # frozen positions along the crossing (nominal)
+CORNER_TIMES = 6  # per [perturb] corner
+_IDENTIFIED = {}  # a deterministic virtual lab's plant, by the scenario's digest
+
+
+@dataclass
+class Prepared:
+    plant: object = None
+    design: object = None
+    check: dict = field(default_factory=dict)
+    audit: list = field(default_factory=list)  # the identification's commands: (t, k, phase, cmd)
+
+
+class MemoryAudit:
+    """The identification's audit log, kept until the test's folder exists (then ``identify/commands.csv``)."""
+
+    def __init__(self):
+        self.rows = []
+
+    def write(self, t, k, phase, cmd) -> None:
+        self.rows.append((t, k, phase, np.array(cmd, dtype=float)))
+
+
+def loop_plant(scenario, setup, cfg, xs, make_site, log=None):
+    """(the plant or None, the identification's audit rows): step 1 of the module doc."""
+    from .experiment import limits
+    from .ident.plant import load_plant
+    from .ident.session import IdentifyOptions, identify
+
+    if not cfg.plant_file:
+        return None, []
+    names = [a.name for a in xs.actuators if a.control == "disp"]
+    if cfg.plant_file != "auto":
+        from pathlib import Path
+
+        path = Path(cfg.plant_file)
+        if not path.is_absolute() and getattr(scenario, "path", None):
+            path = Path(scenario.path).parent / path
+        return load_plant(path, setup.dt, names), []
+    key = scenario.digest() if cfg.site == "local" else None
+    if key in _IDENTIFIED:
+        return _IDENTIFIED[key], []
+    audit = MemoryAudit()
+    plant = identify(make_site(), limits(cfg), setup.dt, IdentifyOptions.from_hybrid(cfg), cfg.ramp_time, audit,
+                     log=log)
+    plant.site, plant.scenario = cfg.site, str(getattr(scenario, "path", ""))
+    if key is not None:
+        _IDENTIFIED[key] = plant
+    if log:
+        log(f"identified: order {plant.order}, fit {plant.fit['nrmse']:.2%}, modes "
+            + ", ".join(f"{m['hz']:.2f} Hz ({m['damping']:.1%})" for m in plant.modes if 0 < m['hz'] <= 100))
+    return plant, audit.rows
+
+
+def _corners(scenario, limit=4):
+    """The corners of the [perturb] box as ({dotted key: value}, name): every corner up to ``limit``
+    keys, else each key at each end."""
+    ranges = scenario.section("perturb")
+    keys = sorted(ranges)
+    if not keys:
+        return []
+    if len(keys) <= limit:
+        picks = [{k: ranges[k][i] for k, i in zip(keys, c)} for c in itertools.product(*[(0, 1)] * len(keys))]
+    else:
+        picks = [{k: ranges[k][i]} for k in keys for i in (0, 1)]
+    return [(p, ", ".join(f"{k} = {v:g}" for k, v in p.items())) for p in picks]
+
+
+def _with(scenario, values: dict):
+    """The scenario with dotted keys set (values already checked: they come from its [perturb] ranges)."""
+    from dataclasses import replace
+
+    new = {s: dict(v) for s, v in scenario.values.items()}
+    for dotted, v in values.items():
+        section, key = dotted.split(".", 1)
+        new[section][key] = float(v)
+    return replace(scenario, values=new)
+
+
+def _check(sub, plant, comp, times, case):
+    g = growth_along(sub, times, plant, comp)
+    a = amplification(times, g)
+    i = int(np.argmax(g[:, 0]))
+    return {"case": case, "amplification": float(np.exp(a)), "exponent": a, "growth_per_s": float(g[i, 0]),
+            "hz": float(g[i, 1]), "t": float(times[i])}
+
+
+def prepare(scenario, setup, cfg, xs, make_site, controller_for, log=None) -> Prepared:
+    """Steps 1-3 of the module doc; ``controller_for(design)`` builds the test's controller (its
+    compensator is what is checked). Raises :class:`~.loopcheck.LoopRefused` before anything moves."""
+    plant, audit = loop_plant(scenario, setup, cfg, xs, make_site, log)
+    out = Prepared(plant, None, {}, audit)
+    if plant is None:
+        return out
+    sub = FrozenSubstructure(setup, xs)
+    times = crossing_times(sub, TIMES)
+    limit = np.log(cfg.loop_limit)
+    if cfg.compensation == "inverse" and cfg.compensation_design == "plant":
+        from .design import design
+
+        def loop(comp):
+            a = amplification(times, growth_along(sub, times, plant, comp))
+            return a, a <= limit
+
+        out.design = design(plant, setup, sub, loop, log=log)
+    if cfg.loop_check == "off":
+        return out
+    comp = controller_for(out.design).ctl.compensator
+    checks = [_check(sub, plant, comp, times, "nominal")]
+    if cfg.loop_check == "perturb":
+        checks += _perturbed(scenario, cfg, comp, plant, log)
+    worst = max(checks, key=lambda c: c["exponent"])
+    out.check = {"limit": cfg.loop_limit, "worst": worst, "checks": checks}
+    if log:
+        log(f"loop check: amplification over the crossing {worst['amplification']:.3g} (limit {cfg.loop_limit:g}), "
+            f"{len(checks)} case(s); fastest growth {worst['growth_per_s']:.3g} 1/s at {worst['hz']:.3g} Hz")
+    if worst["exponent"] > limit:
+        where = "" if worst["case"] == "nominal" else f" with {worst['case']}"
+        raise LoopRefused(
+            f"loop check: the compensated loop grows at {worst['growth_per_s']:.3g} 1/s at {worst['hz']:.3g} Hz "
+            f"(vehicle at t = {worst['t']:.3g} s{where}), amplifying a disturbance {worst['amplification']:.3g} times "
+            f"over the crossing, more than hybrid.loop_limit = {cfg.loop_limit:g}: nothing was sent; "
+            f"{_advice(cfg)}")
+    return out
+
+
+def _advice(cfg) -> str:
+    if cfg.compensation == "none":
+        return "the uncompensated loop itself is too lively: check the identified plant (vbcs identify)"
+    if cfg.compensation == "inverse" and cfg.compensation_design != "plant":
+        return ("let the design choose band and notches (hybrid.compensation_design = \"plant\"), or lower "
+                "hybrid.compensation_band_hz")
+    return "lower hybrid.compensation_band_hz, or use hybrid.compensation = \"inverse\" (designed on the plant)"
+
+
+def _perturbed(scenario, cfg, comp, plant, log):
+    from .config import HybridConfig
+    from .experiment import experimental_setup, virtual_lab
+
+    checks = []
+    for values, name in _corners(scenario):
+        sc = _with(scenario, values)
+        st = sc.to_setup()
+        c = HybridConfig.from_scenario(sc, cfg.compensation, cfg.site)
+        xs = experimental_setup(st, c, sc.path)
+        pl = plant
+        if c.site == "local" and c.actuator == "servo_hydraulic":  # the virtual lab's own model at the corner
+            from .ident.model import servo_model
+
+            pl = servo_model(virtual_lab(st, c, xs).plant)
+        sub = FrozenSubstructure(st, xs)
+        checks.append(_check(sub, pl, comp, crossing_times(sub, CORNER_TIMES), name))
+    return checks
