@@ -76,6 +76,16 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     return result
 
 
+def identify(scenario, site=None, out=None, key_file=None, realtime: bool = False, log=None):
+    """Identify the loaded plant of ``scenario``'s lab (``site``: "local", the virtual lab, or
+    "udp://HOST:PORT" with ``key_file``): an :class:`~vbcs_mb.hybrid.ident.plant.IdentifiedPlant`.
+    With ``out`` (a folder): ``out/plant.json`` (the file ``hybrid.plant_file`` reads) and
+    ``out/commands.csv`` (every command sent, through the gate)."""
+    from .hybrid.experiment import identify_scenario
+
+    return identify_scenario(_scenario(scenario), site, out, key_file, realtime, log)
+
+
 def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, allow_large: bool = False,
                log=None):
     """Run ``engines`` on ``scenario`` and compare each with the last (the reference);

@@ -22,7 +22,7 @@ PLUGINS: list = ["vbcs_mb.cli.run", "vbcs_mb.cli.hybrid", "vbcs_mb.cli.bench", "
 # which plugin has a command: `vbcs run ...` imports only its own module (view's and sweep's imports
 # cost ~50 ms); a command missing here is found by registering them all
 COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "keys": "vbcs_mb.cli.run",
-                  "hybrid": "vbcs_mb.cli.hybrid", "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
+                  "hybrid": "vbcs_mb.cli.hybrid", "identify": "vbcs_mb.cli.hybrid", "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
                   "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "view": "vbcs_mb.view"}
 
 

@@ -25,6 +25,14 @@ def register(sub) -> None:
     live_arguments(p)
     p.set_defaults(func=cmd_hybrid)
 
+    p = sub.add_parser("identify", help="identify the loaded plant on the test's site (multisine through the "
+                                        "gate); writes OUT/plant.json for hybrid.plant_file")
+    common(p, "identify", engine=False)
+    p.add_argument("--site", default=None, help="local | udp://HOST:PORT (default: scenario)")
+    p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
+    p.add_argument("--realtime", action="store_true", help="pace the excitation to the wall clock at dt")
+    p.set_defaults(func=cmd_identify)
+
     p = sub.add_parser("lab", help="the lab-side emulator: actuator model + specimen behind a network site")
     from ..hybrid.link.labcli import add_arguments as lab_arguments
 
@@ -80,6 +88,19 @@ def cmd_hybrid(args) -> int:
         line += f"; span1 midspan vs reference: PVE {m['pve']:.2%}, RMSD {m['rmsd']:.2%}, CC {m['cc']:.5f}"
     print(line)
     print(f"results in {out}/ (timeseries.csv, summary.json, commands.csv)")
+    return 0
+
+
+def cmd_identify(args) -> int:
+    from .. import api
+
+    scenario = api.load(args.scenario, args.overrides)
+    out = out_dir(args, "identify")
+    plant = api.identify(scenario, args.site, out, args.key, args.realtime, log=say)
+    modes = ", ".join(f"{m['hz']:.2f} Hz ({m['damping']:.1%})" for m in plant.modes if 0 < m["hz"] <= 100)
+    print(f"identified: order {plant.order}, fit {plant.fit['nrmse']:.2%} (displacement {plant.fit['nrmse_disp']:.2%}, "
+          f"force {plant.fit['nrmse_force']:.2%}); modes {modes or 'none below 100 Hz'}")
+    print(f"results in {out}/ (plant.json, commands.csv); use it with --set hybrid.plant_file=\"{out}/plant.json\"")
     return 0
 
 

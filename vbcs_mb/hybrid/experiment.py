@@ -108,6 +108,35 @@ def lab_site(scenario) -> LocalSite:
     return virtual_lab(setup, cfg, experimental_setup(setup, cfg, scenario.path))
 
 
+def identify_scenario(scenario, site_url=None, out=None, key_file=None, realtime=False, log=None):
+    """``vbcs identify``: the plant of the scenario's site (the test's own limits, gate and audit log)."""
+    from .ident.session import IdentifyOptions, identify
+
+    setup = scenario.to_setup()
+    cfg = HybridConfig.from_scenario(scenario, None, site_url)
+    xs = experimental_setup(setup, cfg, scenario.path)
+    try:
+        remote = parse_site_url(cfg.site).scheme != "local"
+    except VbcsError as e:
+        raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
+    options = remote_options(cfg, realtime, link_key(key_file, scenario)) if remote else {}
+    site = open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
+    audit = None
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        audit = AuditLog(Path(out) / "commands.csv", xs.actuators)
+    try:
+        plant = identify(site, limits(cfg), setup.dt, IdentifyOptions.from_hybrid(cfg), cfg.ramp_time, audit,
+                         realtime, log)
+    finally:
+        if audit is not None:
+            audit.close()
+    plant.site, plant.scenario = cfg.site, str(scenario.path)
+    if out is not None:
+        plant.save(Path(out) / "plant.json")
+    return plant
+
+
 def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None, site_options=None,
              realtime=False, key_file=None, reference=True, out=None, allow_large=False, log=None) -> Experiment:
     """Build the test of ``scenario`` (not started: the site is connected, nothing is sent). A remote

@@ -29,8 +29,8 @@ from .substructure import FrozenSubstructure, crossing_times
 
 __all__ = ["Prepared", "prepare", "loop_plant"]
 
-TIMES = 12  # frozen positions along the crossing (nominal)
-CORNER_TIMES = 6  # per [perturb] corner
+TIMES = 10  # frozen positions along the crossing (nominal)
+CORNER_TIMES = 5  # per [perturb] corner
 _IDENTIFIED = {}  # a deterministic virtual lab's plant, by the scenario's digest
 
 
@@ -108,11 +108,12 @@ def _with(scenario, values: dict):
     return replace(scenario, values=new)
 
 
-def _check(sub, plant, comp, times, case):
+def _check(case, comp):
+    name, sub, plant, times = case
     g = growth_along(sub, times, plant, comp)
     a = amplification(times, g)
     i = int(np.argmax(g[:, 0]))
-    return {"case": case, "amplification": float(np.exp(a)), "exponent": a, "growth_per_s": float(g[i, 0]),
+    return {"case": name, "amplification": float(np.exp(a)), "exponent": a, "growth_per_s": float(g[i, 0]),
             "hz": float(g[i, 1]), "t": float(times[i])}
 
 
@@ -121,54 +122,62 @@ def prepare(scenario, setup, cfg, xs, make_site, controller_for, log=None) -> Pr
     compensator is what is checked). Raises :class:`~.loopcheck.LoopRefused` before anything moves."""
     plant, audit = loop_plant(scenario, setup, cfg, xs, make_site, log)
     out = Prepared(plant, None, {}, audit)
-    if plant is None:
+    if plant is None or cfg.loop_check == "off" and not (cfg.compensation == "inverse"
+                                                         and cfg.compensation_design == "plant"):
         return out
     sub = FrozenSubstructure(setup, xs)
-    times = crossing_times(sub, TIMES)
+    cases = [("nominal", sub, plant, crossing_times(sub, TIMES))]
+    if cfg.loop_check == "perturb":
+        cases += _perturbed(scenario, cfg, plant)
     limit = np.log(cfg.loop_limit)
+
+    def worst(comp):
+        return max((_check(c, comp) for c in cases), key=lambda c: c["exponent"])
+
     if cfg.compensation == "inverse" and cfg.compensation_design == "plant":
         from .design import design
 
         def loop(comp):
-            a = amplification(times, growth_along(sub, times, plant, comp))
-            return a, a <= limit
+            w = worst(comp)
+            return w["exponent"], w["exponent"] <= limit
 
         out.design = design(plant, setup, sub, loop, log=log)
     if cfg.loop_check == "off":
         return out
     comp = controller_for(out.design).ctl.compensator
-    checks = [_check(sub, plant, comp, times, "nominal")]
-    if cfg.loop_check == "perturb":
-        checks += _perturbed(scenario, cfg, comp, plant, log)
-    worst = max(checks, key=lambda c: c["exponent"])
-    out.check = {"limit": cfg.loop_limit, "worst": worst, "checks": checks}
+    checks = [_check(c, comp) for c in cases]
+    w = max(checks, key=lambda c: c["exponent"])
+    out.check = {"limit": cfg.loop_limit, "worst": w, "checks": checks}
     if log:
-        log(f"loop check: amplification over the crossing {worst['amplification']:.3g} (limit {cfg.loop_limit:g}), "
-            f"{len(checks)} case(s); fastest growth {worst['growth_per_s']:.3g} 1/s at {worst['hz']:.3g} Hz")
-    if worst["exponent"] > limit:
-        where = "" if worst["case"] == "nominal" else f" with {worst['case']}"
+        log(f"loop check: amplification over the crossing {w['amplification']:.3g} (limit {cfg.loop_limit:g}), "
+            f"{len(checks)} case(s); fastest growth {w['growth_per_s']:.3g} 1/s at {w['hz']:.3g} Hz")
+    if w["exponent"] > limit:
+        where = "" if w["case"] == "nominal" else f" with {w['case']}"
         raise LoopRefused(
-            f"loop check: the compensated loop grows at {worst['growth_per_s']:.3g} 1/s at {worst['hz']:.3g} Hz "
-            f"(vehicle at t = {worst['t']:.3g} s{where}), amplifying a disturbance {worst['amplification']:.3g} times "
+            f"loop check: the compensated loop grows at {w['growth_per_s']:.3g} 1/s at {w['hz']:.3g} Hz "
+            f"(vehicle at t = {w['t']:.3g} s{where}), amplifying a disturbance {w['amplification']:.3g} times "
             f"over the crossing, more than hybrid.loop_limit = {cfg.loop_limit:g}: nothing was sent; "
-            f"{_advice(cfg)}")
+            f"{_advice(cfg, out.design)}")
     return out
 
 
-def _advice(cfg) -> str:
-    if cfg.compensation == "none":
-        return "the uncompensated loop itself is too lively: check the identified plant (vbcs identify)"
+def _advice(cfg, design) -> str:
+    if cfg.compensation == "none" or (design is not None and design.band == 0):
+        return ("even the uncompensated loop is too lively: check the identified plant (vbcs identify) and the "
+                "[perturb] ranges (or hybrid.loop_check = \"nominal\")")
     if cfg.compensation == "inverse" and cfg.compensation_design != "plant":
         return ("let the design choose band and notches (hybrid.compensation_design = \"plant\"), or lower "
                 "hybrid.compensation_band_hz")
-    return "lower hybrid.compensation_band_hz, or use hybrid.compensation = \"inverse\" (designed on the plant)"
+    return ("lower hybrid.compensation_band_hz, or use hybrid.compensation = \"inverse\" (designed on the "
+            "identified plant)")
 
 
-def _perturbed(scenario, cfg, comp, plant, log):
+def _perturbed(scenario, cfg, plant):
+    """The loop's cases at the [perturb] corners: (name, substructure, plant, times)."""
     from .config import HybridConfig
     from .experiment import experimental_setup, virtual_lab
 
-    checks = []
+    cases = []
     for values, name in _corners(scenario):
         sc = _with(scenario, values)
         st = sc.to_setup()
@@ -180,5 +189,5 @@ def _perturbed(scenario, cfg, comp, plant, log):
 
             pl = servo_model(virtual_lab(st, c, xs).plant)
         sub = FrozenSubstructure(st, xs)
-        checks.append(_check(sub, pl, comp, crossing_times(sub, CORNER_TIMES), name))
-    return checks
+        cases.append((name, sub, pl, crossing_times(sub, CORNER_TIMES)))
+    return cases
