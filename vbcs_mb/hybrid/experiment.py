@@ -108,6 +108,19 @@ def lab_site(scenario) -> LocalSite:
     return virtual_lab(setup, cfg, experimental_setup(setup, cfg, scenario.path))
 
 
+def corner(sc, cfg):
+    """A [perturb] corner of the test (the loop check's): its Setup, experimental setup and, on the
+    virtual servo-hydraulic lab, the lab's own exact model there (None otherwise)."""
+    st = sc.to_setup()
+    c = HybridConfig.from_scenario(sc, cfg.compensation, cfg.site)
+    xs = experimental_setup(st, c, sc.path)
+    if c.site == "local" and c.actuator == "servo_hydraulic":
+        from .ident.model import servo_model
+
+        return st, xs, servo_model(virtual_lab(st, c, xs).plant)
+    return st, xs, None
+
+
 def identify_scenario(scenario, site_url=None, out=None, key_file=None, realtime=False, log=None):
     """``vbcs identify``: the plant of the scenario's site (the test's own limits, gate and audit log)."""
     from .ident.session import IdentifyOptions, identify
@@ -170,7 +183,8 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
     n = len(xs.actuators)
     lag = actuator_bank(cfg, setup.dt, n).lag
     try:
-        prep = prepare(scenario, setup, cfg, xs, make_site, lambda d: LoopController(n, cfg, setup.dt, lag, d), log)
+        prep = prepare(scenario, setup, cfg, xs, make_site, lambda d: LoopController(n, cfg, setup.dt, lag, d),
+                       limits(cfg), lambda sc: corner(sc, cfg), log)
     except BaseException:
         engine.close()
         raise

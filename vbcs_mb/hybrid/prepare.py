@@ -52,9 +52,9 @@ class MemoryAudit:
         self.rows.append((t, k, phase, np.array(cmd, dtype=float)))
 
 
-def loop_plant(scenario, setup, cfg, xs, make_site, log=None):
-    """(the plant or None, the identification's audit rows): step 1 of the module doc."""
-    from .experiment import limits
+def loop_plant(scenario, setup, cfg, xs, make_site, limits, log=None):
+    """(the plant or None, the identification's audit rows): step 1 of the module doc; ``limits``:
+    the gate's :class:`~.gate.Limits`."""
     from .ident.plant import load_plant
     from .ident.session import IdentifyOptions, identify
 
@@ -72,7 +72,7 @@ def loop_plant(scenario, setup, cfg, xs, make_site, log=None):
     if key in _IDENTIFIED:
         return _IDENTIFIED[key], []
     audit = MemoryAudit()
-    plant = identify(make_site(), limits(cfg), setup.dt, IdentifyOptions.from_hybrid(cfg), cfg.ramp_time, audit,
+    plant = identify(make_site(), limits, setup.dt, IdentifyOptions.from_hybrid(cfg), cfg.ramp_time, audit,
                      log=log)
     plant.site, plant.scenario = cfg.site, str(getattr(scenario, "path", ""))
     if key is not None:
@@ -117,10 +117,12 @@ def _check(case, comp):
             "hz": float(g[i, 1]), "t": float(times[i])}
 
 
-def prepare(scenario, setup, cfg, xs, make_site, controller_for, log=None) -> Prepared:
+def prepare(scenario, setup, cfg, xs, make_site, controller_for, limits, corner=None, log=None) -> Prepared:
     """Steps 1-3 of the module doc; ``controller_for(design)`` builds the test's controller (its
-    compensator is what is checked). Raises :class:`~.loopcheck.LoopRefused` before anything moves."""
-    plant, audit = loop_plant(scenario, setup, cfg, xs, make_site, log)
+    compensator is what is checked), ``limits`` the gate's, ``corner(scenario)`` -> (setup, its
+    experimental setup, the lab's own model or None) for a ``[perturb]`` corner. Raises
+    :class:`~.loopcheck.LoopRefused` before anything moves."""
+    plant, audit = loop_plant(scenario, setup, cfg, xs, make_site, limits, log)
     out = Prepared(plant, None, {}, audit)
     if plant is None or cfg.loop_check == "off" and not (cfg.compensation == "inverse"
                                                          and cfg.compensation_design == "plant"):
@@ -128,7 +130,7 @@ def prepare(scenario, setup, cfg, xs, make_site, controller_for, log=None) -> Pr
     sub = FrozenSubstructure(setup, xs)
     cases = [("nominal", sub, plant, crossing_times(sub, TIMES))]
     if cfg.loop_check == "perturb":
-        cases += _perturbed(scenario, cfg, plant)
+        cases += _perturbed(scenario, plant, corner)
     limit = np.log(cfg.loop_limit)
 
     def worst(comp):
@@ -172,22 +174,11 @@ def _advice(cfg, design) -> str:
             "identified plant)")
 
 
-def _perturbed(scenario, cfg, plant):
+def _perturbed(scenario, plant, corner):
     """The loop's cases at the [perturb] corners: (name, substructure, plant, times)."""
-    from .config import HybridConfig
-    from .experiment import experimental_setup, virtual_lab
-
     cases = []
     for values, name in _corners(scenario):
-        sc = _with(scenario, values)
-        st = sc.to_setup()
-        c = HybridConfig.from_scenario(sc, cfg.compensation, cfg.site)
-        xs = experimental_setup(st, c, sc.path)
-        pl = plant
-        if c.site == "local" and c.actuator == "servo_hydraulic":  # the virtual lab's own model at the corner
-            from .ident.model import servo_model
-
-            pl = servo_model(virtual_lab(st, c, xs).plant)
+        st, xs, model = corner(_with(scenario, values))
         sub = FrozenSubstructure(st, xs)
-        cases.append((name, sub, pl, crossing_times(sub, CORNER_TIMES)))
+        cases.append((name, sub, model if model is not None else plant, crossing_times(sub, CORNER_TIMES)))
     return cases

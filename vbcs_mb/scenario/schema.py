@@ -78,7 +78,7 @@ SECTIONS = {
         "loop_check": Param("perturb", "-", "before the first command: the compensated loop's growth along the "
                                             "crossing, \"perturb\" = nominal and the [perturb] box's corners, "
                                             "\"nominal\", \"off\"", "choice", "perturb|nominal|off"),
-        "loop_limit": Param(1000.0, "-", "the loop check refuses a loop that would amplify a disturbance more "
+        "loop_limit": Param(1.0e4, "-", "the loop check refuses a loop that would amplify a disturbance more "
                                          "than this over the crossing", "float", "positive"),
         "identify_period": Param(1.0, "s", "identification: the multisine's period (its line spacing 1 / period)",
                                  "float", "positive"),

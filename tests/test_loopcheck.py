@@ -1,0 +1,97 @@
+"""The design on the identified plant and the loop check before the first command (hybrid/design.py,
+hybrid/loopcheck.py, hybrid/prepare.py, hybrid/substructure.py)."""
+
+import doctest
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from vbcs_mb.hybrid import design as design_module
+from vbcs_mb.hybrid.bandlimit import BandLimited
+from vbcs_mb.hybrid.config import HybridConfig
+from vbcs_mb.hybrid.control import LoopController
+from vbcs_mb.hybrid.experiment import experimental_setup, limits, virtual_lab
+from vbcs_mb.hybrid.ident.model import servo_model
+from vbcs_mb.hybrid.loopcheck import LoopRefused, closed_loop, compensator_tf, growth
+from vbcs_mb.hybrid.prepare import prepare
+from vbcs_mb.hybrid.substructure import FrozenSubstructure
+from vbcs_mb.scenario.loader import load
+
+CASE1, CASE2 = ROOT / "scenarios/case1.toml", ROOT / "scenarios/case2.toml"
+
+
+def test_doctests_pass():
+    assert doctest.testmod(design_module).failed == 0
+
+
+@pytest.fixture(scope="module")
+def case2(tmp_path_factory):
+    """Case 2's servo-hydraulic virtual lab and its exact model, written as a plant file."""
+    sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"'])
+    setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
+    xs = experimental_setup(setup, cfg, sc.path)
+    plant = servo_model(virtual_lab(setup, cfg, xs).plant)
+    plant.excitation["f_max_hz"] = 100.0
+    path = tmp_path_factory.mktemp("plant") / "plant.json"
+    plant.save(path)
+    return path, plant, setup, xs
+
+
+def prepared(case2, *sets):
+    from vbcs_mb.hybrid import prepare as prepare_module
+
+    prepare_module.TIMES = 4  # a shortened check for the tests (the specimen over span 1 among them)
+    path, _, _, _ = case2
+    sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"', f'hybrid.plant_file="{path}"', *sets])
+    setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
+    xs = experimental_setup(setup, cfg, sc.path)
+    n = len(xs.actuators)
+
+    def nothing_moves():
+        raise AssertionError("the loop check must not open the site")
+
+    return prepare(sc, setup, cfg, xs, nothing_moves, lambda d: LoopController(n, cfg, setup.dt, 14.29e-3, d),
+                   limits(cfg))
+
+
+def test_the_notch_sits_on_the_identified_mode(case2):
+    _, plant, setup, _ = case2
+    notches = design_module.notches_for(plant, 6.0, setup.dt)
+    # Case 2's loaded mode: a bogie on its primary springs in series with the oil columns, 26.28 Hz, 1.6 %
+    assert [f0 for f0, _ in notches] == [26.278, 39.909]
+    bl = BandLimited(lambda f: 1.0 / plant.own(f), setup.dt, 6.0, notches=notches)
+    # the notch's zeros are on the unit circle at f0: the correction Q F N vanishes there, H = 1
+    assert abs(bl.response(np.array([26.278]))[0] - 1.0) < 1e-9
+    assert abs(bl.response(np.array([26.278 * 1.15]))[0] - 1.0) > 0.2  # and acts only near it
+
+
+def test_the_frozen_loop_grows_where_the_test_stopped(case2):
+    """Eq. 15's inverse at 6 Hz with no notch: the frozen loop (the specimen on span 1) grows at 11 1/s at
+    26.6 Hz; the test itself stops at 2.11 s on a 26 Hz oscillation (docs/actuator-csi.md)."""
+    _, plant, setup, xs = case2
+    from vbcs_mb.hybrid.compensators import Inverse
+
+    sub = FrozenSubstructure(setup, xs)
+    bl = BandLimited(Inverse(1.5, 210.0, 5e-4, setup.dt).response, setup.dt, 6.0)
+    g, hz = growth(closed_loop(sub, 1.6, plant, *compensator_tf(bl)), setup.dt)
+    assert g == pytest.approx(11.06, rel=0.02) and hz == pytest.approx(26.55, abs=0.2)
+    notched = BandLimited(Inverse(1.5, 210.0, 5e-4, setup.dt).response, setup.dt, 6.0, notches=((26.278, 3.0),))
+    assert growth(closed_loop(sub, 1.6, plant, *compensator_tf(notched)), setup.dt)[0] < 5.0
+
+
+def test_the_loop_check_refuses_the_6_hz_band_without_notch(case2):
+    with pytest.raises(LoopRefused, match=(
+            r"^loop check: the compensated loop grows at [0-9.]+ 1/s at 2[67][.0-9]* Hz \(vehicle at t = [0-9.]+ s\), "
+            r"amplifying a disturbance [0-9.e+]+ times over the crossing, more than hybrid.loop_limit = 10000: "
+            r"nothing was sent; let the design choose band and notches \(hybrid.compensation_design = \"plant\"\), "
+            r"or lower hybrid.compensation_band_hz$")):
+        prepared(case2, 'hybrid.compensation_design="eq15"', 'hybrid.loop_check="nominal"')
+
+
+def test_the_design_passes_its_own_check(case2):
+    p = prepared(case2, 'hybrid.loop_check="nominal"')
+    d = p.design
+    assert 0 < d.band <= 6.0 and [f0 for f0, _ in d.notches][:1] == [26.278]
+    assert p.check["worst"]["amplification"] <= 1000
+    assert d.j2 < d.j2_none  # Case 2's target (the bridge's deflection) is inside the band: compensation helps
