@@ -54,6 +54,7 @@ def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: boo
     from .compose import run_scenario
 
     result, rec = run_scenario(_scenario(scenario), engine, out, rerun, realtime, allow_large, log, live)
+    rec.linger(log)  # the live view stays up for late viewers, the results written
     rec.check()  # a failed recording: after the results are written
     return result
 
@@ -72,6 +73,7 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
 
     result, rec = hybrid_scenario(_scenario(scenario), engine, site, compensation, realtime, reference, out, rerun,
                                   key_file, site_options, allow_large, log, live)
+    rec.linger(log)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
 
@@ -111,7 +113,7 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
             recordings.append(rec)
         check = compare_engines(setup, results)
         if tmp is not None:
-            write_report(tmp, sc.path, check)
+            write_report(tmp, sc, check)
     if out is not None:
         check.path = Path(out)
         for name, r in results.items():

@@ -1,4 +1,7 @@
-"""The front end a run talks to: buffers rows and side-view frames, hands them to a writer in blocks."""
+"""The front end a run talks to: buffers rows and side-view frames, hands them to a writer in blocks.
+
+The writer's modules (rerun's side, the drawing) are imported when a recorder is made, not with
+this module: a run without ``--rerun`` or a live view does not pay for them (~50 ms)."""
 
 from __future__ import annotations
 
@@ -6,9 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .background import ChildWriter
-from .layout import GEOMETRY_RATE, Layout
-from .writer import RecordingError, RrdWriter
+from .style import GEOMETRY_RATE
 
 FLUSH_ROWS = 4096  # buffered steps per send_columns call
 
@@ -39,6 +40,10 @@ class Recorder:
             from ..engines.base import channel_names as default_names
 
             channel_names = default_names(setup)
+        from .background import ChildWriter
+        from .layout import Layout
+        from .writer import RrdWriter
+
         self.path = Path(path)
         self.layout = Layout(setup, channel_names, geometry_rate, exaggeration, specimen_car, actuators, name,
                              force_scale)
@@ -125,6 +130,8 @@ class Recorder:
 
     def flush(self) -> None:
         """Send the buffered rows and frames (after a writer error: drop them)."""
+        from .writer import RecordingError
+
         try:
             if self._n and self.error is None:
                 self.writer.log_block(self._t[: self._n], self._rows[: self._n])
@@ -153,6 +160,8 @@ class Recorder:
             return
         self.closed = True
         self.flush()
+        from .writer import RecordingError
+
         try:
             self.writer.close()
         except RecordingError as e:
@@ -174,7 +183,8 @@ class recording:
     ``with recording(path, setup, live=options, driver=driver, **options) as rec:
     simulate(..., on_step=rec.bind(engine, driver))``. Leaving the block closes both but does not raise a
     writer failure: the caller finishes its own work first (the hybrid test's safe ramp, the summary) and
-    then calls :meth:`check`. :meth:`status` shows the state of the test in the live view.
+    then calls :meth:`linger` (the live view stays up for late viewers) and :meth:`check`. :meth:`status` shows
+    the state of the test in the live view.
     """
 
     def __init__(self, path, setup, live=None, driver=None, **kw):
@@ -191,6 +201,8 @@ class recording:
                 self.live = LiveView(live, layout, limits(driver))
             except BaseException:
                 if self.rec is not None:  # do not leave the file's writer process behind
+                    from .writer import RecordingError
+
                     try:
                         self.rec.close()
                     except RecordingError:
@@ -232,14 +244,23 @@ class recording:
     def __exit__(self, exc_type, exc, tb):
         if self.live is not None:
             state = self._state or "complete"
-            if exc_type is not None:
-                state = f"stopped: {exc_type.__name__}: {exc}"
-            self.live.close(state)
+            if exc_type is not None:  # an error: no time for late viewers
+                self.live.close(f"stopped: {exc_type.__name__}: {exc}")
+            else:  # everything sent; still served until linger() (late viewers)
+                self.live.finish(state)
         if self.rec is not None:
+            from .writer import RecordingError
+
             try:
                 self.rec.close()
             except RecordingError as e:
                 self.error = e
+
+    def linger(self, log=None) -> None:
+        """After the results are written: keep the live view up for viewers that join late
+        (:meth:`~vbcs_mb.record.live.LiveView.linger`), then close it. Nothing without a live view."""
+        if self.live is not None:
+            self.live.linger(log or (lambda line: print(line, flush=True)))
 
     def check(self) -> None:
         """Raise the writer's failure, if there was one (a VbcsError: the CLI prints one line, exit 2)."""
@@ -249,6 +270,8 @@ class recording:
 
 def _layout(setup, channel_names=None, geometry_rate=GEOMETRY_RATE, exaggeration=None, specimen_car=None,
             actuators=None, name=None, force_scale=None, **_):
+    from .layout import Layout
+
     if channel_names is None:
         from ..engines.base import channel_names as default_names
 

@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+GEOMETRY_RATE = 50.0  # Hz: side-view frames per simulated second
+
 # one hue per car (tab10 without its red, which marks the lab's actuators); repeats after nine cars
 CAR_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194),
               (188, 189, 34), (23, 190, 207), (127, 127, 127)]
@@ -21,6 +23,7 @@ DECK, UNDEFORMED, GROUND, SURFACE, SPRING = (30, 60, 140), (190, 190, 190), (120
     (160, 160, 160)
 ACTUATOR = (214, 39, 40)
 TARGET, COMMAND, MEASURED, LIMIT = (90, 90, 90), (255, 127, 14), (214, 39, 40), (200, 160, 160)
+LIMIT_35, LIMIT_5 = (200, 30, 30), (120, 120, 120)  # EN 1990 A2 deck acceleration limits: ballasted, direct fastening
 MAX_LEGEND = 6  # series per plot that a legend shows without cutting them off
 
 
