@@ -168,7 +168,27 @@ def crosscheck_case1(work, png):
     shutil.copyfile(work / "crosscheck/overlay.png", png)
 
 
+def _ident_case2(work):
+    """viz/ident_figures.py on Case 2, servo-hydraulic (both pictures at once, into ``work``)."""
+    out = work / "ident"
+    if not (out / "loop-nyquist-case2.png").is_file():
+        _viz("ident_figures").case2_figures(out)
+    return out
+
+
+def ident_bode_case2(work, png):
+    """viz/ident_figures.py: Case 2's servo-hydraulic plant, identified against the virtual lab's exact model."""
+    shutil.copyfile(_ident_case2(work) / png.name, png)
+
+
+def loop_nyquist_case2(work, png):
+    """viz/ident_figures.py: the eigenloci of Case 2's compensated loop, Eq. 15's 6 Hz inverse and the design."""
+    shutil.copyfile(_ident_case2(work) / png.name, png)
+
+
 IMAGES = {  # file in docs/img: its maker (its docstring says what it shows)
+    "ident-bode-case2.png": ident_bode_case2,
+    "loop-nyquist-case2.png": loop_nyquist_case2,
     "hslm_envelope.png": hslm_envelope,
     "hslm_sweep.png": hslm_sweep,
     "crosscheck-case1.png": crosscheck_case1,
