@@ -40,10 +40,18 @@ class Smooth:
 
 
 def hybrid(path, sets, engine, out, site_url=None, **kw) -> dict:
-    """The summary of a hybrid test of ``path`` with ``--set`` strings ``sets``, written to ``out``."""
+    """The summary of a hybrid test of ``path`` with ``--set`` strings ``sets``, written to ``out``.
+
+    Without a ``hybrid.plant_file`` in ``sets`` the test runs as before identification existed
+    (``plant_file = ""``: the compensators invert Eq. 15, no loop check), which is what the tests
+    of the loop, the gate and the sites are about and keeps them fast; the identify-design-check
+    default is tested in test_identify.py and test_loopcheck.py."""
     from vbcs_mb import api
     from vbcs_mb.scenario.loader import load
 
+    sets = list(sets)
+    if not any("plant_file" in s for s in sets):
+        sets = ['hybrid.plant_file=""', *sets]
     return api.hybrid(load(path, sets), engine, site=site_url, out=out, **kw).summary
 
 

@@ -29,7 +29,7 @@ def test_uncompensated_error_is_the_actuator_lag(case1_runs, tmp_path):
     # the roughness' content up to 79 Hz sees less phase delay than the low-frequency lag: 8-15 ms
     assert 8.0 < s["tracking"]["act1"]["J1_ms"] < 15.0
     # on a smooth road (content below ~10 Hz) the lag is the actuator's 2 xi / w + tau - dt/2 = 14.3 ms
-    smooth = hybrid(CASE1, ['roughness.class="none"'], "handcoded", tmp_path, reference=False)
+    smooth = hybrid(CASE1, ['roughness.class="none"'], "handcoded", tmp_path, reference=False, compensation="none")
     assert smooth["tracking"]["act1"]["J1_ms"] == pytest.approx(14.3, abs=0.7)
 
 

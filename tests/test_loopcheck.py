@@ -95,3 +95,17 @@ def test_the_design_passes_its_own_check(case2):
     assert 0 < d.band <= 6.0 and [f0 for f0, _ in d.notches][:1] == [26.278]
     assert p.check["worst"]["amplification"] <= 1000
     assert d.j2 < d.j2_none  # Case 2's target (the bridge's deflection) is inside the band: compensation helps
+
+
+def test_the_default_identifies_designs_checks_and_lands_case1_within_1_percent(tmp_path):
+    """Case 1 under the servo-hydraulic actuator with the scenario's defaults, nothing tuned: identified,
+    designed (6 Hz: the sprung mass' mode lies inside the band, nothing to notch), checked, run."""
+    from vbcs_mb import api
+
+    s = api.hybrid(load(CASE1, ['hybrid.actuator="servo_hydraulic"', "hybrid.identify_period=0.5"]),
+                   out=tmp_path / "t").summary
+    h = s["hybrid"]
+    assert h["compensation"] == "inverse" and h["design"]["band_hz"] == 6.0 and h["design"]["notches"] == []
+    assert h["loop_check"]["worst"]["amplification"] < 10  # Case 1's loop barely grows (1.2 measured)
+    assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.01  # measured 0.51 %
+    assert (tmp_path / "t/identify/plant.json").is_file() and (tmp_path / "t/identify/commands.csv").is_file()

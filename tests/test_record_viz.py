@@ -330,7 +330,8 @@ def test_run_and_hybrid_commands_write_recordings(tmp_path):
     t, rows = entity(tmp_path / "case1.rrd", "/timeseries/midspan/disp", "Scalars:scalars")
     same_as_csv([v[0] for v in rows], csv["span1.mid.disp"], 1e3)
     assert view_names(tmp_path / "case1.rrd")  # the blueprint is there
-    r = subprocess.run(base + ["hybrid", str(ROOT / "scenarios/case2.toml"), "--out", str(tmp_path / "hyb"),
+    r = subprocess.run(base + ["hybrid", str(ROOT / "scenarios/case2.toml"), "--set", 'hybrid.plant_file=""', "--out",
+                               str(tmp_path / "hyb"),
                                "--set", "run.t_end=0.5", "--no-reference", "--rerun", str(tmp_path / "case2.rrd")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

@@ -7,8 +7,8 @@
    ramped to safe and closed; a virtual lab, deterministic, is identified once per process);
    a path reads a plant file (``vbcs identify``); ``""`` none: the compensators then invert
    Eq. 15 and there is no loop check (the former behaviour);
-2. **the design** (``hybrid.compensation = "inverse"`` and ``compensation_design = "plant"``):
-   :func:`~.design.design` picks band, taps and notches from the plant;
+2. **the design** (``hybrid.compensation = "inverse"`` and ``compensation_design = "plant"``, a
+   band > 0): :func:`~.design.design` picks band, taps and notches from the plant;
 3. **the loop check** (``hybrid.loop_check``: ``"perturb"``, ``"nominal"`` or ``"off"``): the
    frozen loop's growth along the crossing (:mod:`.loopcheck`), integrated: a loop that would
    amplify a disturbance more than ``hybrid.loop_limit`` times over the crossing is refused
@@ -108,6 +108,12 @@ def _with(scenario, values: dict):
     return replace(scenario, values=new)
 
 
+def designed(cfg) -> bool:
+    """Whether the test's compensator is designed on the plant: inverse compensation, design "plant",
+    a band (``compensation_band_hz = 0`` asks for the exact, unbounded compensators of Eq. 15)."""
+    return cfg.compensation == "inverse" and cfg.compensation_design == "plant" and cfg.compensation_band_hz > 0
+
+
 def _check(case, comp):
     name, sub, plant, times = case
     g = growth_along(sub, times, plant, comp)
@@ -124,8 +130,7 @@ def prepare(scenario, setup, cfg, xs, make_site, controller_for, limits, corner=
     :class:`~.loopcheck.LoopRefused` before anything moves."""
     plant, audit = loop_plant(scenario, setup, cfg, xs, make_site, limits, log)
     out = Prepared(plant, None, {}, audit)
-    if plant is None or cfg.loop_check == "off" and not (cfg.compensation == "inverse"
-                                                         and cfg.compensation_design == "plant"):
+    if plant is None or cfg.loop_check == "off" and not designed(cfg):
         return out
     sub = FrozenSubstructure(setup, xs)
     cases = [("nominal", sub, plant, crossing_times(sub, TIMES))]
@@ -136,7 +141,7 @@ def prepare(scenario, setup, cfg, xs, make_site, controller_for, limits, corner=
     def worst(comp):
         return max((_check(c, comp) for c in cases), key=lambda c: c["exponent"])
 
-    if cfg.compensation == "inverse" and cfg.compensation_design == "plant":
+    if designed(cfg):
         from .design import design
 
         def loop(comp):
