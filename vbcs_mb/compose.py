@@ -57,20 +57,33 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
     from .estimate import check_resources
     from .record import recording
     from .run import simulate
+    from .verified import run as verified_run
 
     setup = sc.to_setup()
     check_resources(setup, engine, out=out, allow_large=allow_large or sc["run.allow_large"], log=log)
     named = {"name": name} if name else {}
     with folder(out) as tmp, recording(rerun, setup, live=live, **named) as rec:  # its processes start first
         announce(rec, log)
-        with compiled_only(realtime):  # a cold cache: a paced run compiles first rather than step in Python
-            eng = make_engine(engine, setup)
-        try:
-            result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime)
-        finally:
-            eng.close()
+        if setup.verify != "off" and not realtime:  # measured: the run at halved steps (vbcs_mb.verified)
+            result = verified_run(setup, engine, Provenance.of(sc), on_first=rec.bind, stream=tmp,
+                                  allow_large=allow_large or sc["run.allow_large"])
+            if tmp is not None:
+                result.write_into(tmp)
+        else:
+            with compiled_only(realtime):  # a cold cache: a paced run compiles first rather than step in Python
+                eng = make_engine(engine, setup)
+            try:
+                result = simulate(eng, tmp, Provenance.of(sc), on_step=rec.bind(eng), realtime=realtime,
+                                  extra_summary=_unverified(setup))
+            finally:
+                eng.close()
         rec.status(end_state(result))
     return done(result, out, tmp), rec
+
+
+def _unverified(setup) -> dict:
+    why = "run.verify = \"off\"" if setup.verify == "off" else "a paced (real-time) run"
+    return {"verification": {"mode": setup.verify, "status": "skipped", "reason": why}}
 
 
 def hybrid_scenario(sc, engine: str = "handcoded", site=None, compensation=None, realtime: bool = False,

@@ -4,7 +4,7 @@ Unknowns ``x = [bridge, vehicle]``: the bridge's free FE DOFs (or, with a modal 
 the modal coordinates of its modes below it), then the vehicle DOFs of
 :mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving contacts
 enter as forces (:mod:`vbcs_mb.engines.coupling`). Settings (scenario section
-``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto" = 1 / (4 dt)).
+``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`).
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ import numpy as np
 import scipy.linalg as sl
 import scipy.sparse as sp
 
-from ..accuracy import check_step
+from ..accuracy import check_step, floor3
 from ..bridge.fe import assemble
 from ..errors import DivergedError, StabilityError, VbcsError
-from ..guard import Guard, roughness_bound
+from ..guard import Guard, roughness_bound, static_scale
 from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
@@ -28,6 +28,7 @@ from .warm import first_run_in_python
 from .base import channel_names
 from .coupling import RoughnessTable, contact_forces, make_coupling
 from .integrators import INTEGRATORS, BandedSystem
+from .modes import _span_modes, blocks, cutoff
 from .stability import critical_omega, modal_damping
 from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
@@ -35,15 +36,6 @@ COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # inte
 
 GUARD_EVERY = 32  # steps between the engine's own divergence checks
 _critical_omega = functools.lru_cache(maxsize=1024)(critical_omega)  # a bisection, 3 ms: once per damping ratio
-
-
-@functools.lru_cache(maxsize=64)
-def _span_modes(K: bytes, M: bytes, n: int):
-    """eigh(K, M) of one block of the bridge, by its matrices' bytes: the same span is solved once
-    per process (Case 2's five spans are one; a sweep's runs share them), exactly as without it."""
-    lam, phi = sl.eigh(np.frombuffer(K).reshape(n, n), np.frombuffer(M).reshape(n, n))
-    lam.flags.writeable = phi.flags.writeable = False
-    return lam, phi
 
 
 class BridgeBasis:
@@ -85,11 +77,7 @@ class BridgeBasis:
         self.n = self.M.shape[0]
 
     def _blocks(self):
-        s, ed = self.beam.spec, self.beam.elem_dofs
-        if s.continuous:
-            return [np.arange(self.beam.n)]
-        ne = s.elements_per_span
-        return [np.unique(ed[j * ne : (j + 1) * ne][ed[j * ne : (j + 1) * ne] < self.beam.n]) for j in range(s.spans)]
+        return blocks(self.beam)
 
     def physical(self, q):
         return self.Phi @ q if self.modal else q
@@ -100,13 +88,6 @@ class BridgeBasis:
         return np.ascontiguousarray(interp @ self.Phi) if self.modal else interp.toarray()
 
 
-def cutoff(modal_cutoff_hz, dt: float) -> float:
-    """The cut-off (Hz) for a ``modal_cutoff_hz`` setting: "auto" keeps the modes with w dt <= pi / 2
-    (f <= 1 / (4 dt), 250 Hz at 1 ms): a margin of 4 / pi to central differences' limit w dt < 2,
-    which holds at any damping (:mod:`.stability`), and the modes the step resolves."""
-    return 0.25 / dt if modal_cutoff_hz == "auto" else float(modal_cutoff_hz)
-
-
 class HandcodedEngine:
     name = "handcoded"
 
@@ -115,7 +96,7 @@ class HandcodedEngine:
         self.python = first_run_in_python(setup, integrator, COMPILED.get(integrator))
         self._contact_forces, self._fill_row = jit.impl(contact_forces), jit.impl(fill_row)
         self.integrator_name = integrator
-        self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup.dt), modal_cutoff_hz == "auto"
+        self.cutoff_hz, self._auto_cutoff = cutoff(modal_cutoff_hz, setup), modal_cutoff_hz == "auto"
         self.beam = assemble(setup.bridge)
         self.basis = BridgeBasis(self.beam, self.cutoff_hz)
         self.vs = vehicle_system(setup.vehicle)
@@ -138,10 +119,10 @@ class HandcodedEngine:
         self.t = 0.0
         self.k = 0
         u0 = np.zeros(self.n)
-        r0 = np.asarray(setup.profile(self.vs.contact_x), dtype=float)
+        r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
         self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup))
+        self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()
 
@@ -176,11 +157,13 @@ class HandcodedEngine:
         i = int(top[np.argmin(crits)])
         crit = float(crits.min())
         if not dt < crit:  # a NaN limit (a NaN mode) is no licence either
-            raise StabilityError(
+            err = StabilityError(
                 f"central difference is unstable at dt = {dt:g} s: the highest mode ({w[i] / (2 * np.pi):.0f} Hz, "
-                f"damping ratio {z[i]:.3g}) needs dt < {crit:.3g} s; use handcoded.integrator = \"cr\" or "
-                + (f"\"newmark\", or run.dt < {crit:.3g} s (the wheel contacts stiffen the kept modes)" if self._auto_cutoff
+                f"damping ratio {z[i]:.3g}) needs dt <= {floor3(crit * (1 - 1e-9)):.3g} s; use handcoded.integrator = \"cr\" or "
+                + (f"\"newmark\", or run.dt <= {floor3(crit * (1 - 1e-9)):.3g} s (the wheel contacts stiffen the kept modes)" if self._auto_cutoff
                    else "\"newmark\", or handcoded.modal_cutoff_hz = \"auto\""))
+            err.advised = floor3(crit * (1 - 1e-9))
+            raise err
         return crit
 
     def _contact_stiffening(self) -> float:
@@ -217,7 +200,8 @@ class HandcodedEngine:
         s, vs, b = self.setup, self.vs, self.beam
         sp_ = s.bridge
         margin = 1.0 + s.speed * s.dt * 4
-        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin)
+        self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.speed * s.t_end + margin,
+                                    travel=s.speed * s.dt)  # averaged over a step's travel
         nc = len(vs.static_loads)
         self.fext = np.zeros(nc)
         self.w, self.wd, self.R = np.zeros(nc), np.zeros(nc), np.zeros(nc)
