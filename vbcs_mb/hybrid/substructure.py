@@ -30,12 +30,13 @@ class FrozenSubstructure:
 
     def __init__(self, setup, xs, cutoff_hz="auto"):
         from ..bridge.fe import assemble
-        from ..engines.handcoded import BridgeBasis, cutoff
+        from ..engines.handcoded import BridgeBasis
+        from ..engines.modes import cutoff
         from ..vehicle.matrices import vehicle_system
 
         self.setup, self.xs = setup, xs
         rest, _ = setup.vehicle.without_car(xs.car)
-        self.basis = BridgeBasis(assemble(setup.bridge), cutoff(cutoff_hz, setup.dt))
+        self.basis = BridgeBasis(assemble(setup.bridge), cutoff(cutoff_hz, setup))
         self.vs = vehicle_system(rest)
         self.vert = np.flatnonzero(xs.vertical)
         self.S = xs.mean()[self.vert]  # (n_v actuators, specimen contacts)
