@@ -1,4 +1,4 @@
-"""The loop check: the compensated loop's stability margin, before the first command moves anything.
+"""The loop check: the compensated loop's growth along the crossing, before the first command moves anything.
 
 The loop of a hybrid test closes through the lab and the numerical substructure: command u = H T
 (the compensator H on the targets T), the lab's measured forces F = P_F u (the identified
@@ -9,39 +9,27 @@ included, so its return ratio at z = e^(i 2 pi f dt) is
 
     L(f) = -H(f) R(f) P_F(f)        (n x n: every vertical actuator)
 
-and the margin is the smallest singular value of the return difference I + L over f (the
-generalised Nyquist criterion's distance to the critical point; for one actuator |1 + L|, the
-distance of the Nyquist curve from -1): a margin m guarantees a gain margin of 1 / (1 - m) and
-a phase margin of 2 arcsin(m / 2) at least (0.5: 6 dB and 29 deg). It is checked at ``times``
-along the crossing (the specimen's contacts on the bridge) and for every corner of the
-``[perturb]`` box, over the identified band; a test whose margin is below ``limit`` is refused
-in one line naming the frequency, the margin and what to change.
+(:func:`return_ratio`, the eigenloci of the docs' Nyquist plot). The check itself does not read
+a distance from -1: the bridge is undamped, so even the uncompensated loop passes arbitrarily
+close to it. It closes the frozen loop as one discrete state matrix (:func:`closed_loop`), takes
+its fastest-growing mode ln|mu| / dt (:func:`growth`) at ``times`` along the crossing
+(:func:`growth_along`), and integrates the positive growth over the crossing
+(:func:`amplification`): exp of that is how much the loop can amplify a disturbance while the
+vehicle crosses. :mod:`.prepare` refuses a test above ``hybrid.loop_limit`` in one line naming
+the frequency, the growth and what to change (:class:`LoopRefused`).
+
+Worked example: a mode growing at 2 1/s for the 3 s the specimen is on the bridge amplifies
+by e^6 = 403; at 11 1/s for 2.3 s by 1.0e11.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from ..errors import VbcsError
+from ..errors import LoopRefused
 
-__all__ = ["LIMIT", "Margin", "margin", "check_loop", "LoopRefused"]
-
-LIMIT = 0.5  # the least margin accepted: gain margin 6 dB, phase margin 29 deg
-
-
-class LoopRefused(VbcsError):
-    """The compensated loop's margin is below the limit: nothing was sent."""
-
-
-@dataclass
-class Margin:
-    value: float  # min over f of sigma_min(I + L)
-    hz: float  # where
-    t: float  # s, the frozen time of the crossing
-    case: str = "nominal"  # or the [perturb] corner
-    curve: dict = field(default_factory=dict)  # f, L's eigenvalues at the worst time (for the Nyquist plot)
+__all__ = ["LoopRefused", "frequencies", "return_ratio", "compensator_tf", "closed_loop", "growth", "growth_along",
+           "amplification"]
 
 
 def frequencies(f_max, dt, count=1500) -> np.ndarray:
@@ -105,8 +93,6 @@ def growth(A, dt) -> tuple[float, float]:
     mu = mu[np.abs(mu) > 1e-12]
     i = int(np.argmax(np.abs(mu)))
     return float(np.log(abs(mu[i])) / dt), float(abs(np.angle(mu[i])) / (2 * np.pi * dt))
-
-
 
 
 def growth_along(sub, times, plant, comp, k=1.0) -> np.ndarray:

@@ -9,6 +9,7 @@ renders this table as the scenario reference in the README.
 
 from __future__ import annotations
 
+from ..hybrid.names import COMPENSATIONS
 from ..params import Param
 
 SECTIONS = {
@@ -69,9 +70,9 @@ SECTIONS = {
         "horizontal": Param(True, "-", "horizontal actuators at the specimen's couplers (force control)", "bool"),
         "site": Param("local", "-", "\"local\" (virtual lab: actuator model + virtual specimen) or "
                                     "\"udp://HOST:PORT\" (a remote lab)", "str"),
-        "compensation": Param("inverse", "-", "delay compensation: none, polynomial, inverse or adaptive (inverse: "
-                                             "designed on the identified plant, see compensation_design)", "choice",
-                              "none|polynomial|inverse|adaptive"),
+        "compensation": Param("inverse", "-", "delay compensation: " + ", ".join(COMPENSATIONS[:-1]) + " or "
+                              + COMPENSATIONS[-1] + " (inverse: designed on the identified plant, see "
+                              "compensation_design)", "choice", "|".join(COMPENSATIONS)),
         "compensation_design": Param("plant", "-", "inverse compensation: \"plant\" = band, taps and notches "
                                                    "designed on the identified plant for the least predicted tracking "
                                                    "error (docs/actuator-csi.md; needs plant_file), \"eq15\" = "

@@ -24,7 +24,7 @@ __all__ = ["servo_model", "output_map"]
 def output_map(lab) -> np.ndarray:
     """M (2 n_v, states): the vertical actuators' measured (disp, force) deviations per state."""
     ix, iq, iv, iqd, _ = lab._slices()
-    spec, n = lab.specimen, lab.n
+    spec = lab.specimen
     size = lab.Phi.shape[0]
     lab.reset()
     q0, x0 = spec.q.copy(), lab.x0.copy()
