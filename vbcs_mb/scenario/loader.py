@@ -170,7 +170,7 @@ def to_toml(scenario: Scenario) -> str:
     for section, table in scenario.values.items():
         lines.append(f"[{section}]")
         for key, value in table.items():
-            if key.endswith("file") and isinstance(value, str) and value:
+            if key.endswith("file") and isinstance(value, str) and value and value != "auto":  # hybrid.plant_file
                 value = str(_file(scenario.path, value).resolve())
             lines.append(f"{json.dumps(key) if '.' in key else key} = {toml_literal(value)}")
         lines.append("")
