@@ -203,6 +203,7 @@ def test_safe_stop_ramps_from_the_last_accepted_command_through_the_gate(tmp_pat
         real = PID.__init__
         monkeypatch.setattr(PID, "__init__", lambda self, kp=0.0, *a, **kw: real(self, 1e308, *a, **kw))
     out = tmp_path / "run"
+    sets = ['hybrid.compensation="none"', *sets]  # the rates above are the uncompensated loop's (the former default)
     with pytest.raises(VbcsError) as e:
         hybrid(CASE1, sets, "handcoded", out, reference=False)
     assert re.search(r"^hybrid test stopped safely: interlock at t = [0-9.]+ s: " + reason, str(e.value))

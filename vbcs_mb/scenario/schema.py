@@ -87,7 +87,7 @@ SECTIONS = {
         "loop_limit": Param(1.0e4, "-", "the loop check refuses a loop that would amplify a disturbance more "
                                          "than this over the crossing", "float", "positive"),
         "identify_period": Param(1.0, "s", "identification: the multisine's period (its line spacing 1 / period)",
-                                 "float", "positive"),
+                                 "float", "positive<=60"),
         "identify_band_hz": Param(100.0, "Hz", "identification: its highest line", "float", "positive"),
         "identify_amplitude": Param(1.0e-3, "m", "identification: the largest excursion from the start (and a "
                                                  "quarter of the velocity and acceleration limits at most)", "float",
