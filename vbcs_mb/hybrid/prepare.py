@@ -116,6 +116,8 @@ def designed(cfg) -> bool:
 
 def _check(case, comp):
     name, sub, plant, times = case
+    if len(times) == 0:  # the specimen never reaches the bridge in this test: nothing closes the loop
+        return {"case": name, "amplification": 1.0, "exponent": 0.0, "growth_per_s": 0.0, "hz": 0.0, "t": 0.0}
     g = growth_along(sub, times, plant, comp)
     a = amplification(times, g)
     i = int(np.argmax(g[:, 0]))
