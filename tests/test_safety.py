@@ -322,7 +322,7 @@ def test_a_lab_measuring_far_from_the_command_stops_safely(tmp_path, monkeypatch
     # the issue: a lab 0.5 m (5x the stroke) from the command ran all 900 steps, then failed on a metric
     lying_lab(monkeypatch, offset, after)
     with pytest.raises(VbcsError) as e:
-        hybrid(CASE1, [], "handcoded", tmp_path, reference=True)
+        hybrid(CASE1, [], "handcoded", tmp_path, reference=True, compensation="none")  # the uncompensated offsets
     assert re.match(r"hybrid test stopped safely: interlock at t = [0-9.]+ s: " + reason, str(e.value))
     s = json.loads((tmp_path / "summary.json").read_text())
     ramp = s["hybrid"]["safe_ramp"]

@@ -114,7 +114,8 @@ def test_1_the_labs_acceleration_limit_holds_after_a_gap():
 def test_2_a_full_disk_does_not_block_the_safe_ramp(tmp_path):
     # ulimit -f 12: the audit write fails at k = 404; no ramp command was sent before, the actuators held a
     # mid-motion command and the run ended in a traceback with commands.csv on half a line
-    code, out, err = vbcs("hybrid", CASE1, "--no-reference", "--out", tmp_path / "h", limit_bytes=12 * 1024)
+    code, out, err = vbcs("hybrid", CASE1, "--no-reference", "--compensation", "none", "--set", 'hybrid.plant_file=""',
+                          "--out", tmp_path / "h", limit_bytes=12 * 1024)  # the loop as measured: no identification
     line = one_line(err)
     assert code == 2 and line.startswith("vbcs: error: hybrid test stopped safely: the audit log failed: cannot "
                                          f"write {tmp_path}/h/commands.csv: File too large at k = 404")
