@@ -6,7 +6,8 @@ A set-up (:class:`Draw`) is a bridge of 1 to 5 spans of the Case 1 section (25 m
 vehicle (``moving_force``, ``sdof``, ``quarter_car`` or ``train`` with 1 to 5 cars; the sdof's
 and the quarter car's suspension damped at zeta_v 0 to 0.30); a speed of 20 to 420 km/h, dt of
 0.25 to 5 ms; roughness none, ISO classes A to D (seeded) or a file (a class B or C profile
-tabulated every 25 to 100 mm); ``run.tolerance`` 0.5 or 2 %. Each is run as
+tabulated every 25 to 100 mm); ``run.tolerance`` 0.5 or 2 %; the contact law unilateral (the
+default: rough tracks at speed lift wheels off) or linear. Each is run as
 :func:`vbcs_mb.verified.run` does for ``vbcs run`` (``run.verify = "on"``) on every integrator
 of the hand-coded engine and on the Exudyn engine, and :func:`outcome` sorts the result:
 
@@ -20,6 +21,9 @@ of the hand-coded engine and on the Exudyn engine, and :func:`outcome` sorts the
   the FE mesh);
 - anything else (a divergence, a failure, a traceback, a non-finite or absurd summary) is a
   defect, and :func:`check` raises AssertionError on it and on an accepted run out of tolerance.
+
+The reference of a unilateral draw is :mod:`flight_reference` (the modal one with event-located
+lift-off and landing: the same solution wherever every wheel stays on).
 
 The run is cut at :data:`T_CAP` seconds of simulated time (the whole crossing and its tail
 when shorter), which bounds the cost of a draw. The reference keeps the modes up to 1.25 times
@@ -43,6 +47,7 @@ FINER = 4  # the truth of every channel: the same engine at a quarter of the rep
 ENGINES = (("handcoded", "central_difference"), ("handcoded", "cr"), ("handcoded", "newmark"), ("exudyn", None))
 MODELS = ("moving_force", "sdof", "quarter_car", "train")
 ROUGHNESS = ("none", "A", "B", "C", "D", "file")
+LAWS = ("unilateral", "linear")
 SPAN = dict(span_length=25.0, mass_per_length=2303.0, EI=8.323e9)
 
 
@@ -61,6 +66,7 @@ class Draw:
     zeta_v: float = 0.0  # the suspension's damping ratio (sdof, quarter car)
     spacing: float = 0.1  # m, a file profile's point spacing
     tolerance: float = 0.5  # %, run.tolerance
+    law: str = "unilateral"
 
     def label(self) -> str:
         kind = "continuous" if self.continuous and self.spans > 1 else "separate"
@@ -69,25 +75,31 @@ class Draw:
             veh += f" zeta_v {self.zeta_v:.2f}"
         rough = f"file at {self.spacing * 1e3:.0f} mm" if self.roughness == "file" else self.roughness
         return (f"{self.spans} {kind} span(s), z {self.damping:.3f}, {self.elements} el/span, {veh}, "
-                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {rough}, tol {self.tolerance:g} %")
+                f"{self.speed_kmh:.0f} km/h, dt {self.dt * 1e3:.3g} ms, roughness {rough}, tol {self.tolerance:g} %, "
+                f"{self.law} contact")
 
 
 RANGES = dict(spans=(1, 5), damping=(0.0, 0.05), elements=(10, 100), cars=(1, 5), speed_kmh=(20.0, 420.0),
               dt=(2.5e-4, 5e-3), seed=(0, 2**16), zeta_v=(0.0, 0.30), spacing=(0.025, 0.1))
+#: CI's share: the same space with the sizes that set a draw's cost narrowed (1-2 spans of 10-30 elements, trains
+#: of 1-2 cars, a first step of 1-5 ms: the verification still refines to 0.25 ms and below where it must);
+#: every model, speed, damping, roughness and tolerance as in RANGES
+CI_RANGES = {**RANGES, "spans": (1, 2), "elements": (10, 30), "cars": (1, 2), "dt": (1e-3, 5e-3)}
 
 
-def draws():
-    """The hypothesis strategy of set-ups (the property test: hypothesis favours edges and small values)."""
+def draws(ranges=None):
+    """The hypothesis strategy of set-ups over ``ranges`` (default RANGES; the property test: hypothesis
+    favours edges and small values)."""
     from hypothesis import strategies as st
 
-    R = RANGES
+    R = ranges or RANGES
     return st.builds(
         Draw,
         spans=st.integers(*R["spans"]), continuous=st.booleans(), damping=st.floats(*R["damping"]),
         elements=st.integers(*R["elements"]), model=st.sampled_from(MODELS), cars=st.integers(*R["cars"]),
         speed_kmh=st.floats(*R["speed_kmh"]), dt=st.floats(*R["dt"]), roughness=st.sampled_from(ROUGHNESS),
         seed=st.integers(*R["seed"]), zeta_v=st.floats(*R["zeta_v"]), spacing=st.floats(*R["spacing"]),
-        tolerance=st.sampled_from(TOLERANCES))
+        tolerance=st.sampled_from(TOLERANCES), law=st.sampled_from(LAWS))
 
 
 def uniform_draws(n: int, seed: int):
@@ -99,7 +111,7 @@ def uniform_draws(n: int, seed: int):
                    str(rng.choice(MODELS)), int(rng.integers(R["cars"][0], R["cars"][1] + 1)),
                    float(rng.uniform(*R["speed_kmh"])), float(rng.uniform(*R["dt"])), str(rng.choice(ROUGHNESS)),
                    int(rng.integers(*R["seed"])), float(rng.uniform(*R["zeta_v"])),
-                   float(rng.uniform(*R["spacing"])), float(rng.choice(TOLERANCES)))
+                   float(rng.uniform(*R["spacing"])), float(rng.choice(TOLERANCES)), str(rng.choice(LAWS)))
 
 
 def roughness_file(folder: Path, seed: int, spacing: float = 0.1) -> Path:
@@ -143,6 +155,8 @@ dt = {d.dt!r}
 tolerance = {d.tolerance!r}
 [roughness]
 {rough}
+[contact]
+law = "{d.law}"
 [handcoded]
 integrator = "{integrator}"
 """
@@ -199,8 +213,12 @@ def reference(setup, t):
     """The independent modal solution sampled at the times t (RK45 at rtol 1e-8: on these
     problems faster than DOP853, whose high order gains nothing at the kinks of a tabulated
     profile and the stiff top modes of a damped bridge; agreement between the two ~1e-9)."""
-    from modal_reference import solve
     from vbcs_mb.roughness import HarmonicProfile
+
+    if setup.contact_law == "linear":
+        from modal_reference import solve
+    else:
+        from flight_reference import solve
 
     prof = setup.profile
     if isinstance(prof, HarmonicProfile):
@@ -258,9 +276,10 @@ def true_errors(setup, engine: str, res, out_dt: float, h: float) -> dict:
     return {k: vf._rel(A[k] - B[k], float(np.linalg.norm(B[k]))) for k in A}
 
 
-def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
+def run_one(d: Draw, folder: Path, engine: str, integrator: str | None, judge_refusals: bool = True):
     """(Row, result or None) of one engine on one draw, verified as ``vbcs run`` does; never raises on a
-    toolkit error."""
+    toolkit error. ``judge_refusals``: measure whether a verification's refusal was unnecessary (its finest
+    run against one at a quarter of its step: the costliest run of a draw, for the table only)."""
     import time
 
     from vbcs_mb import verified
@@ -277,9 +296,10 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
         res = verified.run(setup, engine, Provenance.of(sc))
     except verified.VerificationRefused as e:
         row = Row(engine, integrator, "refused", message=str(e), wall=time.perf_counter() - t0)
-        h, fin = e.finest
-        tru = true_errors(setup, engine, fin, h, h)
-        row.unnecessary = max(tru.values()) <= d.tolerance
+        if judge_refusals:
+            h, fin = e.finest
+            tru = true_errors(setup, engine, fin, h, h)
+            row.unnecessary = max(tru.values()) <= d.tolerance
         return row, None
     except VbcsError as e:
         from vbcs_mb.errors import DivergedError, RunFailed
@@ -299,7 +319,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None):
     return row, res
 
 
-def outcome(d: Draw, folder: Path, engines=ENGINES) -> list:
+def outcome(d: Draw, folder: Path, engines=ENGINES, judge_refusals: bool = True) -> list:
     """Rows for every engine on one draw (the reference computed once, if any engine completed),
     with one BLAS thread: on this loaded 2-core machine OpenBLAS' threads make the small products
     of a step (a harmonic profile at the contacts) 10-300x slower."""
@@ -308,13 +328,13 @@ def outcome(d: Draw, folder: Path, engines=ENGINES) -> list:
     except ImportError:  # not a dependency: only slower without it
         from contextlib import nullcontext as threadpool_limits
     with threadpool_limits(1):
-        return _outcome(d, folder, engines)
+        return _outcome(d, folder, engines, judge_refusals)
 
 
-def _outcome(d: Draw, folder: Path, engines) -> list:
+def _outcome(d: Draw, folder: Path, engines, judge_refusals: bool) -> list:
     rows, results = [], []
     for engine, integrator in engines:
-        row, res = run_one(d, folder, engine, integrator)
+        row, res = run_one(d, folder, engine, integrator, judge_refusals)
         rows.append(row)
         results.append(res)
     done = [r for r in results if r is not None]
@@ -357,8 +377,9 @@ def _absurd(res) -> str | None:
 
 def check(d: Draw, folder: Path, engines=ENGINES) -> list:
     """:func:`outcome`, asserting the property: refused in one line, or accepted and within run.tolerance on
-    every channel (the true error) and on the midspan displacement against the independent reference."""
-    rows = outcome(d, folder, engines)
+    every channel (the true error) and on the midspan displacement against the independent reference
+    (refusals are not judged: whether one was necessary is the table's figure, not the property)."""
+    rows = outcome(d, folder, engines, judge_refusals=False)
     for r in rows:
         what = f"{r.engine}/{r.integrator or '-'} on {d.label()}"
         assert r.status in ("complete", "refused"), f"{what}: {r.message}"

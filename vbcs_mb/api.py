@@ -123,7 +123,7 @@ def identify(scenario, site=None, out=None, key_file=None, realtime: bool = Fals
     "udp://HOST:PORT" with ``key_file``): an :class:`~vbcs_mb.hybrid.ident.plant.IdentifiedPlant`.
     With ``out`` (a folder): ``out/plant.json`` (the file ``hybrid.plant_file`` reads) and
     ``out/commands.csv`` (every command sent, through the gate)."""
-    from .hybrid.experiment import identify_scenario
+    from .hybrid.identification import identify_scenario
 
     return identify_scenario(_scenario(scenario), site, out, key_file, realtime, log)
 

@@ -36,6 +36,7 @@ def register(sub) -> None:
 
 def cmd_run(args) -> int:
     from .. import api
+    from ..wheels import lift_off_line
     from .live import options_from_args
 
     live = options_from_args(args)  # bad input: one line before anything runs
@@ -48,6 +49,7 @@ def cmd_run(args) -> int:
         line += f"; span1 midspan peak {s['peaks']['span1.mid.disp'] * 1e3:.3f} mm"
         if s.get("daf") is not None:
             line += f", DAF {s['daf']:.3f}"
+    line += lift_off_line(s)
     if s["status"] == "interrupted":
         line += f"; INTERRUPTED by {s['reason']} (data kept)"
     print(line)

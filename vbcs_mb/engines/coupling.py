@@ -12,6 +12,10 @@ functions are :mod:`vbcs_mb.bridge.geometry`'s, compiled here)::
 The bridge receives ``-R_c N`` at the element's DOFs; the vehicle the part of the
 spring forces that :mod:`vbcs_mb.vehicle.matrices` leaves out of K and C,
 ``B^T (k w + c w')``. A contact off the bridge (element -1) rides on rigid ground.
+Under the unilateral law (:mod:`.contact`) a spring's compression ``S0_s - F_s`` is
+replaced by the law's force: R_c takes the point force, the vehicle and the bridge the
+step force (they differ only at a touchdown within the step); the vehicle's difference
+from the linear spring enters as ``B_s^T (F_law - F_linear)``.
 Roughness comes from a table: :class:`RoughnessTable` samples r and r' of a profile
 on a fine grid once and interpolates with cubic Hermite polynomials. Everything of a
 step is one compiled call, :func:`contact_forces` (about 5 us for 80 contacts).
@@ -22,9 +26,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from .jit import kernel
+from .jit import impl, kernel
 
 from ..bridge import geometry
+from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, make_state, touchdown, views
 
 
 class RoughnessTable:
@@ -92,7 +97,9 @@ class Coupling(NamedTuple):
     their carriage's longitudinal DOF ``cxdof`` (-1: none); ``Bi``, ``Bv``: the spring rows B
     as (index, value) pairs, ``sc``, ``sk``, ``scc``: each contact spring's contact, k, c;
     ``P``: the contacts' static loads (N); ``nb``: the number of bridge unknowns. ``el``, ``Nk``,
-    ``psi``: per-step scratch (each contact's element, shape functions and mode weights).
+    ``psi``: per-step scratch (each contact's element, shape functions and mode weights). ``law``, ``cbuf``:
+    the contact law and its state's buffer (:class:`~.contact.ContactState` on the springs ``sc``; the
+    springs' static compressions in it).
     """
 
     nb: int
@@ -118,12 +125,21 @@ class Coupling(NamedTuple):
     el: np.ndarray
     Nk: np.ndarray
     psi: np.ndarray
+    law: int
+    cbuf: np.ndarray
+
+    @property
+    def cs(self):
+        """The contact law's state (:class:`~.contact.ContactState`)."""
+        return ContactState(self.law, self.sc, self.cbuf)
 
 
-def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P):
+def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, rr, rrx, Bi, Bv, sc, sk, scc, P,
+                  S0=None, law="linear", loads=None):
     """A :class:`Coupling` from the bridge basis (``Phi`` with each physical DOF's mode range
     ``mlo:mhi``, block-diagonal per span) and the vehicle's spring rows; every array contiguous,
-    so the kernel compiles once."""
+    so the kernel compiles once. ``S0``, ``law``, ``loads``: the contact springs' static compressions,
+    the contact law and the contacts' dead loads (:func:`~.contact.make_state`)."""
     ne_all = elem_dofs.shape[0]
     nc = len(cx)
     if modal:
@@ -143,7 +159,12 @@ def make_coupling(nb, cx, cxdof, V, geo, elem_dofs, Phi, mlo, mhi, modal, tab, r
                     bool(modal), PE, c(elo, np.int64), c(ew, np.int64), bool(np.any(rr != 0) or np.any(rrx != 0)),
                     c(tab, float), c(rr, float), c(rrx, float),
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(sk, float), c(scc, float), c(P, float),
-                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)))
+                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)),
+                    *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)))
+
+
+def _flat(cs):
+    return cs.law, cs.buf
 
 
 @kernel
@@ -159,10 +180,19 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     elem_dofs, PE, elo, ew, modal = c.elem_dofs, c.PE, c.elo, c.ew, c.modal
     el, N, psi = c.el, c.Nk, c.psi
     nc = c.cx.size
+    law = c.law
+    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
+        for s in range(sg.shape[0]):
+            sg[s, 5] = 0.0
+        for k in range(nc):
+            cf[k, DR] = 0.0
+    touched, off, was_off, t_mem = 0, 0, tm[OFF_MEM] > 0.0, tm[T_MEM]
     for i in range(out.size):
         out[i] = 0.0
     for k in range(nc):
         xc = c.cx[k] + V * t + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
+        cf[k, XC] = xc
         r0, r1 = table_at(xc, c.tab[0], c.tab[1], c.rr, c.rrx) if c.rough else (0.0, 0.0)
         on, ef, xi = element_at(xc, pitch, L, ne, spans, h)
         e = int(ef) if on else -1
@@ -195,8 +225,25 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         for i in range(Bi.shape[1]):
             yq += Bv[s, i] * x[nb + Bi[s, i]]
             yqd += Bv[s, i] * v[nb + Bi[s, i]]
-        R[k] -= c.sk[s] * (yq - w[k]) + c.scc[s] * (yqd - wd[k])
+        ek = c.sk[s] * (yq - w[k])
+        e = ek + c.scc[s] * (yqd - wd[k])
+        R[k] -= e
         g = c.sk[s] * w[k] + c.scc[s] * wd[k]
+        S0 = sg[s, 4]
+        F = S0 - e  # the spring's compression force, linear
+        gk = S0 - ek if c.sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
+        sg[s, 2], sg[s, 3] = gk, F
+        if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
+            off += 1
+            if law != LINEAR:
+                R[k] -= F
+                g -= F
+        elif law != LINEAR and was_off and t > t_mem and not (sg[s, 0] > 0.0 and sg[s, 1] > 0.0):
+            Fu = touchdown(sg[s, 0], sg[s, 1], gk, F)  # it landed within the step: its step force
+            sg[s, 5] = F - Fu
+            cf[k, DR] += Fu - F
+            g += Fu - F
+            touched += 1
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * g
     for k in range(nc):
@@ -207,11 +254,41 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             for i in range(4):
                 d = elem_dofs[e, i]
                 if d >= 0:
-                    out[d] -= R[k] * N[k, i]
+                    out[d] -= (R[k] + cf[k, DR]) * N[k, i] if touched else R[k] * N[k, i]
             continue
         lo = elo[e]
         for m in range(ew[e]):
-            out[lo + m] -= R[k] * psi[k, m]
+            out[lo + m] -= (R[k] + cf[k, DR]) * psi[k, m] if touched else R[k] * psi[k, m]
+    tm[TOUCH], tm[OFF] = touched, off
+
+
+@kernel
+def touchdown_correction(c, out):
+    """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
+    touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""
+    nb, Bi, Bv = c.nb, c.Bi, c.Bv
+    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    for i in range(out.size):
+        out[i] = 0.0
+    for s in range(c.sc.size):
+        d = sg[s, 5]
+        if d == 0.0:
+            continue
+        k = c.sc[s]
+        for i in range(Bi.shape[1]):
+            out[nb + Bi[s, i]] += Bv[s, i] * d
+        e = c.el[k]
+        if e < 0:
+            continue
+        if not c.modal:
+            for i in range(4):
+                j = c.elem_dofs[e, i]
+                if j >= 0:
+                    out[j] -= d * c.Nk[k, i]
+        else:
+            lo = c.elo[e]
+            for m in range(c.ew[e]):
+                out[lo + m] -= d * c.psi[k, m]
 
 
 @kernel
@@ -229,3 +306,19 @@ def influence_sum(cx, V, t, P, G, elem_dofs, geo, out):
             d0, d1, d2, d3 = elem_dofs[e, 0], elem_dofs[e, 1], elem_dofs[e, 2], elem_dofs[e, 3]
             for j in range(G.shape[1]):
                 out[k, j] -= P[c] * (N0 * G[d0, j] + N1 * G[d1, j] + N2 * G[d2, j] + N3 * G[d3, j])
+
+
+class ContactEvents:
+    """The contact law's hooks for the Python integrators (:class:`~.integrators.BandedSystem`) of an engine
+    with a :class:`Coupling` (``engine.coupling``): accept a step (:func:`~.contact.commit`), and the
+    touchdown correction after a step with a landing (:func:`touchdown_correction`)."""
+
+    def __init__(self, engine):
+        self.engine = engine
+
+    def commit(self, t) -> bool:
+        c = self.engine.coupling
+        return bool(impl(commit)(c.law, c.sc, c.cbuf, t))
+
+    def correction(self, out) -> None:
+        impl(touchdown_correction)(self.engine.coupling, out)

@@ -4,8 +4,9 @@
 arithmetic, in the same order, as :class:`~vbcs_mb.engines.integrators.CentralDifference`
 and :class:`~vbcs_mb.engines.integrators.ChenRicles` with the engine's force function:
 bit-identical results, tests/test_stepping.py), samples the output channels after each
-step (:func:`fill_row`) and checks every ``every``-th row as the engine's divergence
-guard does (``|x| <= limit`` per channel, NaN failing). It returns how many steps it took
+step (:func:`fill_row`), accepts the contact law's state (:func:`~.contact.commit`: the flight log,
+and the point forces after a step with a touchdown, :func:`touchdown_central_difference` /
+:func:`touchdown_chen_ricles`) and checks every ``every``-th row as the engine's divergence guard does (``|x| <= limit`` per channel, NaN failing). It returns how many steps it took
 and the first failing channel (-1: none); the engine turns a failure into the same
 :class:`~vbcs_mb.errors.DivergedError` as step-by-step stepping.
 
@@ -28,7 +29,8 @@ from __future__ import annotations
 from .jit import kernel
 
 from .banded import _matvec, _solve
-from .coupling import contact_forces
+from .contact import commit
+from .coupling import contact_forces, touchdown_correction
 
 CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
@@ -113,10 +115,42 @@ def step_chen_ricles(t1, dt, st, cpl, fx, bands):
 
 
 @kernel(inline="always")
-def _advance(step, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+def _touchdown(cpl, st, bands):
+    """After a step whose forces had a touchdown within it (:mod:`.contact`): the acceleration at its end
+    from the point forces, as :meth:`~vbcs_mb.engines.integrators.CentralDifference.step` corrects it
+    (the same arithmetic)."""
+    u, v, a, z, r, tmp, vp = st
+    C, K, M, F1, F2 = bands
+    touchdown_correction(cpl, r)
+    _solve(F1[0], F1[1], F1[2], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
+    for i in range(a.size):
+        a[i] += tmp[i]
+
+
+@kernel
+def touchdown_central_difference(cpl, st, bands):
+    """:func:`_touchdown` for central differences."""
+    _touchdown(cpl, st, bands)
+
+
+@kernel
+def touchdown_chen_ricles(cpl, st, bands):
+    """:func:`_touchdown`, then Chen-Ricles' z = alpha a from the corrected a, as
+    :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` does."""
+    u, v, a, z, r, tmp, vp = st
+    C, K, M, F1, F2 = bands
+    _touchdown(cpl, st, bands)
+    _matvec(M[0], M[2], a, z)
+    for i in range(z.size):
+        tmp[i] = 4.0 * z[i]
+    _solve(F2[0], F2[1], F2[2], tmp, z)
+
+
+@kernel(inline="always")
+def _advance(step, touchdown, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
     """Take ``m`` steps of ``step`` from step ``k0`` (t = k0 dt), unless the guard stops them; see the
     module docstring. Inlined into one kernel per integrator (:data:`ADVANCE`), so a run compiles
-    only its own integrator's step.
+    only its own integrator's step (and ``touchdown``, its correction after a step with a landing).
 
     With ``keep``, ``rows[i]`` (m, 1 + channels) receives [t, channels] after step i (the run's
     rows: time, then :func:`fill_row`); otherwise nothing is sampled but the rows the guard checks,
@@ -131,6 +165,8 @@ def _advance(step, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every
         k = k0 + i + 1
         t1 = k * dt
         step(t1, dt, st, cpl, fx, bands)
+        if commit(cpl.law, cpl.sc, cpl.cbuf, t1):
+            touchdown(cpl, st, bands)
         check = every > 0 and k % every == 0
         if keep or check:
             row = rows[i] if keep else rows[0]
@@ -146,13 +182,15 @@ def _advance(step, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every
 @kernel
 def advance_central_difference(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_central_difference`."""
-    return _advance(step_central_difference, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every)
+    return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits,
+                    every)
 
 
 @kernel
 def advance_chen_ricles(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_chen_ricles`."""
-    return _advance(step_chen_ricles, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every)
+    return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits,
+                    every)
 
 
 ADVANCE = {CENTRAL_DIFFERENCE: advance_central_difference, CHEN_RICLES: advance_chen_ricles}

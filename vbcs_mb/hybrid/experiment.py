@@ -34,7 +34,7 @@ from .link.auth import link_key
 from .link.remote import open_site, parse_site_url
 from .link.remote import site_options as remote_options
 from .loop import HybridDriver
-from .prepare import prepare
+from .prepare import prepare, prepared_summary, write_identification
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
 from .rig import ExperimentalSetup
 
@@ -79,13 +79,15 @@ def actuator_bank(cfg: HybridConfig, dt, n):
 
 
 def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> LocalSite:
-    """The removed carriage's own model (at rest on the roughness under it at t = 0), loaded by
-    the actuator model ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with
-    control-structure interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
+    """The removed carriage's own model, at rest on the roughness under it at t = 0
+    (``hybrid.lab_rest = "track"``) or with its contacts at 0 ("level"), loaded by the actuator model
+    ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with control-structure
+    interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
     _, own = setup.vehicle.without_car(exp_setup.car)
     acts = exp_setup.actuators
-    w0 = np.asarray(setup.profile(np.array([c.x for c in own.contacts])), dtype=float)
-    specimen = VehicleSpecimen(own, acts, w0=w0)
+    xs = np.array([c.x for c in own.contacts])
+    w0 = np.asarray(setup.profile(xs), dtype=float) if cfg.lab_rest == "track" else np.zeros(len(xs))
+    specimen = VehicleSpecimen(own, acts, w0=w0, law=setup.contact_law)
     if cfg.actuator == "servo_hydraulic":
         from .lab.csi import ServoLab
         from .lab.servo import ServoParams
@@ -114,33 +116,14 @@ def corner(sc, cfg):
     return st, xs, None
 
 
-def identify_scenario(scenario, site_url=None, out=None, key_file=None, realtime=False, log=None):
-    """``vbcs identify``: the plant of the scenario's site (the test's own limits, gate and audit log)."""
-    from .ident.session import IdentifyOptions, identify
-
-    setup = scenario.to_setup()
-    cfg = HybridConfig.from_scenario(scenario, None, site_url)
-    xs = experimental_setup(setup, cfg, scenario.path)
+def link_options(scenario, cfg, realtime, key_file, site_options=None) -> dict:
+    """A remote site's keywords for :func:`~.link.remote.open_site` (the link's key and timing, then
+    ``site_options``); none for the virtual lab."""
     try:
         remote = parse_site_url(cfg.site).scheme != "local"
     except VbcsError as e:
         raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
-    options = remote_options(cfg, realtime, link_key(key_file, scenario)) if remote else {}
-    site = open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
-    audit = None
-    if out is not None:
-        Path(out).mkdir(parents=True, exist_ok=True)
-        audit = AuditLog(Path(out) / "commands.csv", xs.actuators)
-    try:
-        plant = identify(site, limits(cfg), setup.dt, IdentifyOptions.from_hybrid(cfg), cfg.ramp_time, audit,
-                         realtime, log)
-    finally:
-        if audit is not None:
-            audit.close()
-    plant.site, plant.scenario = cfg.site, str(scenario.path)
-    if out is not None:
-        plant.save(Path(out) / "plant.json")
-    return plant
+    return {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
 
 
 def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None, site_options=None,
@@ -168,11 +151,7 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
                     runs=2 if reference else 1, out=out, allow_large=allow_large or scenario["run.allow_large"],
                     log=log)
     engine = make_engine(engine_name, replace(setup, vehicle=rest))
-    try:
-        remote = parse_site_url(cfg.site).scheme != "local"
-    except VbcsError as e:
-        raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
-    options = {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
+    options = link_options(scenario, cfg, realtime, key_file, site_options)
 
     def make_site():
         return open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
@@ -187,6 +166,13 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
         raise
     site = make_site()
     site.connect()
+    if hasattr(site, "arm"):  # ready to answer the first command in time (a fresh lab's first step is slow)
+        try:
+            site.arm()
+        except BaseException:
+            site.close()
+            engine.close()
+            raise
     controller = LoopController(n, cfg, setup.dt, lag, prep.design)
     gate = CommandGate(xs.actuators, limits(cfg), setup.dt)
     exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name, prepared=prep)
@@ -235,8 +221,9 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
                 gate.audit = AuditLog(out / "commands.csv", exp.exp_setup.actuators)
-                _write_identification(exp, out)
+                write_identification(exp.prepared, out, exp.exp_setup.actuators)
             try:
+                exp.driver.start(exp.engine, exp.config.start_ramp_time, realtime, lambda: sig.first)
                 result = simulate(exp.engine, out, Provenance.of(exp.scenario), driver=exp.driver, realtime=realtime,
                                   summary_setup=exp.setup, on_step=on_step, signals=sig)
             except (DivergedError, RunFailed) as e:
@@ -257,6 +244,8 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
                 gate.audit.close()
         s = result.summary
         s["hybrid"] = _section(exp, ramp)
+        if "realtime" in s["timing"]:
+            s["timing"]["realtime"].update(_paced(s["hybrid"]))
         audit = gate.audit
         if audit is not None and audit.failed:  # the ramp ran all the same; its lines went to the summary
             said = audit.failed in str(s.get("reason"))
@@ -348,30 +337,21 @@ def _safe_ramp(exp, sig, log, realtime) -> dict:
     return ramp
 
 
-def _write_identification(exp, out) -> None:
-    """The identification before the test: ``identify/plant.json`` and its commands, ``identify/commands.csv``."""
-    prep = exp.prepared
-    if prep is None or prep.plant is None:
-        return
-    (out / "identify").mkdir(exist_ok=True)
-    prep.plant.save(out / "identify" / "plant.json")
-    if prep.audit:
-        log = AuditLog(out / "identify" / "commands.csv", exp.exp_setup.actuators)
-        for row in prep.audit:
-            log.write(*row)
-        log.close()
-
-
-def _prepared(prep) -> dict:
-    if prep is None or prep.plant is None:
-        return {"plant": None}
-    p = prep.plant
-    out = {"plant": {"order": p.order, "fit": {k: v for k, v in p.fit.items() if k != "scores"}, "site": p.site,
-                     "modes": [m for m in p.modes if 0 < m["hz"] <= float(p.excitation.get("f_max_hz", 0) or 1e9)]}}
-    if prep.design is not None:
-        out["design"] = prep.design.as_dict()
-    if prep.check:
-        out["loop_check"] = prep.check
+def _paced(h: dict) -> dict:
+    """A paced test's timing beyond the test's steps: both ramps (paced too) and, for a remote site, the lab's
+    round trip (TRIAL sent -> DAQ received: the first 20, their worst, the percentiles, the measurements held,
+    and what arming measured)."""
+    out = {name: {k: h[name].get(k) for k in ("steps", "duration_s", "overruns")}
+           for name in ("start_ramp", "safe_ramp") if h.get(name)}
+    link = h.get("link")
+    if link:
+        first = [x for x in link.get("rtt_first_us", []) if x is not None]
+        arm = link.get("arm") or {}
+        out["lab_round_trip"] = {"p50_us": link.get("rtt_p50_us"), "p99_us": link.get("rtt_p99_us"),
+                                 "max_us": link.get("rtt_max_us"), "first_20_us": link.get("rtt_first_us"),
+                                 "first_20_max_us": max(first) if first else None, "held": link.get("held"),
+                                 "arm_ready_s": arm.get("ready_s"),
+                                 "ping_p50_us": (arm.get("ping_rtt_us") or {}).get("p50")}
     return out
 
 
@@ -381,7 +361,7 @@ def _section(exp, ramp) -> dict:
     out = {"specimen_car": exp.exp_setup.car, "site": cfg.site, "compensation": cfg.compensation,
            "compensation_delay": exp.controller.delay,
            "compensation_band_hz": design.band if design is not None else cfg.compensation_band_hz,
-           **_prepared(exp.prepared),
+           **prepared_summary(exp.prepared),
            "actuators": [a.__dict__ for a in exp.exp_setup.actuators],
            "limits": exp.gate.limits.__dict__, "commands_sent": exp.gate.sent}
     plant = getattr(site, "plant", None)
@@ -391,6 +371,7 @@ def _section(exp, ramp) -> dict:
         out["actuator"] = {"model": "eq15", "xi": cfg.actuator_xi, "w": cfg.actuator_w, "tau": cfg.actuator_tau}
     if hasattr(site, "stats"):
         out["link"] = site.stats()
+    out["start_ramp"] = exp.driver.start_ramp
     if exp.gate.audit is not None:
         out["audit"] = exp.gate.audit.state()
     out["safe_ramp"] = ramp

@@ -24,10 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .gate import AuditLog
 from .loopcheck import LoopRefused, amplification, growth_along
 from .substructure import FrozenSubstructure, crossing_times
 
-__all__ = ["Prepared", "prepare", "loop_plant"]
+__all__ = ["Prepared", "prepare", "loop_plant", "write_identification", "prepared_summary"]
 
 TIMES = 10  # frozen positions along the crossing (nominal)
 CORNER_TIMES = 5  # per [perturb] corner
@@ -189,3 +190,32 @@ def _perturbed(scenario, plant, corner):
         sub = FrozenSubstructure(st, xs)
         cases.append((name, sub, model if model is not None else plant, crossing_times(sub, CORNER_TIMES)))
     return cases
+
+
+def write_identification(prep: Prepared | None, out, actuators) -> None:
+    """The identification before the test, into the result folder ``out``: ``identify/plant.json`` and the
+    commands it sent, ``identify/commands.csv`` (the audit log's format, for ``actuators``)."""
+    if prep is None or prep.plant is None:
+        return
+    (out / "identify").mkdir(exist_ok=True)
+    prep.plant.save(out / "identify" / "plant.json")
+    if prep.audit:
+        log = AuditLog(out / "identify" / "commands.csv", actuators)
+        for row in prep.audit:
+            log.write(*row)
+        log.close()
+
+
+def prepared_summary(prep: Prepared | None) -> dict:
+    """The summary's part of the preparation: the plant (order, fit, site, its modes in the excited band), the
+    design and the loop check; ``{"plant": None}`` when nothing was identified."""
+    if prep is None or prep.plant is None:
+        return {"plant": None}
+    p = prep.plant
+    out = {"plant": {"order": p.order, "fit": {k: v for k, v in p.fit.items() if k != "scores"}, "site": p.site,
+                     "modes": [m for m in p.modes if 0 < m["hz"] <= float(p.excitation.get("f_max_hz", 0) or 1e9)]}}
+    if prep.design is not None:
+        out["design"] = prep.design.as_dict()
+    if prep.check:
+        out["loop_check"] = prep.check
+    return out

@@ -117,7 +117,7 @@ class Scenario:
 
             dt = floor3(dt)
         setup = Setup(vehicle, bridge, v, dt, self["run.t_end"], profile, self.engine_options(), str(self.path),
-                      None if tol == "auto" else float(tol), auto, self["run.verify"])
+                      None if tol == "auto" else float(tol), auto, self["run.verify"], self["contact.law"])
         if setup.t_end == "auto":
             from ..analysis import free_vibration_tail
 

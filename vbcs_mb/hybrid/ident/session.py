@@ -80,6 +80,8 @@ def identify(site, limits, dt, options: IdentifyOptions = IdentifyOptions(), ram
     gate = CommandGate(acts, limits, dt, audit)
     site.connect()
     try:
+        if hasattr(site, "arm"):  # as a test's site: ready to answer the first command in time
+            site.arm()
         rec = run_excitation(site, gate, ex, excited, realtime)
         ramp = ramp_to_safe(site, gate, gate.start, ramp_time, realtime=realtime)
     finally:
