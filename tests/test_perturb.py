@@ -69,7 +69,14 @@ def test_bad_draw_requests_are_refused():
     ("perturb.vehicle.kk=[1, 2]", "perturb.vehicle.kk: unknown key 'vehicle.kk', did you mean 'vehicle.k'?"),
     ("perturb.vehicle.k=[2e6, 1e6]", "perturb.vehicle.k: expected low <= high, got [2000000.0, 1000000.0]"),
     ("perturb.vehicle.k=[-1, 2]", "perturb.vehicle.k: expected a positive number in N/m, got -1"),
-    ("perturb.vehicle.k=3", "perturb.vehicle.k: expected [low, high] in N/m, got 3"),
+    ("perturb.vehicle.k=3", "perturb.vehicle.k: expected [low, high] in N/m or {dist = \"normal\", mean = ..., "
+                            "sigma = ...}, got 3"),
+    ('perturb.vehicle.k={dist="normal", mean=1e6}', "perturb.vehicle.k: expected {dist = \"normal\", mean = ..., "
+                                                    "sigma = ...} (in N/m), got"),
+    ('perturb.vehicle.k={dist="normal", mean=-1e6, sigma=1}', "perturb.vehicle.k.mean: expected a positive number"),
+    ('perturb.vehicle.k={dist="normal", mean=1e6, sigma=0}', "perturb.vehicle.k.sigma: expected a positive number "
+                                                            "in N/m, got 0"),
+    ('perturb.vehicle.k={dist="cauchy", mean=1e6, sigma=1}', "perturb.vehicle.k: expected {dist = \"normal\""),
     ("perturb.hybrid.compensation=[1, 2]", "only a number can be drawn; hybrid.compensation is a choice key"),
     ("perturb.bridge.spans=[1, 2]", "only a number can be drawn; bridge.spans is a int key"),
     ("perturb.nowhere.k=[1, 2]", "perturb.nowhere.k: expected a scenario key \"section.key\""),
@@ -78,6 +85,38 @@ def test_bad_ranges_name_the_key(item, message):
     with pytest.raises(ScenarioError) as e:
         load(CASE1, [item])
     assert message in str(e.value) and str(e.value).startswith(str(CASE1))
+
+
+def test_normal_draws_have_the_benchmarks_moments_and_keep_the_uniform_ones():
+    spec = {"a3": {"dist": "normal", "mean": 3.3, "sigma": 1.3}, "k": (1.0, 2.0)}
+    d = draws(spec, 4000, seed=5)
+    a3, k = np.array([x["a3"] for x in d]), np.array([x["k"] for x in d])
+    # 4000 draws: the sample mean within 4 standard errors (0.08), the std within 5 % (its standard error 1.1 %)
+    assert abs(a3.mean() - 3.3) < 4 * 1.3 / np.sqrt(4000) and a3.std() == pytest.approx(1.3, rel=0.05)
+    assert (a3 < 0).mean() == pytest.approx(0.0056, abs=0.004)  # Phi(-3.3 / 1.3): the benchmark's a3 < 0 in 0.56 % of draws
+    assert k.min() >= 1.0 and k.max() <= 2.0
+    # a normal key does not change the uniform draws of the others
+    assert [x["k"] for x in d[:5]] == [x["k"] for x in draws({**spec, "a3": (0.0, 1.0)}, 5, seed=5)]
+    # a value the key's rule refuses is drawn again: a truncated normal
+    pos = draws({"a3": spec["a3"]}, 2000, seed=5, accept=lambda key, v: v > 0)
+    assert min(x["a3"] for x in pos) > 0
+
+
+def test_normal_ranges_load_and_plan(tmp_path):
+    sets = ['perturb.vehicle.k={dist="normal", mean=1.595e6, sigma=1.5e6}']  # sigma ~ mean: negative draws
+    r = load(CASE1, sets).section("perturb")
+    assert r["vehicle.k"] == {"dist": "normal", "mean": 1.595e6, "sigma": 1.5e6}
+    plan = plan_draws(CASE1, 40, seed=1, overrides=sets, out=tmp_path)
+    k = [dict(p.values)["vehicle.k"] for p in plan.points]
+    assert min(k) > 0 and len(set(k)) == 40  # every draw a valid scenario (negative ones drawn again)
+
+
+def test_perturb_alone_is_twenty_draws():
+    from vbcs_mb.cli import parser
+
+    args = parser("hybrid").parse_args(["hybrid", str(CASE1), "--perturb"])
+    assert args.perturb == 20 == perturb.DEFAULT_DRAWS
+    assert parser("hybrid").parse_args(["hybrid", str(CASE1), "--perturb", "3"]).perturb == 3
 
 
 def test_shipped_ranges_are_the_benchmark_spreads():

@@ -142,20 +142,22 @@ def compare(x, x_ref) -> dict:
 
 # ------------------------------------------------------------------ tracking
 
-def _lag_samples(x_m, x_t, k_max):
-    """Lag (fractional samples, > 0 when x_m lags x_t) maximising the correlation.
+def _lag_samples(x_m, x_t, k_min, k_max, refine=True):
+    """Lag (samples, > 0 when x_m lags x_t) in [k_min, k_max] maximising the correlation.
 
     The correlation at integer lag k is the correlation coefficient of the
     overlapping parts, x_m[n] against x_t[n - k], of the mean-removed signals;
     normalising by the overlap energy removes the bias of the raw sum towards
-    zero lag. All lags in [-k_max, k_max] come from one zero-padded FFT, so the
-    cost is O(N log N).
+    zero lag. All lags come from one zero-padded FFT, so the cost is O(N log N).
+    With ``refine`` the peak is refined by parabolic interpolation (fractional
+    samples), else the integer lag is returned. A peak at either end of the
+    window raises: the lag may lie outside it.
     """
     n = x_m.size
     a, b = x_m - x_m.mean(), x_t - x_t.mean()
-    size = 1 << int(np.ceil(np.log2(n + k_max)))  # no wrap-around inside the window
+    size = 1 << int(np.ceil(np.log2(n + max(abs(k_min), abs(k_max)))))  # no wrap-around inside the window
     r = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)
-    k = np.arange(-k_max, k_max + 1)
+    k = np.arange(k_min, k_max + 1)
     raw = r[k % size]  # raw[k] = sum_n a[n] b[n - k]
     # overlap energies: for k >= 0, a[k:] with b[:n-k]; for k < 0, a[:n+k] with b[-k:]
     ca = np.concatenate(([0.0], np.cumsum(a * a)))
@@ -167,22 +169,28 @@ def _lag_samples(x_m, x_t, k_max):
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = np.where((ea > 0) & (eb > 0), raw / np.sqrt(ea * eb), -np.inf)
     i = int(np.argmax(rho))
-    if i == 0 or i == 2 * k_max:
+    if i == 0 or i == k.size - 1:
         raise MetricError(
-            f"cross-correlation peaks at the edge of the +-{k_max}-sample lag window: "
+            f"cross-correlation peaks at the edge of the {k_min}..{k_max}-sample lag window: "
             "the lag may lie outside it; increase max_lag"
         )
+    if not refine:
+        return float(k[i])
     y0, y1, y2 = rho[i - 1], rho[i], rho[i + 1]
     curv = y0 - 2.0 * y1 + y2
     delta = 0.5 * (y0 - y2) / curv if curv < 0 else 0.0
     return k[i] + delta
 
 
-def tracking(x_meas, x_target, dt, max_lag=0.05) -> dict:
+def tracking(x_meas, x_target, dt, max_lag=0.05, min_lag=None, refine=True) -> dict:
     """Tracking criteria J1 (ms), J2 (%) and J3 (%) of measured against target.
 
-    ``dt`` is the sampling interval in seconds and ``max_lag`` the half-width
-    of the lag search window in seconds (default 0.05 s).
+    ``dt`` is the sampling interval in seconds; J1's lag is searched from
+    ``min_lag`` (default -max_lag) to ``max_lag`` seconds (default 0.05 s),
+    refined between samples by a parabola unless ``refine`` is False. The
+    benchmark's F4_evaluation.m searches the integer lags 0..49 samples
+    (``max_lag=49 * dt, min_lag=0.0, refine=False``: at 4096 Hz a lag above
+    12 ms cannot be measured there).
 
     >>> t = np.arange(2000) * 1e-3                     # 2 s at 1 kHz
     >>> x_t = np.sin(2 * np.pi * 2 * t)
@@ -204,13 +212,18 @@ def tracking(x_meas, x_target, dt, max_lag=0.05) -> dict:
         raise MetricError(
             f"max_lag = {max_lag} s is {k_max} samples, too long for {x_m.size}-sample signals"
         )
+    if min_lag is not None and not (np.isfinite(min_lag) and min_lag < max_lag):
+        raise MetricError(f"min_lag must be a number of seconds below max_lag = {max_lag}, got {min_lag!r}")
+    k_min = -k_max if min_lag is None else int(np.ceil(min_lag / dt - 1e-9))
+    if k_max - k_min < 2:
+        raise MetricError(f"the lag window {min_lag} .. {max_lag} s holds fewer than 3 lags at dt = {dt} s")
     _nonzero(x_t, "x_target", "J3 is")
     if np.ptp(x_t) == 0:
         raise MetricError("x_target is constant: J1 and J2 are undefined")
     if np.ptp(x_m) == 0:
         raise MetricError("x_meas is constant: J1 is undefined")
     return {
-        "J1_ms": float(_lag_samples(x_m, x_t, k_max) * dt * 1e3),
+        "J1_ms": float(_lag_samples(x_m, x_t, k_min, k_max, refine) * dt * 1e3),
         "J2": _nrms(x_m, x_t),
         "J3": _peak(x_m, x_t),
     }

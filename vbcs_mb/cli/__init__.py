@@ -18,12 +18,14 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 from .common import guarded  # noqa: E402
 
 # modules that add subcommands: each has register(subparsers), setting func=handler(args) -> exit code
-PLUGINS: list = ["vbcs_mb.cli.run", "vbcs_mb.cli.hybrid", "vbcs_mb.cli.bench", "vbcs_mb.cli.sweep", "vbcs_mb.view"]
+PLUGINS: list = ["vbcs_mb.cli.run", "vbcs_mb.cli.hybrid", "vbcs_mb.cli.bench", "vbcs_mb.cli.sweep", "vbcs_mb.cli.vrths",
+                  "vbcs_mb.view"]
 # which plugin has a command: `vbcs run ...` imports only its own module (view's and sweep's imports
 # cost ~50 ms); a command missing here is found by registering them all
 COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "keys": "vbcs_mb.cli.run",
                   "hybrid": "vbcs_mb.cli.hybrid", "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
-                  "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "view": "vbcs_mb.view"}
+                  "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "vrths": "vbcs_mb.cli.vrths",
+                  "view": "vbcs_mb.view"}
 
 
 def parser(command: str | None = None) -> argparse.ArgumentParser:

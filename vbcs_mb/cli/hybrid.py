@@ -37,7 +37,8 @@ def register(sub) -> None:
     p.add_argument("--engine", default="handcoded")
     p.add_argument("--csi", action="store_true", help="instead: every compensator under Eq. 15 and under the "
                    "servo-hydraulic actuator (CSI), nominal and perturbed")
-    p.add_argument("--draws", type=int, default=10, help="--csi: perturbed draws per compensator (default 10)")
+    p.add_argument("--draws", type=int, default=20, help="--csi: perturbed draws per compensator (default 20, the "
+                                                         "RTHS benchmark's least)")
     p.add_argument("--workers", type=int, default=None, help="--csi: worker processes (default: os.cpu_count())")
     p.set_defaults(func=cmd_tables)
 

@@ -41,7 +41,7 @@ class HybridConfig:
     pid_ki: float  # 1/s
     pid_kd: float  # s
     # the virtual lab's actuator: paper Eq. 15 (also the model the compensators invert)
-    actuator: str  # eq15 | servo_hydraulic
+    actuator: str  # eq15 | servo_hydraulic | vrths
     actuator_xi: float  # -
     actuator_w: float  # rad/s
     actuator_tau: float  # s
@@ -58,6 +58,22 @@ class HybridConfig:
     servo_piston_mass: float  # kg
     servo_damping: float  # N s/m
     servo_delay: float  # s
+    # the RTHS benchmark's plant (actuator = "vrths")
+    vrths_a1_beta0: float  # N/(m s^3)
+    vrths_beta1: float  # 1/s
+    vrths_beta2: float  # 1/s^2
+    vrths_a2: float  # N/m
+    vrths_a3: float  # 1/s
+    vrths_gain: float  # -
+    vrths_rate: float  # Hz
+    vrths_adc_bits: int  # -
+    vrths_adc_span: float  # V
+    vrths_m_per_volt: float  # m/V
+    vrths_n_per_volt: float  # N/V
+    vrths_noise: float  # V rms
+    vrths_capacity: float  # N
+    vrths_piston_mass: float  # kg
+    vrths_seed: int  # -
     # the interlocks (the command gate) and the safe stop
     stroke_limit: float  # m
     velocity_limit: float  # m/s

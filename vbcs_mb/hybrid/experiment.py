@@ -85,8 +85,9 @@ def actuator_bank(cfg: HybridConfig, dt, n):
 
 def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> LocalSite:
     """The removed carriage's own model (at rest on the roughness under it at t = 0), loaded by
-    the actuator model ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with
-    control-structure interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
+    the actuator model ``hybrid.actuator`` names: paper Eq. 15 ("eq15"), servo-hydraulic with
+    control-structure interaction ("servo_hydraulic", :mod:`.lab.csi`) or the RTHS benchmark's plant
+    ("vrths", :mod:`.lab.vrths`)."""
     _, own = setup.vehicle.without_car(exp_setup.car)
     acts = exp_setup.actuators
     w0 = np.asarray(setup.profile(np.array([c.x for c in own.contacts])), dtype=float)
@@ -96,6 +97,12 @@ def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> Local
         from .lab.servo import ServoParams
 
         return LocalSite(acts, ServoLab(ServoParams.from_hybrid(cfg), specimen, setup.dt, cfg.eq15, setup.t_end))
+    if cfg.actuator == "vrths":
+        from .lab.vrths import VrthsParams, VrthsPlant
+        from .lab.vrths_vehicle import VehicleLoad
+
+        p = VrthsParams.from_hybrid(cfg)
+        return LocalSite(acts, VrthsPlant(p, VehicleLoad(specimen, p.piston_mass), setup.dt, setup.t_end))
     return LocalSite(acts, actuator_bank(cfg, setup.dt, len(acts)), specimen)
 
 

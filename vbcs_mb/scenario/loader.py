@@ -182,7 +182,8 @@ def validate(raw: dict, path) -> Scenario:
                                                             "setting)")
             raise ScenarioError(path, f"{section}.{k}", "unknown key" + _hint(k, table))
     if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.scenario.ranges)
-        values[PERTURB] = {k: list(v) for k, v in check_ranges(raw[PERTURB], tables, path).items()}
+        values[PERTURB] = {k: v if isinstance(v, dict) else list(v)
+                           for k, v in check_ranges(raw[PERTURB], tables, path).items()}
     _cross_checks(values, path)
     return Scenario(path, values, model)
 

@@ -75,8 +75,10 @@ SECTIONS = {
                                                  "2 xi / w + tau plus the filter's delay", "float|auto", "nonneg"),
         "actuator": Param("eq15", "-", "virtual lab's actuator model: \"eq15\" (paper Eq. 15, the specimen does not "
                                        "load it) or \"servo_hydraulic\" (valve, oil column, inner loop, pushing the "
-                                       "specimen: control-structure interaction; docs/actuator-csi.md)", "choice",
-                          "eq15|servo_hydraulic"),
+                                       "specimen: control-structure interaction; docs/actuator-csi.md) or \"vrths\" "
+                                       "(the RTHS benchmark's plant: second-order valve, CSI, 4096 Hz sampling, "
+                                       "converters, sensor noise, force capacity)", "choice",
+                          "eq15|servo_hydraulic|vrths"),
         "actuator_xi": Param(1.5, "-", "paper Eq. 15 damping ratio: the eq15 actuator, and the model the "
                                        "compensators invert (either actuator)", "float", "positive"),
         "actuator_w": Param(210.0, "rad/s", "paper Eq. 15 circular frequency (as actuator_xi)", "float", "positive"),
@@ -106,6 +108,31 @@ SECTIONS = {
                                "flow-pressure coefficient; default 5 % of critical on the piston mass)", "float",
                                "nonneg"),
         "servo_delay": Param(0.0005, "s", "servo_hydraulic: command delay (controller and D/A)", "float", "nonneg"),
+        "vrths_a1_beta0": Param(2.1283e13, "N/(m s^3)", "vrths: servo-valve and inner loop gain a1 beta0 (the "
+                                                        "benchmark's Table 2)", "float", "positive"),
+        "vrths_beta1": Param(425.0, "1/s", "vrths: servo-valve s^2 + beta1 s + beta2 (benchmark: 425, sigma 3.3)",
+                             "float", "positive"),
+        "vrths_beta2": Param(9.9976e4, "1/s^2", "vrths: servo-valve beta2 (benchmark: 9.9976e4, sigma 3.3e3)",
+                             "float", "positive"),
+        "vrths_a2": Param(4.2297e6, "N/m", "vrths: CSI term a2 s, the oil column's stiffness", "float", "positive"),
+        "vrths_a3": Param(3.3, "1/s", "vrths: actuator leakage pole a3 (benchmark: 3.3, sigma 1.3: its normal draws "
+                                      "fall below 0 in 0.6 % of draws, so any number is allowed)", "float"),
+        "vrths_gain": Param(1.0261, "-", "vrths: the benchmark's DC correction gain on the command", "float",
+                            "positive"),
+        "vrths_rate": Param(4096.0, "Hz", "vrths: sampling of the plant, converters, sensors and force limit; "
+                                          "run.dt x this must be a whole number", "float", "positive"),
+        "vrths_adc_bits": Param(18, "-", "vrths: A/D and D/A resolution over the span", "int", "positive"),
+        "vrths_adc_span": Param(3.8, "V", "vrths: converters' range +-", "float", "positive"),
+        "vrths_m_per_volt": Param(7.89e-3, "m/V", "vrths: LVDT conversion factor (the benchmark's 7.89 mm/V)",
+                                  "float", "positive"),
+        "vrths_n_per_volt": Param(1096.0, "N/V", "vrths: load cell conversion factor", "float", "positive"),
+        "vrths_noise": Param(0.002, "V", "vrths: sensor noise, rms per sample on each channel (0 = none)", "float",
+                             "nonneg"),
+        "vrths_capacity": Param(8900.0, "N", "vrths: the actuator's force capacity; the force saturates there",
+                                "float", "positive"),
+        "vrths_piston_mass": Param(30.0, "kg", "vrths: moving mass of piston and fixture under a carriage (the "
+                                               "benchmark's frame has it in its 29.13 kg floor)", "float", "positive"),
+        "vrths_seed": Param(0, "-", "vrths: seed of the sensor noise", "int", "nonneg"),
         "filter_hz": Param(0.0, "Hz", "low-pass on measured signals (0 = none); its delay is compensated", "float",
                            "nonneg"),
         "pid_kp": Param(0.0, "-", "proportional gain on the tracking error", "float", "nonneg"),
@@ -177,8 +204,10 @@ def docs(extra: dict | None = None) -> str:
 
 
 PERTURB_DOC = """
-`[perturb]` (optional): ranges for `vbcs hybrid --perturb N`, each `"section.key" = [low, high]`
-(a number key, in its unit), drawn uniformly per run; e.g. `"vehicle.k" = [1.48e6, 1.71e6]`."""
+`[perturb]` (optional): ranges for `vbcs hybrid --perturb [N]` (N default 20), each `"section.key" = [low, high]`
+(a number key, in its unit), drawn uniformly per run, e.g. `"vehicle.k" = [1.48e6, 1.71e6]`, or
+`{dist = "normal", mean = m, sigma = s}`, drawn normally (a draw outside the key's rule is drawn again),
+e.g. `"hybrid.vrths_beta1" = {dist = "normal", mean = 425.0, sigma = 3.3}`."""
 
 
 def table(title: str, keys: dict) -> str:

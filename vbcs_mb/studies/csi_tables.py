@@ -46,7 +46,7 @@ def _spread_cell(s) -> str:
     return f"{s['mean']:.2f} ± {s['std']:.2f} ({worst:.2f})"
 
 
-def run_csi_tables(scenarios: Path, out: Path, cases=("case1", "case2"), draws=10, seed=0, engine="handcoded",
+def run_csi_tables(scenarios: Path, out: Path, cases=("case1", "case2"), draws=20, seed=0, engine="handcoded",
                    workers=None, progress=False, overrides=()) -> str:
     """Run every case and compensator (module doc); return the markdown tables (also written to out/csi-tables.md)."""
     from .perturb import perturbed

@@ -1,6 +1,7 @@
 """A sweep whose points are random draws of scenario keys: the plan behind ``vbcs hybrid --perturb N``.
 
-The points are :func:`draws` of the scenario's ``[perturb]`` ranges, each a ``vbcs hybrid``
+The points are :func:`draws` of the scenario's ``[perturb]`` ranges (uniform in ``[low, high]``,
+or normal: ``{dist = "normal", mean = m, sigma = s}``), each a ``vbcs hybrid``
 run (sweep kind "hybrid"): the same executors, resumable ``runs/<id>/`` directories and
 ``sweep.csv`` (drawn keys as columns, then the benchmark's criteria, see
 :data:`vbcs_mb.sweep.worker.HYBRID_METRICS`) as any sweep.
@@ -26,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import VbcsError
+from ..errors import ScenarioError, VbcsError
+from ..params import check_value
+from ..scenario.schema import SECTIONS
 from ..sweep.core import Plan
 from ..sweep.grid import Point, SweepError, toml_literal
 
@@ -45,17 +48,17 @@ def plan_draws(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded"
 
     scenario = Path(scenario).resolve()
     base = load(scenario, list(overrides))
-    ranges = {k: tuple(v) for k, v in base.section("perturb").items()}
+    ranges = {k: dict(v) if isinstance(v, dict) else tuple(v) for k, v in base.section("perturb").items()}
     if not ranges:
-        raise SweepError(f"{scenario}: --perturb needs ranges: a [perturb] section of \"section.key\" = [low, high], "
-                         "e.g. \"vehicle.k\" = [1.48e6, 1.71e6]")
+        raise SweepError(f"{scenario}: --perturb needs ranges: a [perturb] section of \"section.key\" = [low, high] "
+                         "or {dist = \"normal\", mean = ..., sigma = ...}, e.g. \"vehicle.k\" = [1.48e6, 1.71e6]")
     set_keys = {".".join(parse_override(scenario, o)[:2]) for o in overrides}
     for k in ranges:
         if k in set_keys:
             raise SweepError(f"--set {k} is also drawn by [perturb]: drop one of them")
     keys = sorted(ranges)
     points = []
-    for i, d in enumerate(draws(ranges, n, seed)):
+    for i, d in enumerate(draws(ranges, n, seed, accept=lambda k, v: accepts(base, k, v))):
         ov = tuple(overrides) + tuple(as_overrides(d))
         s = load(scenario, list(ov))
         digest = s.digest()
@@ -64,8 +67,28 @@ def plan_draws(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded"
     return Plan(scenario, engine, Path(out), keys, points, list(overrides), None, drop_timeseries, kind="hybrid")
 
 
-def draws(ranges: dict, n: int, seed: int = 0) -> list[dict]:
-    """n draws {key: value}, each key uniform in its [low, high]; draw i from default_rng([seed, i])."""
+def accepts(scenario, key: str, value: float) -> bool:
+    """Whether ``value`` passes the rule of the scenario's ``key`` ("section.key")."""
+    section, _, name = key.partition(".")
+    p = scenario.model.parameters[name] if section == "vehicle" else SECTIONS[section][name]
+    try:
+        check_value(scenario.path, key, value, p)
+    except ScenarioError:
+        return False
+    return True
+
+
+def draws(ranges: dict, n: int, seed: int = 0, accept=None) -> list[dict]:
+    """n draws {key: value}; draw i from default_rng([seed, i]), the keys in sorted order.
+
+    A key's spec is ``(low, high)`` (uniform) or ``{"dist": "normal", "mean": m, "sigma": s}``
+    (the RTHS benchmark's form). ``accept(key, value) -> bool``: a normal value it refuses (outside
+    the key's rule: a negative stiffness) is drawn again from the same generator (a truncated normal).
+
+    >>> d = draws({"k": {"dist": "normal", "mean": 1.0, "sigma": 0.1}}, 400, seed=1)
+    >>> v = np.array([x["k"] for x in d]); round(float(v.mean()), 2), round(float(v.std()), 2)
+    (1.0, 0.1)
+    """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_DRAWS:
         raise VbcsError(f"--perturb: expected a whole number of draws in 1..{MAX_DRAWS}, got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -76,8 +99,19 @@ def draws(ranges: dict, n: int, seed: int = 0) -> list[dict]:
     out = []
     for i in range(int(n)):
         rng = np.random.default_rng([int(seed), i])
-        out.append({k: float(rng.uniform(*ranges[k])) for k in keys})
+        out.append({k: _draw(rng, k, ranges[k], accept) for k in keys})
     return out
+
+
+def _draw(rng, key, spec, accept) -> float:
+    if not isinstance(spec, dict):
+        return float(rng.uniform(*spec))
+    for _ in range(1000):
+        v = float(rng.normal(spec["mean"], spec["sigma"]))
+        if accept is None or accept(key, v):
+            return v
+    raise VbcsError(f"perturb.{key}: 1000 normal draws about {spec['mean']:g} (sigma {spec['sigma']:g}) all fell "
+                    "outside the key's rule: narrow sigma")
 
 
 def as_overrides(draw: dict) -> list[str]:

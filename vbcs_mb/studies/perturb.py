@@ -3,11 +3,15 @@
 As the RTHS benchmark does (Silva et al. 2020: each evaluation is repeated with the
 plant's parameters drawn around their nominal values), ``vbcs hybrid --perturb N`` runs
 N draws and reports each criterion's spread. The ranges are data, in the scenario's
-``[perturb]`` section: a dotted scenario key and its ``[low, high]``, drawn uniformly::
+``[perturb]`` section: a dotted scenario key and its ``[low, high]``, drawn uniformly, or its
+normal distribution (the benchmark's form; a draw outside the key's rule is drawn again)::
 
     [perturb]
     "hybrid.servo_leakage" = [0.76e-12, 4.02e-12]   # m^3/(s Pa)
     "vehicle.k" = [1.478e6, 1.712e6]                # N/m
+    "hybrid.vrths_beta1" = {dist = "normal", mean = 425.0, sigma = 3.3}
+
+``--perturb`` alone runs 20 draws, the benchmark's least.
 
 (``--set 'perturb.vehicle.k=[1.4e6, 1.8e6]'`` works too.) Any numeric (float) key can be
 perturbed; the actuator's and the specimen's are the point. A vehicle key perturbs the
@@ -15,7 +19,7 @@ whole vehicle model, so the fully numerical reference of each draw is the same v
 (as the benchmark keeps its reference and its numerical substructure consistent with the
 perturbed specimen). The benchmark draws its parameters from normal distributions with
 the standard deviations of its F1_input_file.m; a uniform draw of half-width sqrt(3)
-sigma has the same variance, which is how the shipped ranges are set (docs/actuator-csi.md).
+sigma has the same variance, which is how the shipped uniform ranges are set (docs/actuator-csi.md).
 
 The draws and their plan are :mod:`vbcs_mb.studies.draws`'s; the ranges are validated with
 the scenario (:mod:`vbcs_mb.scenario.ranges`). This module runs them and reports the spread.
@@ -63,6 +67,7 @@ def spread(rows, names) -> dict:
 
 # ------------------------------------------------------------------ the runs
 
+DEFAULT_DRAWS = 20  # the benchmark asks for at least 20 perturbed runs per case (Silva et al. 2020, Sec. 3.4)
 CRITERIA = ("J1_ms", "J2", "J3", "J4", "J5", "J6", "J8", "rmsd_midspan")
 
 
@@ -87,7 +92,8 @@ def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded",
     rows = [{**dict(p.values), **res.rows[p.index], "draw": p.index} for p in plan.points if p.index in res.rows]
     ok = [r for r in rows if r["status"] == "ok"]
     report = {"scenario": str(plan.scenario), "engine": engine, "seed": seed, "draws": n, "set": list(overrides),
-              "ranges": {k: list(v) for k, v in load_ranges(plan).items()}, "completed": len(ok),
+              "ranges": {k: v if isinstance(v, dict) else list(v) for k, v in load_ranges(plan).items()},
+              "completed": len(ok),
               "failed": [{"draw": r["draw"], "error": r["error"]} for r in rows if r["status"] == "failed"],
               "interrupted": res.interrupted, "spread": spread(ok, CRITERIA)}
     Path(out).mkdir(parents=True, exist_ok=True)
@@ -98,7 +104,8 @@ def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded",
 def load_ranges(plan) -> dict:
     from ..scenario.loader import load
 
-    return {k: tuple(v) for k, v in load(plan.scenario, plan.overrides).section(SECTION).items()}
+    return {k: v if isinstance(v, dict) else tuple(v)
+            for k, v in load(plan.scenario, plan.overrides).section(SECTION).items()}
 
 
 def spread_table(report: dict) -> str:
@@ -112,9 +119,10 @@ def spread_table(report: dict) -> str:
 
 def add_arguments(p) -> None:
     """``--perturb N`` and its options, for ``vbcs hybrid``."""
-    p.add_argument("--perturb", type=int, default=None, metavar="N",
-                   help="robustness: repeat the test over N draws of the scenario's [perturb] ranges (uniform) "
-                        "and report each criterion's spread (OUT/sweep.csv, OUT/perturb.json)")
+    p.add_argument("--perturb", type=int, nargs="?", const=DEFAULT_DRAWS, default=None, metavar="N",
+                   help=f"robustness: repeat the test over N draws (default {DEFAULT_DRAWS}, the benchmark's least) of "
+                        "the scenario's [perturb] ranges (uniform or normal) and report each criterion's spread "
+                        "(OUT/sweep.csv, OUT/perturb.json)")
     p.add_argument("--perturb-seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="--perturb: local worker processes (default: os.cpu_count(); 0 = this process)")

@@ -40,7 +40,37 @@ from ...errors import VbcsError
 from .actuator import ActuatorModel, split_delay, zoh
 from .servo import ServoParams
 
-__all__ = ["coupled_matrices", "ServoLab"]
+__all__ = ["coupled_matrices", "mechanics", "specimen_matrices", "ServoLab"]
+
+
+def mechanics(m_p, c_p, n: int, M=None, C=None, K=None, Kc=None, Cc=None, Kxx=None, Cxx=None):
+    """(M, C, K) of n pistons (mass m_p, damping c_p each) joined to a linear specimen by its contact
+    springs (module doc): DOFs x (n pistons), then q (the specimen's); no specimen if M is None."""
+    Z = np.zeros
+    if M is None:
+        M, C, K = Z((0, 0)), Z((0, 0)), Z((0, 0))
+        Kc, Cc = Z((0, n)), Z((0, n))
+    m = M.shape[0]
+    Kxx = Z((n, n)) if Kxx is None else Kxx
+    Cxx = Z((n, n)) if Cxx is None else Cxx
+    Mall = np.block([[m_p * np.eye(n), Z((n, m))], [Z((m, n)), M]])
+    Kall = np.block([[Kxx, -Kc.T], [-Kc, K]])
+    Call = np.block([[Cxx + c_p * np.eye(n), -Cc.T], [-Cc, C]])
+    return Mall, Call, Kall
+
+
+def specimen_matrices(specimen):
+    """(D, mats) of a :class:`~vbcs_mb.hybrid.lab.specimen.VehicleSpecimen` driven by its vertical
+    actuators: D (n_v, contacts) which contacts each drives; mats the keywords of :func:`mechanics`
+    (the carriage's M, C, K and its coupling through the contact springs to the pistons)."""
+    D = specimen.A[np.flatnonzero(specimen.vertical)]
+    vs = specimen.vs
+    S = np.zeros((vs.spring_contact.size, specimen.nc))
+    S[np.arange(vs.spring_contact.size), vs.spring_contact] = 1.0
+    P = S @ D.T  # spring <- actuator
+    k, c = vs.spring_k, vs.spring_c
+    return D, dict(M=specimen.M, C=specimen.C, K=specimen.K, Kc=specimen.B.T @ (k[:, None] * P),
+                   Cc=specimen.B.T @ (c[:, None] * P), Kxx=P.T @ (k[:, None] * P), Cxx=P.T @ (c[:, None] * P))
 
 
 def coupled_matrices(p: ServoParams, n: int, M=None, C=None, K=None, Kc=None, Cc=None, Kxx=None, Cxx=None):
@@ -48,17 +78,9 @@ def coupled_matrices(p: ServoParams, n: int, M=None, C=None, K=None, Kc=None, Cc
 
     State order: x (n), q (m), x' (n), q' (m), F (n), s (n), integral (n); inputs: n commands.
     """
-    m = 0 if M is None else M.shape[0]
+    Mall, Call, Kall = mechanics(p.m_p, p.c_p, n, M, C, K, Kc, Cc, Kxx, Cxx)
     Z = np.zeros
-    if M is None:
-        M, C, K = Z((0, 0)), Z((0, 0)), Z((0, 0))
-        Kc, Cc = Z((0, n)), Z((0, n))
-    Kxx = Z((n, n)) if Kxx is None else Kxx
-    Cxx = Z((n, n)) if Cxx is None else Cxx
-    N = n + m
-    Mall = np.block([[p.m_p * np.eye(n), Z((n, m))], [Z((m, n)), M]])
-    Kall = np.block([[Kxx, -Kc.T], [-Kc, K]])
-    Call = np.block([[Cxx + p.c_p * np.eye(n), -Cc.T], [-Cc, C]])
+    N = Mall.shape[0]
     Minv = np.linalg.inv(Mall)
     size = 2 * N + 3 * n
     A = Z((size, size))
@@ -111,16 +133,9 @@ class ServoLab:
         self.actuators = specimen.actuators
         self.iv = np.flatnonzero(specimen.vertical)
         self.ih = np.flatnonzero(~specimen.vertical)
-        self.D = specimen.A[self.iv]  # (n_v, contacts)
+        self.D, mats = specimen_matrices(specimen)  # D (n_v, contacts)
         self.n_driven = np.maximum(self.D.sum(axis=1), 1.0)
         n = self.iv.size
-        vs = specimen.vs
-        S = np.zeros((vs.spring_contact.size, specimen.nc))
-        S[np.arange(vs.spring_contact.size), vs.spring_contact] = 1.0
-        P = S @ self.D.T  # spring <- actuator
-        k, c = vs.spring_k, vs.spring_c
-        mats = dict(M=specimen.M, C=specimen.C, K=specimen.K, Kc=specimen.B.T @ (k[:, None] * P),
-                    Cc=specimen.B.T @ (c[:, None] * P), Kxx=P.T @ (k[:, None] * P), Cxx=P.T @ (c[:, None] * P))
         A, B = coupled_matrices(params, n, **mats)
         self.A_continuous, self.B_continuous = A, B
         self.n, self.m = n, specimen.M.shape[0]
