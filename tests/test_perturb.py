@@ -93,7 +93,7 @@ def test_normal_draws_have_the_benchmarks_moments_and_keep_the_uniform_ones():
     a3, k = np.array([x["a3"] for x in d]), np.array([x["k"] for x in d])
     # 4000 draws: the sample mean within 4 standard errors (0.08), the std within 5 % (its standard error 1.1 %)
     assert abs(a3.mean() - 3.3) < 4 * 1.3 / np.sqrt(4000) and a3.std() == pytest.approx(1.3, rel=0.05)
-    assert (a3 < 0).mean() == pytest.approx(0.0056, abs=0.004)  # Phi(-3.3 / 1.3): the benchmark's a3 < 0 in 0.56 % of draws
+    assert (a3 < 0).mean() == pytest.approx(0.0056, abs=0.004)  # Phi(-3.3 / 1.3): the benchmark's a3 < 0 in 0.56 %
     assert k.min() >= 1.0 and k.max() <= 2.0
     # a normal key does not change the uniform draws of the others
     assert [x["k"] for x in d[:5]] == [x["k"] for x in draws({**spec, "a3": (0.0, 1.0)}, 5, seed=5)]

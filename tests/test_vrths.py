@@ -1,4 +1,5 @@
-"""The RTHS benchmark (Silva et al. 2020): its plant (hybrid/lab/vrths.py), its problem and Table 3 (studies/vrths*.py)."""
+"""The RTHS benchmark (Silva et al. 2020): its plant (hybrid/lab/vrths.py), its problem and Table 3
+(studies/vrths*.py)."""
 
 import doctest
 import json
@@ -245,7 +246,8 @@ def test_an_overloaded_benchmark_stops_at_the_interlock():
 # ---------------------------------------------------------------- the plant under a carriage: hybrid.actuator = "vrths"
 
 CASE1 = ROOT / "scenarios/case1.toml"
-LIGHT = ['hybrid.actuator="vrths"', "vehicle.mass=500.0", "vehicle.k=1.4e5", "run.dt=0.0009765625", "run.t_end=0.3"]
+LIGHT = ['hybrid.actuator="vrths"', "vehicle.mass=500.0", "vehicle.k=1.4e5", "vehicle.c=1000.0",
+         "run.dt=0.0009765625", "run.t_end=0.3"]
 
 
 def test_a_light_carriage_runs_through_vbcs_hybrid(tmp_path):
@@ -255,8 +257,9 @@ def test_a_light_carriage_runs_through_vbcs_hybrid(tmp_path):
     a = s["hybrid"]["actuator"]
     assert a["model"] == "vrths" and a["samples_per_step"] == 4 and a["saturated_samples"] == 0
     assert a["fastest_mode"]["growth_per_s"] < 0
-    # a 500 kg body on 1.4e5 N/m at rest: the actuator holds its weight, 4905 N, and a little more while moving
-    assert 4800 < a["force_max"] < 5200
+    # (c: the undamped sprung mass would grow at 0.08 1/s through CSI, as with servo_hydraulic)
+    # a 500 kg body on 1.4e5 N/m: the actuator holds its weight, 4905 N, and the dynamic force on top, within capacity
+    assert 500 * 9.81 < a["force_max"] < 8900
     j = s["tracking"]["act1"]
     assert 0 < j["J1_ms"] < 40 and j["J2"] < 60  # the benchmark's plant without its PI + lead: ~25 ms of lag
 
@@ -264,11 +267,11 @@ def test_a_light_carriage_runs_through_vbcs_hybrid(tmp_path):
 def test_the_benchmarks_actuator_refuses_what_it_cannot_carry(tmp_path):
     from conftest import hybrid
 
-    with pytest.raises(VbcsError, match=r"act1 holds 5.64e\+04 N at rest, beyond its capacity "
+    with pytest.raises(VbcsError, match=r"act1 holds 5.641e\+04 N at rest, beyond its capacity "
                                         r"hybrid.vrths_capacity = 8900 N"):
         hybrid(CASE1, ['hybrid.actuator="vrths"', "run.dt=0.0009765625", "run.t_end=0.1"], "handcoded", tmp_path / "a")
     with pytest.raises(VbcsError, match=r"run.dt = 0.001 s is 4.096 samples"):
-        hybrid(CASE1, LIGHT[:3] + ["run.t_end=0.1"], "handcoded", tmp_path / "b")
+        hybrid(CASE1, LIGHT[:4] + ["run.t_end=0.1"], "handcoded", tmp_path / "b")
     with pytest.raises(VbcsError, match="drives vertical actuators only"):
         hybrid(ROOT / "scenarios/case2.toml", ['hybrid.actuator="vrths"', "run.dt=0.0009765625", "run.t_end=0.1"],
                "handcoded", tmp_path / "c")

@@ -1,8 +1,9 @@
 """The ``[perturb]`` section: ranges of scenario keys to draw (``vbcs hybrid --perturb N``).
 
-A dotted scenario key and its ``[low, high]`` (drawn uniformly) or ``{dist = "normal", mean = m,
-sigma = s}`` (drawn normally, as the RTHS benchmark draws its perturbed plants; a draw outside the
-key's rule is drawn again), checked against the key tables like any other value; the draws and their runs are :mod:`vbcs_mb.studies.draws` and
+A dotted scenario key and its ``[low, high]`` (drawn uniformly) or
+``{dist = "normal", mean = m, sigma = s}`` (drawn normally, as the RTHS benchmark draws its
+perturbed plants; a draw outside the key's rule is drawn again), checked against the key tables
+like any other value; the draws and their runs are :mod:`vbcs_mb.studies.draws` and
 :mod:`vbcs_mb.studies.perturb`.
 """
 
@@ -19,8 +20,8 @@ SECTION = "perturb"
 def check_ranges(raw, tables: dict, path) -> dict:
     """Validate a ``[perturb]`` table against the scenario's key tables {section: {key: Param}}.
 
-    Returns {key: (low, high) or {"dist": "normal", "mean", "sigma"}} with floats, keys sorted; every problem is a ScenarioError
-    naming ``perturb.<key>`` and what was expected.
+    Returns {key: (low, high) or {"dist": "normal", "mean": m, "sigma": s}} with floats, keys
+    sorted; every problem is a ScenarioError naming ``perturb.<key>`` and what was expected.
     """
     if not isinstance(raw, dict):
         raise ScenarioError(path, f"[{SECTION}]", "expected a table of \"section.key\" = [low, high]")

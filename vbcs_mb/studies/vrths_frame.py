@@ -168,7 +168,7 @@ class SampleController:
     >>> round(float((c.lead.b0 + c.lead.b1) / (1 + c.lead.a1)), 5)  # the lead's DC gain 50.8 168.6 / 8570
     0.9994
     >>> c.reset(0.0)
-    >>> round(float(c.step(1e-3, 0.0)) * 1e3, 2)      # mm: the first command for a 1 mm target step (lead x PI at z = inf)
+    >>> round(float(c.step(1e-3, 0.0)) * 1e3, 2)      # mm: the first command for a 1 mm target (lead x PI)
     50.97
     """
 
