@@ -239,7 +239,8 @@ def test_cli_short_run_writes_the_files_and_refuses_bad_cases(tmp_path):
 
 
 def test_an_overloaded_benchmark_stops_at_the_interlock():
-    with pytest.raises(VbcsError, match=r"vrths case 3: interlock at t = .* beyond the stroke limit 0.007 m"):
+    # 7 mm on the 1.19e6 N/m floor is 8.3 kN: with the benchmark's specimen the stroke interlock trips first
+    with pytest.raises(VbcsError, match=r"vrths case 3: interlock at t = .* exceeds the stroke limit 0.007 m"):
         run_case(3, intensity=1.5, t_end=8.0)
 
 

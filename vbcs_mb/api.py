@@ -77,10 +77,11 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
 
 
 def vrths(out=None, cases=(1, 2, 3, 4), seed: int = 0, perturb: int | None = None, perturb_seed: int = 0,
-          t_end=None, progress=None) -> dict:
+          t_end=None, progress=None, seeds: int = 1) -> dict:
     """The RTHS benchmark (Silva et al. 2020) through the hybrid layer: its frame's building ``cases``,
     its sample controller, its plant (:mod:`vbcs_mb.hybrid.lab.vrths`, sensor noise seed ``seed``) and
-    its criteria, against its Table 3 (:mod:`vbcs_mb.studies.vrths`); ``perturb`` = n adds n normal
+    its criteria, against its Table 3 (:mod:`vbcs_mb.studies.vrths`), each J the mean over ``seeds``
+    noise realisations (seeds ``seed``, ``seed + 1``, ...); ``perturb`` = n adds n normal
     draws of its perturbed plants per case (seed ``perturb_seed``). With ``out`` (a folder, replaced
     atomically) writes ``vrths.json`` ({"1": {"J1": ..., "J9": ...}, ...}), ``vrths.md`` (ours against
     the published), ``summary.json``. ``progress(line)``: a line per case (and draw)."""
@@ -90,9 +91,9 @@ def vrths(out=None, cases=(1, 2, 3, 4), seed: int = 0, perturb: int | None = Non
 
     pin()
     if out is None:
-        return benchmark(None, tuple(cases), seed, perturb, perturb_seed, t_end, progress)
+        return benchmark(None, tuple(cases), seed, perturb, perturb_seed, t_end, progress, seeds)
     with ResultFolder(out) as tmp:
-        return benchmark(tmp, tuple(cases), seed, perturb, perturb_seed, t_end, progress)
+        return benchmark(tmp, tuple(cases), seed, perturb, perturb_seed, t_end, progress, seeds)
 
 
 def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, allow_large: bool = False,

@@ -14,6 +14,8 @@ def register(sub) -> None:
                                                            "(default: results/vrths)")
     p.add_argument("--cases", default="1,2,3,4", help="building cases, comma-separated (default: 1,2,3,4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="N realisations of the sensor noise per case (seeds S .. S+N-1), each J their mean (default 1)")
     p.add_argument("--perturb", type=int, nargs="?", const=20, default=None, metavar="N",
                    help="also N perturbed plants per case, the benchmark's normal draws (default 20)")
     p.add_argument("--perturb-seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
@@ -34,9 +36,13 @@ def cases(text: str) -> tuple:
 
 def cmd_vrths(args) -> int:
     from .. import api
+    from ..errors import VbcsError
     from ..studies.vrths import markdown
 
-    r = api.vrths(Path(args.out), cases(args.cases), args.seed, args.perturb, args.perturb_seed, progress=say)
+    if args.seed < 0:
+        raise VbcsError(f"--seed: expected a whole number >= 0, got {args.seed}")
+    r = api.vrths(Path(args.out), cases(args.cases), args.seed, args.perturb, args.perturb_seed, progress=say,
+                  seeds=args.seeds)
     print(markdown(r["table3"]), end="")
     if "perturbed" in r:
         print(f"perturbed plants: {args.perturb} draws per case in {args.out}/vrths-perturbed.json")

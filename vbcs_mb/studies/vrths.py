@@ -106,8 +106,9 @@ def run_case(case: int, params: VrthsParams | None = None, k_e=None, t_end=None,
                                             "force": forces}}
 
 
-def markdown(ours: dict, pub: dict | None = None) -> str:
-    """Ours against the published Table 3, every J of every case, and the largest difference."""
+def markdown(ours: dict, pub: dict | None = None, spread: dict | None = None) -> str:
+    """Ours against the published Table 3, every J of every case, and the largest difference; ``spread``
+    {case: {J: (min, max)}} adds the range over the noise realisations."""
     pub = pub or published()
     head = "| case | | " + " | ".join(f"J{j}" for j in range(1, 10)) + " |"
     lines = ["J1 in ms, J2-J9 in %", "", head, "|" + " --- |" * 11]
@@ -116,30 +117,46 @@ def markdown(ours: dict, pub: dict | None = None) -> str:
         d = [ours[c][f"J{j}"] - pub[c][f"J{j}"] for j in range(1, 10)]
         worst = max(worst, max(abs(x) for x in d))
         lines.append(f"| {c} | ours | " + " | ".join(f"{ours[c][f'J{j}']:.2f}" for j in range(1, 10)) + " |")
+        if spread:
+            lines.append(f"| {c} | ours, range | " + " | ".join(
+                f"{spread[c][f'J{j}'][0]:.2f}-{spread[c][f'J{j}'][1]:.2f}" for j in range(1, 10)) + " |")
         lines.append(f"| {c} | published | " + " | ".join(f"{pub[c][f'J{j}']:.1f}" for j in range(1, 10)) + " |")
         lines.append(f"| {c} | difference | " + " | ".join(f"{x:+.2f}" for x in d) + " |")
     lines += ["", f"largest |difference|: {worst:.2f} (the issue's tolerance: 0.5)"]
     return "\n".join(lines) + "\n"
 
 
-def table3(out=None, cases=CASES, params: VrthsParams | None = None, t_end=None, progress=None) -> dict:
-    """The benchmark's Table 3, ours: {"1": {"J1": ..., ..., "J9": ...}, ...}; with ``out`` writes
-    ``out/vrths.json`` (that), ``out/vrths.md`` (against the published), ``out/case<N>/commands.csv``
-    and ``out/vrths-runs.json`` (per case: force and rate maxima, steps, seconds)."""
-    ours, runs = {}, {}
+def table3(out=None, cases=CASES, params: VrthsParams | None = None, t_end=None, progress=None, seeds: int = 1) -> dict:
+    """The benchmark's Table 3, ours: {"1": {"J1": ..., ..., "J9": ...}, ...}, each J the mean over ``seeds``
+    realisations of the sensor noise (seeds params.seed, params.seed + 1, ...). With ``out`` writes
+    ``out/vrths.json`` (that), ``out/vrths.md`` (against the published), ``out/case<N>/commands.csv`` (the
+    first seed's) and ``out/vrths-runs.json`` (per case and seed: the J's, force and rate maxima, steps,
+    seconds)."""
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 1000:
+        raise VbcsError(f"--seeds: expected a whole number of noise realisations in 1..1000, got {seeds!r}")
+    p0 = params or VrthsParams()
+    ours, runs, spreads = {}, {}, {}
     for c in cases:
-        r = run_case(c, params, t_end=t_end, out=None if out is None else Path(out) / f"case{c}")
-        ours[str(c)] = r["J"]
-        runs[str(c)] = {k: r[k] for k in ("force_max", "rate_max", "saturated", "steps", "seconds")}
-        if progress:
-            progress(f"case {c}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["J"].items()) + f" ({r['seconds']:.1f} s)")
+        rows = []
+        for i in range(seeds):
+            where = None if out is None or i else Path(out) / f"case{c}"
+            r = run_case(c, replace(p0, seed=p0.seed + i), t_end=t_end, out=where)
+            rows.append({"seed": p0.seed + i, "J": r["J"],
+                         **{k: r[k] for k in ("force_max", "rate_max", "saturated", "steps", "seconds")}})
+            if progress:
+                progress(f"case {c}, noise seed {p0.seed + i}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["J"].items())
+                         + f" ({r['seconds']:.1f} s)")
+        ours[str(c)] = {j: float(np.mean([row["J"][j] for row in rows])) for j in rows[0]["J"]}
+        spreads[str(c)] = {j: (min(row["J"][j] for row in rows), max(row["J"][j] for row in rows))
+                           for j in rows[0]["J"]}
+        runs[str(c)] = rows
     if out is not None:
         out = Path(out)
         (out / "vrths.json").write_text(json.dumps(ours, indent=1) + "\n")
         (out / "vrths-runs.json").write_text(json.dumps(runs, indent=1) + "\n")
         if t_end is None:
             (out / "vrths.md").write_text("# The RTHS benchmark's Table 3: ours against the published\n\n"
-                                          + markdown(ours))
+                                          + markdown(ours, spread=spreads if seeds > 1 else None))
     return ours
 
 
@@ -169,8 +186,9 @@ def perturbed(n: int = 20, seed: int = 0, out=None, cases=CASES, t_end=None, pro
 
 
 def benchmark(out=None, cases=CASES, seed: int = 0, perturb: int | None = None, perturb_seed: int = 0, t_end=None,
-              progress=None) -> dict:
-    """``vbcs vrths``: :func:`table3` (sensor noise seed ``seed``) and, with ``perturb`` = n, :func:`perturbed`;
+              progress=None, seeds: int = 1) -> dict:
+    """``vbcs vrths``: :func:`table3` (sensor noise seeds ``seed`` .. ``seed + seeds - 1``, the J's their
+    mean) and, with ``perturb`` = n, :func:`perturbed`;
     with ``out`` the files of both and ``out/summary.json`` (last: the folder is then complete). Returns
     {"table3": ours, "published", "max_difference", "perturbed"?, "seconds"}."""
     from ..output import write_summary
@@ -178,11 +196,11 @@ def benchmark(out=None, cases=CASES, seed: int = 0, perturb: int | None = None, 
 
     started = time.perf_counter()
     params = replace(VrthsParams(), seed=seed)
-    ours = table3(out, cases, params, t_end, progress)
+    ours = table3(out, cases, params, t_end, progress, seeds)
     pub = published()
     worst = max(abs(ours[c][j] - pub[c][j]) for c in ours for j in ours[c])
     report = {"table3": ours, "published": {c: pub[c] for c in ours}, "max_difference": worst, "seed": seed,
-              "t_end": t_end}
+              "seeds": seeds, "t_end": t_end}
     if perturb:
         report["perturbed"] = perturbed(perturb, perturb_seed, out, cases, t_end, progress)
     report["seconds"] = time.perf_counter() - started
