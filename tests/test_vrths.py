@@ -203,12 +203,23 @@ def test_j1_follows_the_benchmarks_window():
         criteria(np.roll(x, 60), x, ref, ref, DT)
 
 
+# J3 and J5 are peaks of the measured displacement's error, which carries 15.8 um of sensor noise: re-noising one
+# noise-free run of case 1 200 times moves them by a standard deviation of 0.17 (J5: 18.02-19.10; J2, J4: 0.006).
+# The published value is one realisation and ours another: their difference has sigma 0.24, so these two are held
+# to 3 sigma (0.75), the others to the issue's 0.5 (docs/actuator-csi.md, "The benchmark").
+NOISY = {"J3": 0.75, "J5": 0.75}
+
+
+def off_table3(ours: dict, pub: dict) -> dict:
+    """The J's farther from the published than their tolerance: {(case, J): difference}."""
+    return {(c, j): ours[c][j] - pub[c][j] for c in ours for j in pub[c]
+            if abs(ours[c][j] - pub[c][j]) >= NOISY.get(j, 0.5)}
+
+
 def test_one_case_reproduces_table3():
-    # case 1, the whole record (168,674 samples at 4096 Hz): every J within 0.5 of the published
+    # case 1, the whole record (168,674 samples at 4096 Hz, every command through the gate)
     r = run_case(1)
-    pub = published()["1"]
-    diff = {k: r["J"][k] - pub[k] for k in pub}
-    assert max(abs(v) for v in diff.values()) < 0.5, diff
+    assert off_table3({"1": r["J"]}, published()) == {}, r["J"]
     assert r["saturated"] == 0 and r["force_max"] < 8900 and r["steps"] == 168674
 
 
@@ -218,10 +229,9 @@ def test_table3_all_cases(tmp_path):
     run = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "vrths", "--out", str(tmp_path / "v")],
                          capture_output=True, text=True, env=env, timeout=3000)
     assert run.returncode == 0, run.stderr
-    ours, pub = json.loads((tmp_path / "v/vrths.json").read_text()), published()
+    ours = json.loads((tmp_path / "v/vrths.json").read_text())
     assert set(ours) == {"1", "2", "3", "4"} and all(set(ours[c]) == {f"J{j}" for j in range(1, 10)} for c in ours)
-    diff = {(c, j): ours[c][j] - pub[c][j] for c in pub for j in pub[c]}
-    assert max(abs(v) for v in diff.values()) < 0.5, diff
+    assert off_table3(ours, published()) == {}
 
 
 def test_cli_short_run_writes_the_files_and_refuses_bad_cases(tmp_path):
@@ -276,3 +286,19 @@ def test_the_benchmarks_actuator_refuses_what_it_cannot_carry(tmp_path):
     with pytest.raises(VbcsError, match="drives vertical actuators only"):
         hybrid(ROOT / "scenarios/case2.toml", ['hybrid.actuator="vrths"', "run.dt=0.0009765625", "run.t_end=0.1"],
                "handcoded", tmp_path / "c")
+
+
+def test_perturbed_plants_are_the_benchmarks_normal_draws(tmp_path):
+    from vbcs_mb.studies.draws import draws
+    from vbcs_mb.studies.vrths import PERTURB, perturbed
+
+    d = draws(PERTURB, 2000, seed=3)
+    for key, sigma in (("beta1", 3.3), ("beta2", 3.3e3), ("a3", 1.3), ("k_e", 50e3)):
+        v = np.array([x[key] for x in d])
+        assert abs(v.mean() - PERTURB[key]["mean"]) < 4 * sigma / np.sqrt(2000) and v.std() == pytest.approx(sigma,
+                                                                                                             rel=0.07)
+    r = perturbed(2, seed=3, out=tmp_path, cases=(4,), t_end=7.0)
+    saved = json.loads((tmp_path / "vrths-perturbed.json").read_text())
+    assert r["4"]["J2"]["n"] == 2 and saved["draws"] == draws(PERTURB, 2, 3)
+    j2 = [row["J2"] for row in saved["runs"]["4"]]
+    assert j2[0] != j2[1] and r["4"]["J2"]["min"] == min(j2)
