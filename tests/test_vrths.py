@@ -302,3 +302,13 @@ def test_perturbed_plants_are_the_benchmarks_normal_draws(tmp_path):
     assert r["4"]["J2"]["n"] == 2 and saved["draws"] == draws(PERTURB, 2, 3)
     j2 = [row["J2"] for row in saved["runs"]["4"]]
     assert j2[0] != j2[1] and r["4"]["J2"]["min"] == min(j2)
+
+
+def test_vbcs_lab_serves_the_benchmarks_plant():
+    from vbcs_mb.hybrid.experiment import lab_site
+    from vbcs_mb.scenario.loader import load
+
+    site = lab_site(load(CASE1, LIGHT))  # what `vbcs lab` serves: the same LocalSite
+    assert isinstance(site.plant, VrthsPlant) and site.plant.r == 4
+    site.connect()
+    assert site.get_daq().force[0] == pytest.approx(500 * 9.81, abs=10)  # the load cell at rest: weight + noise

@@ -37,13 +37,12 @@ def cases(text: str) -> tuple:
 def cmd_vrths(args) -> int:
     from .. import api
     from ..errors import VbcsError
-    from ..studies.vrths import markdown
 
     if args.seed < 0:
         raise VbcsError(f"--seed: expected a whole number >= 0, got {args.seed}")
     r = api.vrths(Path(args.out), cases(args.cases), args.seed, args.perturb, args.perturb_seed, progress=say,
                   seeds=args.seeds)
-    print(markdown(r["table3"]), end="")
+    print(r["markdown"], end="")
     if "perturbed" in r:
         print(f"perturbed plants: {args.perturb} draws per case in {args.out}/vrths-perturbed.json")
     print(f"results in {args.out}/ (vrths.json, vrths.md, summary.json) in {r['seconds']:.0f} s")

@@ -190,7 +190,7 @@ def benchmark(out=None, cases=CASES, seed: int = 0, perturb: int | None = None, 
     """``vbcs vrths``: :func:`table3` (sensor noise seeds ``seed`` .. ``seed + seeds - 1``, the J's their
     mean) and, with ``perturb`` = n, :func:`perturbed`;
     with ``out`` the files of both and ``out/summary.json`` (last: the folder is then complete). Returns
-    {"table3": ours, "published", "max_difference", "perturbed"?, "seconds"}."""
+    {"table3": ours, "published", "max_difference", "markdown" (:func:`markdown`), "perturbed"?, "seconds"}."""
     from ..output import write_summary
     from ..provenance import versions
 
@@ -200,7 +200,7 @@ def benchmark(out=None, cases=CASES, seed: int = 0, perturb: int | None = None, 
     pub = published()
     worst = max(abs(ours[c][j] - pub[c][j]) for c in ours for j in ours[c])
     report = {"table3": ours, "published": {c: pub[c] for c in ours}, "max_difference": worst, "seed": seed,
-              "seeds": seeds, "t_end": t_end}
+              "seeds": seeds, "t_end": t_end, "markdown": markdown(ours)}
     if perturb:
         report["perturbed"] = perturbed(perturb, perturb_seed, out, cases, t_end, progress)
     report["seconds"] = time.perf_counter() - started
