@@ -245,12 +245,16 @@ def test_cli_short_run_writes_the_files_and_refuses_bad_cases(tmp_path):
     assert set(r["table3"]) == {"4"} and (tmp_path / "short/summary.json").is_file()
     assert json.loads((tmp_path / "short/vrths.json").read_text())["4"]["J1"] == pytest.approx(r["table3"]["4"]["J1"])
     rows = (tmp_path / "short/case4/commands.csv").read_text().splitlines()
-    assert rows[0] == "t,k,phase,act1.cmd" and len(rows) == 1 + 8 * 4096 + 1  # every command through the gate
+    assert rows[0] == "t,k,phase,act1.cmd"  # every command through the gate: the test's, then the safe ramp's
+    phases = [row.split(",")[2] for row in rows[1:]]
+    assert phases.count("test") == 8 * 4096 + 1 and set(phases[8 * 4096 + 1:]) == {"ramp"}
+    assert float(rows[-1].split(",")[3]) == 0.0  # back at the start
 
 
 def test_an_overloaded_benchmark_stops_at_the_interlock():
     # 7 mm on the 1.19e6 N/m floor is 8.3 kN: with the benchmark's specimen the stroke interlock trips first
-    with pytest.raises(VbcsError, match=r"vrths case 3: interlock at t = .* exceeds the stroke limit 0.007 m"):
+    with pytest.raises(VbcsError, match=r"vrths case 3: interlock at t = .* exceeds the stroke limit 0.007 m .*the "
+                                        r"actuator ramped back to its start through the gate: completed"):
         run_case(3, intensity=1.5, t_end=8.0)
 
 

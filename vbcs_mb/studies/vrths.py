@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VbcsError
-from ..hybrid.gate import AuditLog, CommandGate, Limits
+from ..hybrid.gate import AuditLog, CommandGate, Limits, ramp_to_safe
 from ..hybrid.lab.local import LocalSite
 from ..hybrid.lab.vrths import FrameLoad, VrthsParams, VrthsPlant
 from ..hybrid.site import ActuatorSpec
@@ -45,6 +45,11 @@ PERTURB = {"beta1": {"dist": "normal", "mean": 425.0, "sigma": 3.3},
            "a3": {"dist": "normal", "mean": 3.3, "sigma": 1.3},
            "k_e": {"dist": "normal", "mean": 1.19e6, "sigma": 50e3}}
 ACT = (ActuatorSpec("act1", "vertical"),)
+RAMP_TIME = 0.5  # s: the safe ramp to the start after the run (or an interlock), as hybrid.ramp_time
+
+
+def ramp_text(ramp: dict) -> str:
+    return "completed" if ramp["completed"] else f"not completed ({ramp['reason']})"
 
 
 def criteria(x_m, target, floors, ref, dt) -> dict:
@@ -60,8 +65,10 @@ def criteria(x_m, target, floors, ref, dt) -> dict:
 def run_case(case: int, params: VrthsParams | None = None, k_e=None, t_end=None, intensity=0.4, out=None) -> dict:
     """One building case (1-4) of the benchmark; ``params`` the plant (default nominal, noise seed 0),
     ``k_e`` the specimen's stiffness (default nominal), ``t_end`` (s, default the record's end).
-    Returns {"J": {J1..J9}, "force_max", "rate_max", "saturated", "steps", "seconds", "signals"};
-    with ``out`` the commands go to ``out/commands.csv``. An interlock raises VbcsError naming it."""
+    Returns {"J": {J1..J9}, "force_max", "rate_max", "saturated", "safe_ramp", "steps", "seconds", "signals"};
+    with ``out`` the commands go to ``out/commands.csv``. Whatever ends the run, the actuator is ramped
+    back to its start through the gate (:func:`~vbcs_mb.hybrid.gate.ramp_to_safe`); an interlock then
+    raises VbcsError naming it."""
     p = params or VrthsParams()
     dt = 1.0 / p.rate
     frame = Frame.of(case, k_e)
@@ -82,7 +89,7 @@ def run_case(case: int, params: VrthsParams | None = None, k_e=None, t_end=None,
     ctrl.reset(0.0)
     x_m, target, floors, forces = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n)
     f_prev, f_now = 0.0, float(daq.force[0])  # f at t_k-1 and t_k
-    started = time.perf_counter()
+    started, stop = time.perf_counter(), None
     try:
         for k in range(n):
             x_m[k], forces[k], floors[k] = daq.disp[0], daq.force[0], numerical.x
@@ -94,13 +101,17 @@ def run_case(case: int, params: VrthsParams | None = None, k_e=None, t_end=None,
             numerical.step(ag[k], ag[k + 1], f_prev)
             f_prev, f_now = f_now, float(daq.force[0])
     except StopRun as e:
-        raise VbcsError(f"vrths case {case}: {e} (the benchmark's limits: stroke 7 mm, force 8900 N)") from None
+        stop = e
     finally:
+        ramp = ramp_to_safe(site, gate, gate.start, RAMP_TIME)  # whatever ended the run, through the gate
         site.close()
         if gate.audit is not None:
             gate.audit.close()
+    if stop is not None:
+        raise VbcsError(f"vrths case {case}: {stop} (the benchmark's limits: stroke 7 mm, force 8900 N); the "
+                        f"actuator ramped back to its start through the gate: {ramp_text(ramp)}")
     seconds = time.perf_counter() - started
-    return {"J": criteria(x_m, target, floors, ref, dt), "force_max": plant.force_max,
+    return {"J": criteria(x_m, target, floors, ref, dt), "force_max": plant.force_max, "safe_ramp": ramp,
             "rate_max": float(np.max(np.abs(np.diff(x_m))) / dt), "saturated": plant.saturated, "steps": n,
             "seconds": seconds, "signals": {"t": t, "x_m": x_m, "target": target, "floors": floors, "ref": ref,
                                             "force": forces}}
