@@ -186,7 +186,8 @@ def test_sample_controller_is_tustins_pi_and_lead():
         zq = np.exp(s(f) * DT)
         w = 2 / DT * (zq - 1) / (zq + 1)  # Tustin's s
         lead = (c.lead.b0 * zq + c.lead.b1) / (zq + c.lead.a1)
-        assert lead == pytest.approx(50.8 * (w + 168.6) / (w + 8570), rel=1e-12)
+        assert lead == pytest.approx((50.83163360273612 * w + 8570.397339444286) / (w + 8570.397339444286), rel=1e-12)
+        assert lead == pytest.approx(50.8 * (w + 168.6) / (w + 8570), rel=1e-3)  # the paper's rounding
         pi = (c.pi.b0 * zq + c.pi.b1) / (zq + c.pi.a1)
         assert pi == pytest.approx(2 + 95 / w, rel=1e-12)
 

@@ -18,7 +18,8 @@ between its 0.02 s points, as the benchmark's FromFile block interpolates it), t
 over the step (zero-order hold) from one sample before (the benchmark's ``Unit Delay1``).
 
 The sample controller (paper Sec. 5, Eqs. 23-24): a phase lead on the target,
-G_T = 50.8 (s + 168.6) / (s + 8570), then PI on the tracking error, G_C = 2 + 95 / s, both
+G_T = 50.8 (s + 168.6) / (s + 8570) (the paper's rounding of the benchmark's (50.8316 s + 8570.40) /
+(s + 8570.40), which we use: DC gain 1), then PI on the tracking error, G_C = 2 + 95 / s, both
 discretised by Tustin's rule at dt, as the benchmark's F2_controller.m does.
 
 >>> f = Frame.of(1)
@@ -160,19 +161,24 @@ class Lead:
         return y
 
 
+# the phase lead k (s + z) / (s + p) as the benchmark runs it (its Controllers/*.mat: (50.8316 s + 8570.40) /
+# (s + 8570.40), DC gain 1); the paper prints it rounded, 50.8 (s + 168.6) / (s + 8570)
+LEAD = (50.83163360273612, 8570.397339444286 / 50.83163360273612, 8570.397339444286)
+
+
 class SampleController:
     """The benchmark's sample controller (module doc): a compensator (``reset``, ``step(target, measured)
-    -> command``, ``dt``). Defaults: paper Eqs. 23-24.
+    -> command``, ``dt``). Defaults: paper Eqs. 23-24, the lead at the benchmark's own precision (:data:`LEAD`).
 
     >>> c = SampleController(1.0 / 4096)
-    >>> round(float((c.lead.b0 + c.lead.b1) / (1 + c.lead.a1)), 5)  # the lead's DC gain 50.8 168.6 / 8570
-    0.9994
+    >>> round(float((c.lead.b0 + c.lead.b1) / (1 + c.lead.a1)), 12)  # the lead's DC gain k z / p
+    1.0
     >>> c.reset(0.0)
     >>> round(float(c.step(1e-3, 0.0)) * 1e3, 2)      # mm: the first command for a 1 mm target (lead x PI)
-    50.97
+    51.0
     """
 
-    def __init__(self, dt, kp=2.0, ki=95.0, lead=(50.8, 168.6, 8570.0)):
+    def __init__(self, dt, kp=2.0, ki=95.0, lead=LEAD):
         self.dt = float(dt)
         k, z, p = lead
         self.lead = Lead(k, k * z, p, dt)
