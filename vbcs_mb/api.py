@@ -10,6 +10,12 @@
 >>> hyb.summary["metrics"]["span1.mid.disp"]["rmsd"]
 >>> vb.run(sc, out="results/fast")                     # and on disk, as `vbcs run` does
 
+A run (and a sweep's, and a hybrid test's reference) is verified unless ``run.verify = "off"``:
+repeated at halved steps, its measured error in ``res.verification`` (``summary["verification"]``),
+the finest run reported on the grid asked for, notices in ``res.warnings`` (:mod:`vbcs_mb.verified`;
+docs/verification.md). A run whose error cannot be brought within ``run.tolerance`` raises
+:class:`~vbcs_mb.errors.VerificationRefused` (a ScenarioError on ``run.dt``: one line).
+
 Every function takes a :class:`~vbcs_mb.scenario.loader.Scenario` or a path, and pins the
 numerical libraries to one thread (:func:`vbcs_mb.threads.pin`), so a script gets the
 numbers of the command line and of a sweep bit for bit. Files are
@@ -17,7 +23,7 @@ written only with ``out`` (a folder, replaced atomically: :class:`~vbcs_mb.outpu
 a ``rerun`` path also records the run for the rerun viewer, and ``live``
 (:class:`~vbcs_mb.record.live.LiveOptions`) serves it to rerun's web viewer as it runs
 (:class:`vbcs_mb.record.recording`; its address goes to ``log``). A recording that failed
-raises :class:`~vbcs_mb.record.writer.RecordingError` after the results are written.
+raises :class:`~vbcs_mb.errors.RecordingError` after the results are written.
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ def run(scenario, engine: str = "handcoded", out=None, rerun=None, realtime: boo
     from .compose import run_scenario
 
     result, rec = run_scenario(_scenario(scenario), engine, out, rerun, realtime, allow_large, log, live)
+    rec.linger(log)  # the live view stays up for late viewers, the results written
     rec.check()  # a failed recording: after the results are written
     return result
 
@@ -65,13 +72,14 @@ def hybrid(scenario, engine: str = "handcoded", site=None, compensation=None, re
     summary adds ``hybrid``, ``tracking`` and ``metrics`` (against the fully numerical reference,
     ``result.parts["reference"]``). ``site``: "local" (the virtual lab) or "udp://HOST:PORT" with
     ``key_file`` (default: the scenario's ``hybrid.key_file``). A test that stops early raises
-    :class:`~vbcs_mb.hybrid.experiment.HybridStopped` with the result attached. ``allow_large``,
+    :class:`~vbcs_mb.errors.HybridStopped` with the result attached. ``allow_large``,
     ``log``, ``rerun``, ``live``: as for :func:`run` (the test and its reference are estimated
     together; the live view shows the state of the test and the safe ramp)."""
     from .compose import hybrid_scenario
 
     result, rec = hybrid_scenario(_scenario(scenario), engine, site, compensation, realtime, reference, out, rerun,
                                   key_file, site_options, allow_large, log, live)
+    rec.linger(log)
     rec.check()  # a failed recording: after the safe ramp and with the results written
     return result
 
@@ -121,7 +129,7 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
             recordings.append(rec)
         check = compare_engines(setup, results)
         if tmp is not None:
-            write_report(tmp, sc.path, check)
+            write_report(tmp, sc, check)
     if out is not None:
         check.path = Path(out)
         for name, r in results.items():
@@ -135,9 +143,22 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
           scheduler=None, progress=False, drop_timeseries=False):
     """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
     point; runs on ``workers`` local processes (0: here) or a Dask ``scheduler``. Returns the
-    sweep's result (rows per point; ``.csv`` is the table)."""
+    sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
+    set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
     from .sweep.core import plan, run_sweep
 
-    path = scenario.path if hasattr(scenario, "to_setup") else scenario
-    pl = plan(path, axes, seeds, overrides, engine, out, drop_timeseries)
+    path, given = (scenario.path, _given(scenario, axes, seeds)) if hasattr(scenario, "to_setup") else (scenario, [])
+    pl = plan(path, axes, seeds, [*given, *overrides], engine, out, drop_timeseries)
     return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _given(scenario, axes, seeds) -> list:
+    """The ``section.key=value`` overrides that turn the scenario's file into ``scenario`` (what was set on
+    it after loading), leaving out the keys the sweep sets itself."""
+    from .scenario.loader import load as _load
+    from .sweep.grid import toml_literal
+
+    base, swept = _load(scenario.path).values, {k for k, _ in axes} | ({"roughness.seed"} if seeds else set())
+    return [f"{section}.{key}={toml_literal(value)}" for section, table in scenario.values.items()
+            for key, value in table.items()
+            if f"{section}.{key}" not in swept and base.get(section, {}).get(key, object()) != value]

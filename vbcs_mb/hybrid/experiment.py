@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from ..engines import make_engine
-from ..errors import DivergedError, RunFailed, ScenarioError, VbcsError
+from ..errors import DivergedError, HybridStopped, RunFailed, ScenarioError, VbcsError
 from ..estimate import check_resources
 from ..output import write_summary
 from ..pacing import Signals
 from ..provenance import Provenance
 from ..run import simulate
+from ..verified import VerificationRefused, reference_run
 from .config import HybridConfig
 from .control import LoopController
 from .gate import AuditLog, CommandGate, Limits, ramp_to_safe
@@ -34,15 +35,6 @@ from .link.remote import site_options as remote_options
 from .loop import HybridDriver
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
 from .rig import ExperimentalSetup
-
-
-class HybridStopped(VbcsError):
-    """The test stopped before its end (an interlock, the lab link, a signal); ``result`` holds
-    everything up to there and the summary says why."""
-
-    def __init__(self, message, result):
-        super().__init__(message)
-        self.result = result
 
 
 @dataclass
@@ -222,10 +214,25 @@ def _report(exp, result, out, reference, sig) -> None:
     s, ref, ref_disp = result.summary, None, None
     if reference:
         try:
-            ref = simulate(make_engine(exp.engine_name, exp.setup), out / "reference" if out else None,
-                           Provenance.of(exp.scenario), signals=sig)
+            ref = reference_run(exp.engine_name, exp.setup, out / "reference" if out else None,
+                                Provenance.of(exp.scenario), sig)
         except (DivergedError, RunFailed) as e:
             ref = e.result
+        except VerificationRefused as e:  # the lab's test is kept; only its comparison is undefined
+            s["reference"] = {"dir": None, "status": "refused"}
+            s.setdefault("undefined", {})["metrics"] = f"the reference run was refused: {e}"
+            reference, ref = False, None
+        if reference:
+            _compare(exp, result, out, ref, s)
+            ref = result.parts.get("reference")
+            ref_disp = coupling_displacements(ref, exp.exp_setup, exp.setup.vehicle) if ref is not None else None
+    s["criteria"] = criteria_table(result, exp.exp_setup.actuators, exp.setup.dt, ref, ref_disp)
+    s["tracking"] = tracking_table(s["criteria"])
+
+
+def _compare(exp, result, out, ref, s) -> None:
+    """The summary's reference fields and metrics (the reference run complete) or why they are undefined."""
+    if ref is not None:
         s["reference"] = {"dir": str(out / "reference") if out else None, "status": ref.summary["status"],
                           "real_time_factor": ref.summary["timing"]["real_time_factor"]}
         if ref.summary["status"] != "complete":
@@ -235,9 +242,6 @@ def _report(exp, result, out, reference, sig) -> None:
         else:
             result.parts["reference"] = ref
             s["metrics"] = reference_table(result, ref, exp.exp_setup, exp.setup.vehicle)
-            ref_disp = coupling_displacements(ref, exp.exp_setup, exp.setup.vehicle)
-    s["criteria"] = criteria_table(result, exp.exp_setup.actuators, exp.setup.dt, ref, ref_disp)
-    s["tracking"] = tracking_table(s["criteria"])
 
 
 def _safe_ramp(exp, sig, log, realtime) -> dict:
