@@ -18,8 +18,8 @@ def register(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the loop to the wall clock at dt")
     p.add_argument("--no-reference", action="store_true", help="skip the fully numerical reference run")
     p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
-    from ..estimate import add_arguments as resource_arguments
-    from ..record.live import add_arguments as live_arguments
+    from .common import resource_arguments
+    from .live import add_arguments as live_arguments
     from ..studies.perturb import add_arguments
 
     add_arguments(p)
@@ -61,7 +61,7 @@ def cmd_hybrid(args) -> int:
 
         return run_cli(args, out.with_name(out.name + "-perturb"))
     from ..hybrid.experiment import HybridStopped
-    from ..record.live import options_from_args
+    from .live import options_from_args
 
     live = options_from_args(args)
     try:
@@ -94,7 +94,6 @@ def cmd_lab(args) -> int:
 
 
 def cmd_tables(args) -> int:
-    from ..studies.tables import run_tables
 
     if args.csi:
         from ..studies.csi_tables import run_csi_tables
@@ -102,7 +101,7 @@ def cmd_tables(args) -> int:
         print(run_csi_tables(Path(args.scenarios), Path(args.out), draws=args.draws, engine=args.engine,
                              workers=args.workers, progress=True))
         return 0
-    text = run_tables(Path(args.scenarios), Path(args.out), engine=args.engine)
-    print(text)
-    (Path(args.out) / "tables.md").write_text(text)
+    from .. import api
+
+    print(api.tables(args.scenarios, args.out, engine=args.engine, log=say))
     return 0
