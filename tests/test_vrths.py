@@ -224,7 +224,7 @@ def test_one_case_reproduces_table3():
     assert r["saturated"] == 0 and r["force_max"] < 8900 and r["steps"] == 168674
 
 
-@pytest.mark.skipif(not os.environ.get("VBCS_VRTHS_FULL"), reason="the four cases take ~1 min: VBCS_VRTHS_FULL=1")
+@pytest.mark.skipif(not os.environ.get("VBCS_VRTHS_FULL"), reason="the four cases take ~4 min of CPU: VBCS_VRTHS_FULL=1")
 def test_table3_all_cases(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     run = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "vrths", "--out", str(tmp_path / "v")],
