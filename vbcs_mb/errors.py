@@ -63,6 +63,11 @@ class SweepError(VbcsError):
     """A sweep that cannot be set up: bad ``--values``, ``--param`` or options. One line."""
 
 
+class OutputError(VbcsError):
+    """A result file could not be written (a full disk, a file-size limit, a read-only folder): names the
+    file and the cause; the file is left as it was before that write."""
+
+
 class RecordingError(VbcsError):
     """A recording could not be written (its writer failed); the run's own results are not affected."""
 
