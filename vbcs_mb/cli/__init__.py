@@ -26,7 +26,7 @@ COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "ke
                   "hybrid": "vbcs_mb.cli.hybrid", "identify": "vbcs_mb.cli.hybrid",
                   "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
                   "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "envelope": "vbcs_mb.cli.envelope",
-                  "view": "vbcs_mb.cli.view"}
+                  "vrths": "vbcs_mb.cli.vrths", "view": "vbcs_mb.cli.view"}
 PLUGINS: list = list(dict.fromkeys(COMMANDS.values()))  # the modules, in the table's order
 
 
