@@ -44,7 +44,9 @@ def test_the_eq15_specimen_lifts_off_its_rail_segment_as_the_reference_off_the_r
 
 def test_the_servo_hydraulic_lab_stops_safely_where_a_wheel_would_pull_its_segment(bump, tmp_path):
     with pytest.raises(HybridStopped) as err:
-        api.hybrid(load(bump, ['roughness.file="bump.csv"', 'hybrid.actuator="servo_hydraulic"']), "handcoded",
+        api.hybrid(load(bump, ['roughness.file="bump.csv"', 'hybrid.actuator="servo_hydraulic"',
+                                 # the stop's time was measured on the uncompensated loop
+                                 'hybrid.compensation="none"', 'hybrid.plant_file=""']), "handcoded",
                    out=tmp_path / "h")
     s = err.value.result.summary
     assert s["status"] == "interrupted" and "the specimen's contact1 would pull its rail segment" in s["reason"]

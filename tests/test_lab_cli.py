@@ -28,7 +28,10 @@ from vbcs_mb.output import read_timeseries
 from vbcs_mb.scenario.loader import load
 
 CASE1 = ROOT / "scenarios/case1.toml"
-SHORT = ["run.t_end=0.3"]
+# the link carries the loop bit for bit: the uncompensated loop, no identification (a plant identified over
+# the link differs from the in-process one in its last digits, and so would the design on it)
+SHORT = ["run.t_end=0.3", 'hybrid.compensation="none"', 'hybrid.plant_file=""']
+SETS = [a for k in SHORT for a in ("--set", k)]  # SHORT on the command line
 VBCS = [sys.executable, "-m", "vbcs_mb.cli"]
 
 
@@ -142,13 +145,13 @@ def test_a_keyed_lab_and_vbcs_hybrid_with_the_key_give_the_local_result(tmp_path
         assert "hold 5 s" in lab.out
         out = tmp_path / "udp"
         assert main(["hybrid", str(CASE1), "--site", lab.url, "--key", str(key), "--no-reference", "--out", str(out),
-                     "--set", SHORT[0]]) == 0
+                     *SETS]) == 0
         same_as_local(local, out)
         s = json.loads((out / "summary.json").read_text())["hybrid"]["link"]
         assert (s["held"], s["unauthenticated"]) == (0, 0)
         # the same without the key: the lab drops the HELLO unanswered
         assert main(["hybrid", str(CASE1), "--site", lab.url, "--no-reference", "--out", str(tmp_path / "no"),
-                     "--set", SHORT[0]]) == 2
+                     *SETS]) == 2
     finally:
         lab.stop()
 

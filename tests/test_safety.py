@@ -352,7 +352,7 @@ def test_a_metric_that_cannot_be_computed_never_fails_the_run(tmp_path, monkeypa
     lying_lab(monkeypatch, 0.0, delay=80)
     s = hybrid(CASE1, ['roughness.class="none"'], "handcoded", tmp_path)
     assert s["status"] == "complete" and s["hybrid"]["safe_ramp"]["completed"]
-    assert s["tracking"]["act1"] == {"undefined": "cross-correlation peaks at the edge of the +-50-sample lag window: "
+    assert s["tracking"]["act1"] == {"undefined": "cross-correlation peaks at the edge of the -50..50-sample lag window: "
                                                   "the lag may lie outside it; increase max_lag"}
     assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.05  # the reference comparison is still there
     on_disk = json.loads((tmp_path / "summary.json").read_text())
