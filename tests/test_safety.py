@@ -203,6 +203,7 @@ def test_safe_stop_ramps_from_the_last_accepted_command_through_the_gate(tmp_pat
         real = PID.__init__
         monkeypatch.setattr(PID, "__init__", lambda self, kp=0.0, *a, **kw: real(self, 1e308, *a, **kw))
     out = tmp_path / "run"
+    sets = ['hybrid.compensation="none"', *sets]  # the rates above are the uncompensated loop's (the former default)
     with pytest.raises(VbcsError) as e:
         hybrid(CASE1, sets, "handcoded", out, reference=False)
     assert re.search(r"^hybrid test stopped safely: interlock at t = [0-9.]+ s: " + reason, str(e.value))
@@ -330,7 +331,7 @@ def test_a_lab_measuring_far_from_the_command_stops_safely(tmp_path, monkeypatch
     # the issue: a lab 0.5 m (5x the stroke) from the command ran all 900 steps, then failed on a metric
     lying_lab(monkeypatch, offset, after)
     with pytest.raises(VbcsError) as e:
-        hybrid(CASE1, [], "handcoded", tmp_path, reference=True)
+        hybrid(CASE1, [], "handcoded", tmp_path, reference=True, compensation="none")  # the uncompensated offsets
     assert re.match(r"hybrid test stopped safely: interlock at t = [0-9.]+ s: " + reason, str(e.value))
     s = json.loads((tmp_path / "summary.json").read_text())
     ramp = s["hybrid"]["safe_ramp"]
@@ -351,7 +352,7 @@ def test_a_metric_that_cannot_be_computed_never_fails_the_run(tmp_path, monkeypa
     lying_lab(monkeypatch, 0.0, delay=80)
     s = hybrid(CASE1, ['roughness.class="none"'], "handcoded", tmp_path)
     assert s["status"] == "complete" and s["hybrid"]["safe_ramp"]["completed"]
-    assert s["tracking"]["act1"] == {"undefined": "cross-correlation peaks at the edge of the +-50-sample lag window: "
+    assert s["tracking"]["act1"] == {"undefined": "cross-correlation peaks at the edge of the -50..50-sample lag window: "
                                                   "the lag may lie outside it; increase max_lag"}
     assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.05  # the reference comparison is still there
     on_disk = json.loads((tmp_path / "summary.json").read_text())

@@ -118,6 +118,36 @@ def check(scenario, engine: str = "handcoded", allow_large: bool = False) -> dic
             "tolerance": tolerance_of(setup, engine)}
 
 
+def identify(scenario, site=None, out=None, key_file=None, realtime: bool = False, log=None):
+    """Identify the loaded plant of ``scenario``'s lab (``site``: "local", the virtual lab, or
+    "udp://HOST:PORT" with ``key_file``): an :class:`~vbcs_mb.hybrid.ident.plant.IdentifiedPlant`.
+    With ``out`` (a folder): ``out/plant.json`` (the file ``hybrid.plant_file`` reads) and
+    ``out/commands.csv`` (every command sent, through the gate)."""
+    from .hybrid.identification import identify_scenario
+
+    return identify_scenario(_scenario(scenario), site, out, key_file, realtime, log)
+
+
+def vrths(out=None, cases=(1, 2, 3, 4), seed: int = 0, perturb: int | None = None, perturb_seed: int = 0,
+          t_end=None, progress=None, seeds: int = 1) -> dict:
+    """The RTHS benchmark (Silva et al. 2020) through the hybrid layer: its frame's building ``cases``,
+    its sample controller, its plant (:mod:`vbcs_mb.hybrid.lab.vrths`, sensor noise seed ``seed``) and
+    its criteria, against its Table 3 (:mod:`vbcs_mb.studies.vrths`), each J the mean over ``seeds``
+    noise realisations (seeds ``seed``, ``seed + 1``, ...); ``perturb`` = n adds n normal
+    draws of its perturbed plants per case (seed ``perturb_seed``). With ``out`` (a folder, replaced
+    atomically) writes ``vrths.json`` ({"1": {"J1": ..., "J9": ...}, ...}), ``vrths.md`` (ours against
+    the published), ``summary.json``. ``progress(line)``: a line per case (and draw)."""
+    from .output import ResultFolder
+    from .studies.vrths import benchmark
+    from .threads import pin
+
+    pin()
+    if out is None:
+        return benchmark(None, tuple(cases), seed, perturb, perturb_seed, t_end, progress, seeds)
+    with ResultFolder(out) as tmp:
+        return benchmark(tmp, tuple(cases), seed, perturb, perturb_seed, t_end, progress, seeds)
+
+
 def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, allow_large: bool = False,
                log=None):
     """Run ``engines`` on ``scenario`` and compare each with the last (the reference);

@@ -59,6 +59,11 @@ class HybridStopped(VbcsError):
         self.result = result
 
 
+class LoopRefused(VbcsError):
+    """The loop check before a hybrid test: the compensated loop would grow more than
+    ``hybrid.loop_limit`` allows over the crossing (:mod:`vbcs_mb.hybrid.loopcheck`); nothing was sent."""
+
+
 class SweepError(VbcsError):
     """A sweep that cannot be set up: bad ``--values``, ``--param`` or options. One line."""
 

@@ -27,6 +27,14 @@ def register(sub) -> None:
     live_arguments(p)
     p.set_defaults(func=cmd_hybrid)
 
+    p = sub.add_parser("identify", help="identify the loaded plant on the test's site (multisine through the "
+                                        "gate); writes OUT/plant.json for hybrid.plant_file")
+    common(p, "identify", engine=False)
+    p.add_argument("--site", default=None, help="local | udp://HOST:PORT (default: scenario)")
+    p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
+    p.add_argument("--realtime", action="store_true", help="pace the excitation to the wall clock at dt")
+    p.set_defaults(func=cmd_identify)
+
     p = sub.add_parser("lab", help="the lab-side emulator: actuator model + specimen behind a network site")
     from ..hybrid.link.labcli import add_arguments as lab_arguments
 
@@ -39,7 +47,8 @@ def register(sub) -> None:
     p.add_argument("--engine", default="handcoded")
     p.add_argument("--csi", action="store_true", help="instead: every compensator under Eq. 15 and under the "
                    "servo-hydraulic actuator (CSI), nominal and perturbed")
-    p.add_argument("--draws", type=int, default=10, help="--csi: perturbed draws per compensator (default 10)")
+    p.add_argument("--draws", type=int, default=20, help="--csi: perturbed draws per compensator (default 20, the "
+                                                         "RTHS benchmark's least)")
     p.add_argument("--workers", type=int, default=None, help="--csi: worker processes (default: os.cpu_count())")
     p.set_defaults(func=cmd_tables)
 
@@ -82,6 +91,19 @@ def cmd_hybrid(args) -> int:
         line += f"; span1 midspan vs reference: PVE {m['pve']:.2%}, RMSD {m['rmsd']:.2%}, CC {m['cc']:.5f}"
     print(line)
     print(f"results in {out}/ (timeseries.csv, summary.json, commands.csv)")
+    return 0
+
+
+def cmd_identify(args) -> int:
+    from .. import api
+
+    scenario = api.load(args.scenario, args.overrides)
+    out = out_dir(args, "identify")
+    plant = api.identify(scenario, args.site, out, args.key, args.realtime, log=say)
+    modes = ", ".join(f"{m['hz']:.2f} Hz ({m['damping']:.1%})" for m in plant.modes if 0 < m["hz"] <= 100)
+    print(f"identified: order {plant.order}, fit {plant.fit['nrmse']:.2%} (displacement {plant.fit['nrmse_disp']:.2%}, "
+          f"force {plant.fit['nrmse_force']:.2%}); modes {modes or 'none below 100 Hz'}")
+    print(f"results in {out}/ (plant.json, commands.csv); use it with --set hybrid.plant_file=\"{out}/plant.json\"")
     return 0
 
 

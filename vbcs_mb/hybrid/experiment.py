@@ -34,6 +34,7 @@ from .link.auth import link_key
 from .link.remote import open_site, parse_site_url
 from .link.remote import site_options as remote_options
 from .loop import HybridDriver
+from .prepare import prepare, prepared_summary, write_identification
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
 from .rig import ExperimentalSetup
 
@@ -50,6 +51,7 @@ class Experiment:
     gate: CommandGate
     driver: HybridDriver = None
     engine_name: str = "handcoded"
+    prepared: object = None  # :class:`~.prepare.Prepared`: the plant, the design, the loop check
 
 
 def specimen_car(setup, cfg: HybridConfig, path) -> int:
@@ -79,8 +81,9 @@ def actuator_bank(cfg: HybridConfig, dt, n):
 def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> LocalSite:
     """The removed carriage's own model, at rest on the roughness under it at t = 0
     (``hybrid.lab_rest = "track"``) or with its contacts at 0 ("level"), loaded by the actuator model
-    ``hybrid.actuator`` names: paper Eq. 15 ("eq15") or servo-hydraulic with control-structure
-    interaction ("servo_hydraulic", :mod:`.lab.csi`)."""
+    ``hybrid.actuator`` names: paper Eq. 15 ("eq15"), servo-hydraulic with control-structure
+    interaction ("servo_hydraulic", :mod:`.lab.csi`) or the RTHS benchmark's plant ("vrths",
+    :mod:`.lab.vrths`)."""
     _, own = setup.vehicle.without_car(exp_setup.car)
     acts = exp_setup.actuators
     xs = np.array([c.x for c in own.contacts])
@@ -91,6 +94,12 @@ def virtual_lab(setup, cfg: HybridConfig, exp_setup: ExperimentalSetup) -> Local
         from .lab.servo import ServoParams
 
         return LocalSite(acts, ServoLab(ServoParams.from_hybrid(cfg), specimen, setup.dt, cfg.eq15, setup.t_end))
+    if cfg.actuator == "vrths":
+        from .lab.vrths import VrthsParams, VrthsPlant
+        from .lab.vrths_vehicle import VehicleLoad
+
+        p = VrthsParams.from_hybrid(cfg)
+        return LocalSite(acts, VrthsPlant(p, VehicleLoad(specimen, p.piston_mass), setup.dt, setup.t_end))
     return LocalSite(acts, actuator_bank(cfg, setup.dt, len(acts)), specimen)
 
 
@@ -99,6 +108,29 @@ def lab_site(scenario) -> LocalSite:
     setup = scenario.to_setup()
     cfg = HybridConfig.from_scenario(scenario)
     return virtual_lab(setup, cfg, experimental_setup(setup, cfg, scenario.path))
+
+
+def corner(sc, cfg):
+    """A [perturb] corner of the test (the loop check's): its Setup, experimental setup and, on the
+    virtual servo-hydraulic lab, the lab's own exact model there (None otherwise)."""
+    st = sc.to_setup()
+    c = HybridConfig.from_scenario(sc, cfg.compensation, cfg.site)
+    xs = experimental_setup(st, c, sc.path)
+    if c.site == "local" and c.actuator == "servo_hydraulic":
+        from .ident.model import servo_model
+
+        return st, xs, servo_model(virtual_lab(st, c, xs).plant)
+    return st, xs, None
+
+
+def link_options(scenario, cfg, realtime, key_file, site_options=None) -> dict:
+    """A remote site's keywords for :func:`~.link.remote.open_site` (the link's key and timing, then
+    ``site_options``); none for the virtual lab."""
+    try:
+        remote = parse_site_url(cfg.site).scheme != "local"
+    except VbcsError as e:
+        raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
+    return {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
 
 
 def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None, site_options=None,
@@ -126,23 +158,31 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
                     runs=2 if reference else 1, out=out, allow_large=allow_large or scenario["run.allow_large"],
                     log=log)
     engine = make_engine(engine_name, replace(setup, vehicle=rest))
+    options = link_options(scenario, cfg, realtime, key_file, site_options)
+
+    def make_site():
+        return open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
+
+    n = len(xs.actuators)
+    lag = actuator_bank(cfg, setup.dt, n).lag
     try:
-        remote = parse_site_url(cfg.site).scheme != "local"
-    except VbcsError as e:
-        raise ScenarioError(scenario.path, "hybrid.site", str(e)) from None
-    options = {**remote_options(cfg, realtime, link_key(key_file, scenario)), **(site_options or {})} if remote else {}
-    site = open_site(cfg.site, xs.actuators, setup.dt, lambda: virtual_lab(setup, cfg, xs), **options)
+        prep = prepare(scenario, setup, cfg, xs, make_site, lambda d: LoopController(n, cfg, setup.dt, lag, d),
+                       limits(cfg), lambda sc: corner(sc, cfg), log)
+    except BaseException:
+        engine.close()
+        raise
+    site = make_site()
     site.connect()
     if hasattr(site, "arm"):  # ready to answer the first command in time (a fresh lab's first step is slow)
         try:
             site.arm()
         except BaseException:
             site.close()
+            engine.close()
             raise
-    n = len(xs.actuators)
-    controller = LoopController(n, cfg, setup.dt, actuator_bank(cfg, setup.dt, n).lag)
+    controller = LoopController(n, cfg, setup.dt, lag, prep.design)
     gate = CommandGate(xs.actuators, limits(cfg), setup.dt)
-    exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name)
+    exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name, prepared=prep)
     channels = site.channels() if hasattr(site, "channels") else ()
     exp.driver = HybridDriver(engine, site, controller, xs, gate, channels)
     return exp
@@ -188,6 +228,7 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
                 gate.audit = AuditLog(out / "commands.csv", exp.exp_setup.actuators)
+                write_identification(exp.prepared, out, exp.exp_setup.actuators)
             try:
                 exp.driver.start(exp.engine, exp.config.start_ramp_time, realtime, lambda: sig.first)
                 result = simulate(exp.engine, out, Provenance.of(exp.scenario), driver=exp.driver, realtime=realtime,
@@ -323,8 +364,11 @@ def _paced(h: dict) -> dict:
 
 def _section(exp, ramp) -> dict:
     cfg, site = exp.config, exp.site
+    design = exp.prepared.design if exp.prepared is not None else None
     out = {"specimen_car": exp.exp_setup.car, "site": cfg.site, "compensation": cfg.compensation,
-           "compensation_delay": exp.controller.delay, "compensation_band_hz": cfg.compensation_band_hz,
+           "compensation_delay": exp.controller.delay,
+           "compensation_band_hz": design.band if design is not None else cfg.compensation_band_hz,
+           **prepared_summary(exp.prepared),
            "actuators": [a.__dict__ for a in exp.exp_setup.actuators],
            "limits": exp.gate.limits.__dict__, "commands_sent": exp.gate.sent}
     plant = getattr(site, "plant", None)

@@ -220,7 +220,8 @@ def to_toml(scenario: Scenario) -> str:
     for section, table in scenario.values.items():
         lines.append(f"[{section}]")
         for key, value in table.items():
-            if (key.endswith("file") or (section, key) == ("run", "speed_profile")) and isinstance(value, str) and value:
+            if ((key.endswith("file") or (section, key) == ("run", "speed_profile")) and isinstance(value, str) and value
+                    and value != "auto"):  # hybrid.plant_file = "auto"
                 value = str(_file(scenario.path, value).resolve())
             lines.append(f"{json.dumps(key) if '.' in key else key} = {toml_literal(value)}")
         lines.append("")
@@ -285,7 +286,8 @@ def validate(raw: dict, path) -> Scenario:
                                                             "setting)")
             raise ScenarioError(path, f"{section}.{k}", "unknown key" + _hint(k, table))
     if PERTURB in raw:  # robustness ranges: {"section.key": [low, high]} (vbcs_mb.scenario.ranges)
-        values[PERTURB] = {k: list(v) for k, v in check_ranges(raw[PERTURB], tables, path).items()}
+        values[PERTURB] = {k: v if isinstance(v, dict) else list(v)
+                           for k, v in check_ranges(raw[PERTURB], tables, path).items()}
     _cross_checks(values, path)
     if values["run"]["speed_profile"]:  # the profile is the speed: a second source of it would be ignored
         for k in ("speed_kmh", "acceleration"):
