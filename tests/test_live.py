@@ -281,9 +281,11 @@ def test_the_status_shows_an_interlock_stop_and_the_safe_ramp(tmp_path):
         got["client"] = Client(f"rerun+http://127.0.0.1:{opts.port}/proxy", tmp_path / "client.rrd")
         time.sleep(1.0)  # connected before the test starts (it stops within a few steps)
 
+    # the uncompensated loop without identification: the interlock stops the test itself, not the identification
+    extra = ["hybrid.stroke_limit=1e-4", 'hybrid.compensation="none"', 'hybrid.plant_file=""']
     try:
         with pytest.raises(VbcsError, match="hybrid test stopped safely: interlock"):
-            run_hybrid(tmp_path / "out", opts, connect, realtime=False, extra=["hybrid.stroke_limit=1e-4"])
+            run_hybrid(tmp_path / "out", opts, connect, realtime=False, extra=extra)
     finally:
         time.sleep(1.0)
         got["client"].stop()

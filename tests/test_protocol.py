@@ -129,7 +129,7 @@ MALFORMED = [
 ]
 
 
-@pytest.mark.parametrize("datagram, reason, message", MALFORMED)
+@pytest.mark.parametrize("datagram, reason, message", MALFORMED, ids=[f"{r}-{i}" for i, (_, r, _) in enumerate(MALFORMED)])
 def test_malformed_datagrams_raise_protocol_error(datagram, reason, message):
     with pytest.raises(ProtocolError) as e:
         unpack(datagram, SK)
