@@ -201,38 +201,11 @@ def _finite(x):
     return float(x) if np.isfinite(x) else None
 
 
-#: channels measured and reported but not judged: the peak of the unfiltered midspan acceleration is set by the
-#: model's top kept modes ringing (an undamped FE bridge in Exudyn keeps all of them, to thousands of Hz), so it
-#: converges only once the step resolves those modes (Case 1 in Exudyn: still 8 % at 31 us, oscillating). It is
-#: no design quantity: the EN 1990 check reads the 30 Hz acceleration (``span{j}.mid.acc_30hz``, judged). An
-#: advisory channel above the tolerance is a warning of the run, never silent (:func:`advisories`).
-ADVISORY = (".acc.peak",)
-
-
-def advisory(name: str) -> bool:
-    return name.endswith(ADVISORY)
-
-
 def governing(block: dict):
-    """(channel, error) with the largest estimate among the judged channels (None errors: not finite, govern
-    first); the advisory ones (:data:`ADVISORY`) only if nothing else is compared."""
+    """(channel, error) with the largest estimate (None errors: not finite, govern first)."""
     ch = block["channels"]
-    judged = [k for k in ch if not advisory(k)] or list(ch)
-    name = max(judged, key=lambda k: math.inf if ch[k]["error"] is None else ch[k]["error"])
+    name = max(ch, key=lambda k: math.inf if ch[k]["error"] is None else ch[k]["error"])
     return name, ch[name]["error"]
-
-
-def advisories(block: dict, tolerance: float) -> list:
-    """One warning line for each advisory channel whose estimated error is above ``tolerance`` (or unknown)."""
-    out = []
-    for name, c in block["channels"].items():
-        if advisory(name) and (c["error"] is None or c["error"] > tolerance):
-            err = "not finite" if c["error"] is None else f"{c['error']:.3g} %"
-            out.append(f"verification: {name} (the unfiltered acceleration's peak) is not converged: estimated "
-                       f"{err} at dt = {block['dt_reported']:g} s{' (oscillating)' if c.get('oscillating') else ''}, "
-                       f"above run.tolerance {tolerance:g} %; it is the model's top modes ringing: the EN 1990 deck "
-                       f"acceleration (30 Hz) is verified")
-    return out
 
 
 def step_for(h: float, error: float, order, tolerance: float, oscillating: bool = False) -> float:

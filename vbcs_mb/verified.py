@@ -128,8 +128,6 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
         h_m, stride = levels[-1][0], int(round(out_dt / levels[-1][0]))
         levels[-1] = (h_m, level(h_m, hook=lambda eng: _every(on_first(eng), stride)))
     block.update(mode=mode, status="verified", verified_dt=verified[0][0] if verified else None)
-    for line in vf.advisories(block, tol):
-        notice(line)
     return _report(setup, levels[-1], levels, out_dt, block, notices)
 
 
@@ -228,8 +226,6 @@ def _level_table(setup, levels, chans) -> list:
     for (h, r), g in zip(levels, grids):
         worst = 0.0
         for name, x in fine.items():
-            if vf.advisory(name):  # measured, not judged (verification.ADVISORY)
-                continue
             E = chans[name]["error"]
             e = math.inf if E is None else vf._rel(g[name] - x, float(np.linalg.norm(x))) + E
             worst = max(worst, e)

@@ -58,7 +58,7 @@ def cmd_run(args) -> int:
     v = s.get("verification") or {}
     if v.get("status") == "verified":
         g = v["governing"]
-        print(f"verified: estimated error <= {g['error']:.2g} % on every channel it judges (largest: {g['channel']}; "
+        print(f"verified: estimated error <= {g['error']:.2g} % on every channel (largest: {g['channel']}; "
               f"run.tolerance {v['tolerance']:g} %), reported run at dt = {v['dt_reported']:g} s, "
               f"{v['runs']} runs")
     print(f"results in {out}/ (timeseries.csv, summary.json)")
