@@ -84,10 +84,7 @@ def test_h01_vbcs_run_with_the_disk_full_from_any_write_on(tmp_path, capsys, mon
     assert_honest(out)
 
 
-@pytest.mark.parametrize("n", [1, 3, pytest.param(5, marks=pytest.mark.xfail(reason=(
-    "open: since the hybrid test identifies its lab first, a disk that fills at the 5th write ends in two lines "
-    "('after an unexpected error: safe ramp completed', then the error): the ramp is right, the one-line end "
-    "is not"))), 50, 200, 299, 301, 305, 600])
+@pytest.mark.parametrize("n", [1, 3, 5, 50, 200, 299, 301, 305, 600])
 def test_h02_vbcs_hybrid_with_the_disk_full_from_any_write_on(tmp_path, capsys, monkeypatch, n):
     # whatever write fails, the safe ramp runs (when anything was sent) and the end is one line
     out = tmp_path / "h"

@@ -235,6 +235,10 @@ def run_test(exp: Experiment, out=None, realtime=False, reference=True, on_step=
                                   summary_setup=exp.setup, on_step=on_step, signals=sig)
             except (DivergedError, RunFailed) as e:
                 result, error = e.result, e
+            except VbcsError as e:  # an input/output error mid-test (a full disk): the ramp, then one line
+                ramp = _safe_ramp(exp, sig, log, realtime)
+                e.args = (f"{e}; safe ramp {'completed' if ramp['completed'] else ramp['reason']}",)
+                raise
             except BaseException:  # a defect: the actuators still go back through the gate before it propagates
                 ramp = _safe_ramp(exp, sig, log, realtime)
                 log(f"after an unexpected error: safe ramp {'completed' if ramp['completed'] else ramp['reason']}")
