@@ -44,7 +44,8 @@ def version() -> str:
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The argument parser: every command, or only ``command``'s module's."""
     ap = argparse.ArgumentParser(prog="vbcs", description="Real-time hybrid testing of vehicle-bridge coupling systems")
-    ap.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+    installed = version()  # one metadata lookup for the parser and every command
+    ap.add_argument("--version", action="version", version=f"%(prog)s {installed}")
     sub = ap.add_subparsers(dest="command", required=True)
     for name in [COMMANDS[command]] if command in COMMANDS else PLUGINS:
         importlib.import_module(name).register(sub)
@@ -52,7 +53,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
         options = {o for a in p._actions for o in a.option_strings}
         if "--quiet" not in options:
             p.add_argument("--quiet", action="store_true", help="no progress lines: only the result and errors")
-        p.add_argument("--version", action="version", version=f"vbcs {version()}")
+        p.add_argument("--version", action="version", version=f"vbcs {installed}")
     return ap
 
 
