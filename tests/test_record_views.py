@@ -14,6 +14,7 @@ from conftest import ROOT
 from test_record_viz import COARSE, static_values
 
 from vbcs_mb.engines import make_engine
+from vbcs_mb.engines.base import channel_names
 from vbcs_mb.record import Layout, Recorder, RecordingError
 from vbcs_mb.record.style import car_color
 from vbcs_mb.scenario.loader import load
@@ -185,3 +186,29 @@ def test_view_stops_its_server_child_on_signals(tmp_path, sig):
     while (_port_taken(web) or _port_taken(grpc)) and time.monotonic() < end:
         time.sleep(0.2)
     assert not _port_taken(web) and not _port_taken(grpc), "the rerun server child outlived vbcs view"
+
+
+@pytest.mark.parametrize("case", ["case1", "case2"])
+def test_the_ruler_labels_hang_where_nothing_is_drawn_under_them(case):
+    """rerun draws a point's label a fixed number of pixels below the point, whatever the view's scale: the tick
+    labels sit on the ruler line (its ticks point up), the scales' one label on the ground under the bar and the
+    arrow (which stand on it); the ruler runs under the supports and the deck's drawn sag."""
+    setup = load(ROOT / "scenarios" / f"{case}.toml").to_setup()
+    v = Layout(setup, channel_names(setup)).view
+    r = v.ruler()
+    line, ticks = r["lines"][0], r["lines"][1:len(r["labels"][1]) + 1]
+    y = line[0, 1]
+    assert np.all(line[:, 1] == y) and line[0, 0] == 0.0 and line[1, 0] == setup.bridge.length
+    assert all(t[:, 1].min() == y and t[:, 1].max() > y for t in ticks)  # up from the line
+    pts, texts = r["labels"]
+    assert np.allclose(pts[:, 1], y) and np.allclose(pts[:, 0], [t[0, 0] for t in ticks])
+    assert texts[0] == "0 m" and all(t.endswith(" m") for t in texts)
+    assert y < min(s[:, 1].min() for s in v.supports()) - 0.5 and y < -1.5 * v.Ed * v.static_deflection
+    (sx, sy), = r["scale"][0]
+    bar_and_arrow = np.concatenate(r["lines"][len(ticks) + 1:] + [np.array([r["arrow"][0]]),
+                                                                 np.add(r["arrow"][0], r["arrow"][1])[None]])
+    assert sy == 0.0 and bar_and_arrow[:, 1].min() == 0.0 and sx > setup.bridge.length
+    assert r["scale"][1] == [f"bar 1 m: deck {1e3 / v.Ed:.3g} mm, vehicle {1e3 / v.E:.3g} mm; "
+                             f"arrow {v.fscale / 1e3:g} kN"]
+    assert {"case1": "deck 2 mm, vehicle 20 mm; arrow 50 kN",
+            "case2": "deck 10 mm, vehicle 50 mm; arrow 100 kN"}[case] in r["scale"][1][0]

@@ -211,7 +211,8 @@ def playing(im) -> bool:
 
 def seek(browser, target: float, t_end: float, tolerance=0.06, steps=60) -> float | None:
     """Pause the viewer and step its time cursor (Shift+arrow: 1 s, arrow: 0.1 s in rerun 0.46) to ``target`` s
-    on a timeline running 0..t_end; return where the cursor ended (read off the scrubber), None if not found."""
+    on a timeline running 0..t_end; return where the cursor ended (read off the scrubber), None if not found.
+    Each round reads the cursor once and presses every key the gap needs (from 1.21 s to 0.45 s: 8 arrows)."""
     for _ in range(3):  # pause: the viewer opens playing (and stays "playing" at the end of the data)
         if not playing(browser.image()):
             break
@@ -231,9 +232,12 @@ def seek(browser, target: float, t_end: float, tolerance=0.06, steps=60) -> floa
             toggles += 1
         last = now
         right = gap > 0
-        big = abs(gap) >= 1.0
-        browser.key("ArrowRight" if right else "ArrowLeft", "ArrowRight" if right else "ArrowLeft",
-                    39 if right else 37, 8 if big else 0)
+        big = int(abs(gap))  # whole seconds with Shift, the rest in tenths: all the keys, then one capture
+        small = max(0 if big else 1, int(round((abs(gap) - big) * 10)))  # (a capture can take a minute)
+        for modifiers, n in ((8, big), (0, small)):
+            for _ in range(n):
+                browser.key("ArrowRight" if right else "ArrowLeft", "ArrowRight" if right else "ArrowLeft",
+                            39 if right else 37, modifiers)
     return now
 
 

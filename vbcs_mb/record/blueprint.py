@@ -13,6 +13,7 @@ from .channels import ACC30, EN_LIMITS
 from .style import MAX_LEGEND
 
 LAB_LABELS = "/scene/world/labels/lab"  # labels of the specimen and its actuators: drawn in the close-up only
+RULER_LABELS = "/scene/world/ruler/labels"  # the distances: the overview only (the actuators' labels hang there)
 
 
 def _plot(layout, entities, name, extra=0):
@@ -96,7 +97,7 @@ def blueprint(layout, live=False, limits=None):
                              name=f"Side view ({E}" + (f", heights x{v.stretch:g})" if v.stretch > 1 else ")"),
                              visual_bounds=rrb.VisualBounds2D(x_range=[x0, x1], y_range=[-y1, -y0]))
     (cx0, cx1), (cy0, cy1) = v.closeup_bounds()
-    closeup = rrb.Spatial2DView(origin="/scene/world/follow", contents=["/scene/**"],
+    closeup = rrb.Spatial2DView(origin="/scene/world/follow", contents=["/scene/**", f"- {RULER_LABELS}"],
                                 name=f"car{v.focus} close-up ({E})",
                                 visual_bounds=rrb.VisualBounds2D(x_range=[cx0, cx1], y_range=[-cy1, -cy0]))
     about = rrb.TextDocumentView(origin="/info", name="About")

@@ -136,22 +136,25 @@ class SideView:
     def ruler(self) -> dict:
         """What the side views are read by: a distance ruler under the bridge (ticks every nice(length / 8) m,
         labelled), and beyond the bridge's end a vertical bar of 1 m drawn (= 1 / E m of displacement) and a
-        force arrow of 1 m (= force_scale N). {"lines": strips, "labels": (points, texts), "arrow": (origin, vector)}."""
+        force arrow of 1 m (= force_scale N), with one label for both. rerun hangs a point's label below the
+        point, a fixed number of pixels (whatever the metres per pixel), so every label's point is where
+        nothing is drawn below it: the tick labels on the ruler line (its ticks point up), the scales' label
+        on the ground under the bar and the arrow (both stand on it).
+        {"lines": strips, "labels": (points, texts), "scale": (point, text), "arrow": (origin, vector)}."""
         b = self.setup.bridge
         low = self.vertical_range()[0] + 0.15
         step = nice(b.length / 8)
         ticks = np.arange(0.0, b.length + step / 2, step)
         lines = [np.array([[0.0, low], [b.length, low]])] + [np.array([[x, low], [x, low + 0.2]]) for x in ticks]
-        pts = [[x, low + 0.55] for x in ticks]  # labels above their ticks, clear of them
+        pts = [[x, low] for x in ticks]
         texts = [f"{x:g} m" for x in ticks]
         x0 = b.length + 2.0
         lines.append(np.array([[x0, 0.0], [x0, 1.0]]))
         lines += [np.array([[x0 - 0.3, y], [x0 + 0.3, y]]) for y in (0.0, 1.0)]
-        pts.append([x0, 1.45])  # above the bar
-        texts.append(f"1 m: deck {1e3 / self.Ed:.3g} mm, vehicle {1e3 / self.E:.3g} mm")
-        pts.append([x0 + 1.5, -0.45])  # under the arrow
-        texts.append(f"arrow 1 m: {self.fscale / 1e3:g} kN")
-        return {"lines": lines, "labels": (np.array(pts), texts), "arrow": ([x0 + 1.5, 1.0], [0.0, -1.0])}
+        scale = (np.array([[x0 + 0.75, 0.0]]),
+                 [f"bar 1 m: deck {1e3 / self.Ed:.3g} mm, vehicle {1e3 / self.E:.3g} mm; arrow {self.fscale / 1e3:g} kN"])
+        return {"lines": lines, "labels": (np.array(pts), texts), "scale": scale,
+                "arrow": ([x0 + 1.5, 1.0], [0.0, -1.0])}
 
     def ground(self) -> list:
         b = self.setup.bridge

@@ -116,8 +116,9 @@ class RrdWriter:
         rec.log("scene/world/ruler/lines", rr.LineStrips2D(r["lines"], colors=[GROUND], radii=ui(1.0)), static=True)
         rec.log("scene/world/ruler/arrow", rr.Arrows2D(origins=[r["arrow"][0]], vectors=[r["arrow"][1]],
                                                        colors=[GROUND], radii=ui(1.5)), static=True)
-        rec.log("scene/world/ruler/labels", rr.Points2D(r["labels"][0], labels=r["labels"][1], colors=[GROUND],
-                                                        radii=ui(0.1), show_labels=True), static=True)
+        for part in ("labels", "scale"):  # distances (the overview only), what the bar and the arrow stand for
+            rec.log(f"scene/world/ruler/{part}", rr.Points2D(r[part][0], labels=r[part][1], colors=[GROUND],
+                                                             radii=ui(0.1), show_labels=True), static=True)
         for ic, k in enumerate(v.cars):
             lab, color = k == L.specimen_car, car_color(k)
             for group, sel in v.car_groups(ic).items():
