@@ -80,3 +80,12 @@ def viz_script(name: str):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests marked ``heavy`` (tens of seconds each) run first, in their order, then the rest.
+
+    Under pytest-xdist the suite ends when its last worker does: a long test that starts late
+    leaves the other workers idle for its length. Started first, the long tests overlap the many
+    short ones."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)

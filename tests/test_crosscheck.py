@@ -4,11 +4,13 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from conftest import ROOT
 
 from vbcs_mb.crosscheck import TOLERANCES, table
 
 
+@pytest.mark.heavy
 def test_case2_crosscheck_passes_with_report(tmp_path):
     # the engines compared at the same step (each one's own verification is tested elsewhere: its runs at
     # halved steps would cost Exudyn's 0.4 ms a step three to seven times over)

@@ -101,6 +101,7 @@ def agreement(s, channels):
     return {ch: rmsd(r[ch], ref[ch]) for ch in channels}
 
 
+@pytest.mark.heavy
 def test_case1_against_modal_reference():
     # issue target: RMSD < 0.5 % midspan displacement, < 1 % car body (paper Case 1 with its roughness)
     s = setup_for("sdof", profile=make_profile("paper", 1))
@@ -108,6 +109,7 @@ def test_case1_against_modal_reference():
     assert err["span1.mid.disp"] < 5e-3 and err["car1.body.disp"] < 1e-2, err
 
 
+@pytest.mark.heavy
 def test_case2_against_modal_reference():
     s = setup_for("train", spans=5, speed_kmh=160.0)
     chans = [f"span{j}.mid.disp" for j in range(1, 6)] + [f"car{k}.body.disp" for k in range(1, 6)]

@@ -16,6 +16,7 @@ seed S (S + 1 for Exudyn) instead of the fixed ones.
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, Phase, given, seed, settings
 
 import input_space as space
@@ -27,6 +28,7 @@ COMMON = dict(deadline=None, database=None, suppress_health_check=list(HealthChe
               phases=[Phase.explicit, Phase.generate])  # no shrinking: one failing draw is reported as drawn
 
 
+@pytest.mark.heavy
 @seed(SEED)
 @settings(max_examples=N or 6, **COMMON)
 @given(space.draws(SPACE))
@@ -34,6 +36,7 @@ def test_handcoded_integrators_are_right_or_refused(tmp_path_factory, d):
     space.check(d, tmp_path_factory.getbasetemp(), space.ENGINES[:3])
 
 
+@pytest.mark.heavy
 @seed(SEED + 1)
 @settings(max_examples=max(N // 3, 3) if N else 3, **COMMON)
 @given(space.draws(SPACE))

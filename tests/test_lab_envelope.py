@@ -110,6 +110,7 @@ def test_a_measured_force_outside_the_envelope_ends_the_session():
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
 @given(x0=st.floats(-0.1, 0.1), v0=st.floats(-1.0, 1.0), rest=st.floats(-0.1, 0.1), vmax=st.floats(0.05, 2.0),
        amax=st.floats(1.0, 100.0), f0=st.floats(-1e5, 1e5), dt=st.sampled_from([1e-3, 5e-4, 2e-3]))
+@pytest.mark.heavy
 def test_the_labs_ramp_stays_within_its_limits(x0, v0, rest, vmax, amax, f0, dt):
     v0 = max(-vmax, min(vmax, v0))  # the last command passed the velocity check
     env = Envelope(velocity=vmax, acceleration=amax)

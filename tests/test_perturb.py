@@ -186,6 +186,7 @@ def test_cli_perturb_refuses_in_one_line(tmp_path):
     assert run.returncode == 2 and "does not take --site" in run.stderr
 
 
+@pytest.mark.heavy
 def test_csi_tables_regenerate_in_one_call(tmp_path):
     from vbcs_mb.studies.csi_tables import run_csi_tables
 

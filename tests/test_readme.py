@@ -15,6 +15,7 @@ def readme_block(marker: str) -> str:
     return m.group(1)
 
 
+@pytest.mark.heavy
 def test_api_example_runs(tmp_path):
     code = readme_block("api-example")
     (tmp_path / "scenarios").symlink_to(ROOT / "scenarios")

@@ -41,24 +41,28 @@ def test_damped_three_spans_at_250_kmh_is_right(tmp_path, capsys):
     assert midspan_rmsd(res, sc.to_setup()) < 5e-3
 
 
-@pytest.mark.skip(reason="open: after this session's merges (contact, motion law, identification) this run takes over "
-                         "10 min on 2 cores, verified or not (it used to take seconds); cause not yet found")
+@pytest.mark.heavy
 def test_paper_train_on_four_damped_spans_over_a_tabulated_profile_is_right(tmp_path):
     # was: NaN in every channel, exit 0. Three cars of the paper's train, 4 spans, 1 % damping, dt 0.5 ms,
-    # over a tabulated profile (ISO class A, every 0.1 m); cut at 1.2 s (the first car on span 3) to bound the
-    # reference's cost
+    # over a tabulated profile (ISO class A, every 0.1 m), cut at 0.6 s (the first bogie on span 2) to bound the
+    # reference's cost. On this profile's 0.1 m kinks at 160 km/h most of the 48 wheels lift off now and then
+    # (the tied solution pulls up to -16 kN on a 30 kN wheel): the default unilateral run must be complete and
+    # finite; its accuracy against the reference with flights is test_contact's. The accuracy check here is the
+    # tied law's, against the tied modal reference: the reference with flights restarts at every one of the
+    # wheels' thousands of landings (over 10 min).
     from vbcs_mb.roughness import ISO_CLASSES, HarmonicProfile
 
     x = np.arange(-80.0, 200.0, 0.1)
     np.savetxt(tmp_path / "profile.csv", np.column_stack([x, HarmonicProfile.generate(ISO_CLASSES["A"], 4)(x)]),
                delimiter=",", header="x,r", comments="", fmt="%.9g")
     sets = ["vehicle.cars=3", "bridge.spans=4", "bridge.damping_ratio=0.01", "run.dt=0.0005",
-            f'roughness.file="{tmp_path / "profile.csv"}"', "run.t_end=1.2"]
-    sc = api.load(CASE2, sets)
-    res = api.run(sc, out=tmp_path / "r")
+            f'roughness.file="{tmp_path / "profile.csv"}"', "run.t_end=0.6"]
+    res = api.run(api.load(CASE2, sets), out=tmp_path / "r")
     assert res.status == "complete" and all(np.isfinite(v).all() for v in res.channels.values())
     assert json.loads((tmp_path / "r/summary.json").read_text())["status"] == "complete"
-    assert midspan_rmsd(res, sc.to_setup()) < 5e-3
+    sc = api.load(CASE2, [*sets, 'contact.law="linear"'])
+    res = api.run(sc)
+    assert res.status == "complete" and midspan_rmsd(res, sc.to_setup()) < 5e-3
 
 
 @pytest.mark.parametrize("damping", [0.017, 0.05])

@@ -119,6 +119,7 @@ def cli_run(tmp_path, signals, ramp_time=3.0):
     return p, err, json.loads((out / "summary.json").read_text()), rows, time.monotonic() - sent
 
 
+@pytest.mark.heavy
 def test_second_signal_finishes_the_ramp(tmp_path):
     p, err, s, rows, _ = cli_run(tmp_path, [signal.SIGINT, signal.SIGINT])
     ramp = s["hybrid"]["safe_ramp"]
@@ -142,6 +143,7 @@ def test_second_signal_finishes_the_ramp(tmp_path):
     assert ramp["duration_s"] == pytest.approx(ramp["steps"] * dt)
 
 
+@pytest.mark.heavy
 def test_third_signal_forces_exit(tmp_path):
     p, err, s, rows, after = cli_run(tmp_path, [signal.SIGTERM, signal.SIGINT, signal.SIGTERM], ramp_time=10.0)
     ramp = s["hybrid"]["safe_ramp"]

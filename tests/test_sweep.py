@@ -253,6 +253,7 @@ def test_dask_local_cluster_gives_the_process_pool_values(tmp_path):
 
 
 # --------------------------------------------------------------------------- DAF vs an independent solution
+@pytest.mark.heavy
 def test_case1_daf_matches_modal_reference(tmp_path):
     from modal_reference import solve
 

@@ -92,6 +92,7 @@ def _sweep(*args) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.heavy
 def test_a_sweep_on_a_scheduler_and_two_workers_without_shared_files(tmp_path):
     scenario = _client_folder(tmp_path)
     grid = ["--param", "run.speed_kmh", "--values", "80,120,160", "--param", "vehicle.k", "--values", "1.2e6,1.6e6"]

@@ -145,6 +145,7 @@ def test_sigkill_of_the_sweep_leaves_no_worker_behind(tmp_path):
     assert done
 
 
+@pytest.mark.heavy
 def test_a_worker_that_dies_fails_its_run_and_the_sweep_goes_on(tmp_path):
     out = tmp_path / "s"
     p = start_sweep(out, speeds="10:12:0.5")

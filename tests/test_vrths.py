@@ -217,6 +217,7 @@ def off_table3(ours: dict, pub: dict) -> dict:
             if abs(ours[c][j] - pub[c][j]) >= NOISY.get(j, 0.5)}
 
 
+@pytest.mark.heavy
 def test_one_case_reproduces_table3():
     # case 1, the whole record (168,674 samples at 4096 Hz, every command through the gate)
     r = run_case(1)
@@ -293,6 +294,7 @@ def test_the_benchmarks_actuator_refuses_what_it_cannot_carry(tmp_path):
                "handcoded", tmp_path / "c")
 
 
+@pytest.mark.heavy
 def test_perturbed_plants_are_the_benchmarks_normal_draws(tmp_path):
     from vbcs_mb.studies.draws import draws
     from vbcs_mb.studies.vrths import PERTURB, perturbed

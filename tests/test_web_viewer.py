@@ -82,6 +82,7 @@ def wait_drawn(b, shots, live):
     raise last or AssertionError("the viewer never drew its time panel")
 
 
+@pytest.mark.heavy
 def test_a_recording_from_a_file_is_drawn(tmp_path, shots):
     scenario, engine, driver, setup, site, car = hybrid_case1()
     rec = Recorder.for_engine(tmp_path / "h.rrd", engine, driver=driver, setup=setup, specimen_car=car)
@@ -97,6 +98,7 @@ def test_a_recording_from_a_file_is_drawn(tmp_path, shots):
         stop(server)
 
 
+@pytest.mark.heavy
 def test_a_viewer_that_joins_after_the_live_test_sees_all_of_it(tmp_path, shots):
     """The live view stays up after its test; a browser opened only then draws the whole test from t = 0."""
     scenario, engine, driver, setup, site, car = hybrid_case1()
