@@ -161,7 +161,7 @@ def test_case1_blueprint_and_exaggeration_are_in_the_recording(case1):
     assert rec.exaggeration == 50.0 == default_exaggeration(engine.setup)
     names = view_names(out / "case1.rrd")
     for n in ("Side view (deck x500, vehicle x50)", "car1 close-up (deck x500, vehicle x50)", "Midspan displacement (mm)",
-              "Midspan acceleration (m/s²): raw, 30 Hz, EN 1990 limits", "Car body displacement (mm)",
+              "Midspan acceleration (m/s²): raw, 30 Hz bold, EN 1990 limits", "Car body displacement (mm)",
               "car1 contact forces (kN)", "About"):
         assert n in names
     text = static_values(out / "case1.rrd", "/info/readme", "TextDocument:text")[0]

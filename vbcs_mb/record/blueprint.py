@@ -16,13 +16,13 @@ LAB_LABELS = "/scene/world/labels/lab"  # labels of the specimen and its actuato
 RULER_LABELS = "/scene/world/ruler/labels"  # the distances: the overview only (the actuators' labels hang there)
 
 
-def _plot(layout, entities, name, extra=0):
+def _plot(layout, entities, name, extra=0, legend=True):
     import rerun.blueprint as rrb
 
     n = sum(len(s.names) for s in layout.series if s.entity in entities) + extra
     return rrb.TimeSeriesView(origin="/", contents=[f"/{e}" for e in entities], name=name,
                               axis_x=rrb.TimeAxis(link="LinkToGlobal"),
-                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=n <= MAX_LEGEND))
+                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=legend and n <= MAX_LEGEND))
 
 
 def _unit(layout, entity):
@@ -43,9 +43,10 @@ def _bridge(L, have):
         plots.append(_plot(L, ["timeseries/midspan/disp"], "Midspan displacement (mm)"))
     if L.acc is not None:
         n = len(L.acc.cols)
+        # no legend: its six lines (raw, 30 Hz, four limits) hid a third of a narrow plot's record; the title says
         plots.append(_plot(L, ["timeseries/midspan/acc", ACC30, EN_LIMITS],
-                           "Midspan acceleration (m/s²): raw, 30 Hz, EN 1990 limits" if n < 2 else
-                           "Midspan acceleration (m/s²): raw, 30 Hz, EN limits (hover for names)", extra=n + 4))
+                           "Midspan acceleration (m/s²): raw, 30 Hz bold, EN 1990 limits" if n < 2 else
+                           "Midspan acceleration (m/s²): raw, 30 Hz bold, EN limits (hover)", legend=False))
     if "timeseries/midspan/vel" in have:
         plots.append(_plot(L, ["timeseries/midspan/vel"], "Midspan velocity (mm/s)"))
     return plots
