@@ -235,14 +235,22 @@ def main(argv=None) -> int:
     pin()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    total = time.monotonic()
+    from vbcs_mb.errors import VbcsError
+
+    total, failed = time.monotonic(), []
     with tempfile.TemporaryDirectory(prefix="vbcs-docs-images-") as tmp:
         for n in names:
             t0 = time.monotonic()
-            IMAGES[n](Path(tmp), out / n)
+            try:
+                IMAGES[n](Path(tmp), out / n)
+            except VbcsError as e:  # a run the code refuses (one line): the picture stays as it was, the rest go on
+                failed.append(n)
+                print(f"docs_images: {n} not made: {e}", file=sys.stderr, flush=True)
+                continue
             print(f"{out / n}: {time.monotonic() - t0:.0f} s", flush=True)
-    print(f"{len(names)} picture(s) in {time.monotonic() - total:.0f} s")
-    return 0
+    print(f"{len(names) - len(failed)} picture(s) in {time.monotonic() - total:.0f} s"
+          + (f"; not made: {', '.join(failed)}" if failed else ""))
+    return 2 if failed else 0
 
 
 if __name__ == "__main__":
