@@ -55,6 +55,7 @@ import numpy as np
 import scipy.linalg as sl
 
 from .errors import StabilityError
+from .memo import by_identity
 
 #: K (% per unit s per ms^2) per integrator, for vehicles whose highest track-loading mode is below
 #: STIFF_HZ (a sprung mass on its suspension): the largest measured K times ~1.3-1.5
@@ -77,6 +78,7 @@ CLASS_A_RMS = 4.0e-3  # m: ISO 8608 class A, G(n0) = 16e-6 m^3 over 0.01-2.83 cy
 NET = 0.1  # a mode loads the track if its contact springs' net force is >= 10 % of their summed magnitudes
 
 
+@by_identity
 def loading_mode(vehicle):
     """(w in rad/s, body) of the highest vertical mode on rigid ground that loads the track: its
     contact springs push the same way (a bogie's pitch, whose wheels push against each other, does

@@ -69,8 +69,9 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
         with recording(rerun, setup, live=live, **named) as rec:  # its processes start first
             announce(rec, log)
             if setup.verify != "off" and not realtime:  # measured: the run at halved steps (vbcs_mb.verified)
-                result = verified_run(setup, engine, Provenance.of(sc), on_first=rec.bind, stream=tmp,
-                                      allow_large=allow_large or sc["run.allow_large"])
+                recorded = bool(rerun) or live is not None  # (recording's own test) else no repeat of the reported run
+                result = verified_run(setup, engine, Provenance.of(sc), on_first=rec.bind if recorded else None,
+                                      stream=tmp, allow_large=allow_large or sc["run.allow_large"])
                 if tmp is not None:
                     result.write_into(tmp)
             else:

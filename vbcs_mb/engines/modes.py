@@ -31,6 +31,8 @@ import math
 import numpy as np
 import scipy.linalg as sl
 
+from ..memo import by_identity
+
 SHARE_OF_TOLERANCE = 0.1 / 100.0  # a tenth of run.tolerance (%)
 BAND = 1.25
 FILTER_HZ = 30.0
@@ -51,11 +53,16 @@ def cutoff(modal_cutoff_hz, setup) -> float:
 
 def needed_hz(setup) -> float:
     """The "auto" cut-off (Hz): the static rule's highest kept mode or the dynamic band, whichever is higher."""
+    return _needed_hz(setup.vehicle, setup.bridge, share(setup), setup.t_end)
+
+
+@by_identity
+def _needed_hz(vehicle, bridge, tail, t_end) -> float:  # once per set-up, not per build (a verified run's steps)
     from ..accuracy import loading_mode
 
-    w, _ = loading_mode(setup.vehicle)
+    w, _ = loading_mode(vehicle)
     band = BAND * max(FILTER_HZ, w / (2 * np.pi))
-    return max(static_hz(setup.bridge, share(setup)), band, contact_hz(setup)) * (1 + 1e-9)
+    return max(static_hz(bridge, tail), band, _contact_hz(vehicle, bridge, t_end, PHASE)) * (1 + 1e-9)
 
 
 def contact_hz(setup, phase: float = PHASE) -> float:
@@ -76,19 +83,23 @@ def contact_hz(setup, phase: float = PHASE) -> float:
     suspensions need none beyond the other rules (Case 1, Case 2 and the two-axle car's defaults:
     43 Hz, unchanged).
     """
+    return _contact_hz(setup.vehicle, setup.bridge, setup.t_end, phase)
+
+
+@by_identity
+def _contact_hz(vehicle, bridge, t_end, phase) -> float:
     from ..bridge.fe import assemble
     from ..vehicle.matrices import contact_frequencies, spring_mobility, vehicle_system
 
-    vs = vehicle_system(setup.vehicle)
+    vs = vehicle_system(vehicle)
     if not len(vs.spring_k):
         return 0.0
-    nc = len(setup.vehicle.contacts)
+    nc = len(vehicle.contacts)
     k = np.bincount(vs.spring_contact, vs.spring_k, minlength=nc)
-    w = 2 * np.pi * np.array(list(contact_frequencies(setup.vehicle).values()))
+    w = 2 * np.pi * np.array(list(contact_frequencies(vehicle).values()))
     z = np.bincount(vs.spring_contact, vs.spring_c * spring_mobility(vs), minlength=nc) / (2 * np.maximum(w, 1e-300))
     k, w, z = k[k > 0], w[k > 0], z[k > 0]
-    memory = np.minimum(setup.t_end, 1.0 / np.maximum(z * w, 1e-300))  # s: how long a bounce remembers its phase
-    bridge = setup.bridge
+    memory = np.minimum(t_end, 1.0 / np.maximum(z * w, 1e-300))  # s: how long a bounce remembers its phase
     beam = assemble(bridge)
     M, K = beam.M.toarray(), beam.K.toarray()
     xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
@@ -101,14 +112,24 @@ def contact_hz(setup, phase: float = PHASE) -> float:
         flex = (I[:, d] @ phi) ** 2 / np.maximum(lam, 1e-300)  # (positions, modes): each mode's point flexibility
         tail = np.cumsum(flex[:, ::-1], axis=1)[:, ::-1]  # tail[:, n]: the modes from n on
         total = tail[:, 0]
-        drift = np.array([np.max(w[None, :] * memory[None, :] * k[None, :] * tail[:, n, None]
-                                 / (2 * (1 + k[None, :] * total[:, None]) ** 1.5)) for n in range(len(lam))])
+        drift = _drift(w * memory * k, k, tail, total)
         over = np.flatnonzero(drift > phase)  # dropping mode n on would drift more than the budget
         if over.size:
             top = max(top, math.sqrt(lam[int(over[-1])]) / (2 * np.pi))
     return top
 
 
+def _drift(a, k, tail, total):
+    """drift[n] = max over positions p and contacts c of a_c tail[p, n] / (2 (1 + k_c total_p)^1.5) (rad): the
+    bounce's phase drift with the modes from n on dropped (:func:`contact_hz`), ``a = w T k`` per contact.
+    The tails are >= 0, so the largest over contacts is taken first, once per position, of the factor
+    that does not depend on n: O(positions x (contacts + modes)), not their product (2.2 s a Case 2
+    build when it was formed for each n)."""
+    g = np.max(a[None, :] / (2 * (1 + k[None, :] * total[:, None]) ** 1.5), axis=1)  # (positions,)
+    return np.max(tail * g[:, None], axis=0)
+
+
+@by_identity
 def static_hz(bridge, tail: float) -> float:
     """Frequency (Hz) of the highest mode that carries more than ``tail`` of the static midspan deflection."""
     from ..bridge.fe import assemble

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..constants import G
 from ..errors import ModelError
+from ..memo import by_identity
 from .builder import Vehicle
 
 
@@ -86,6 +87,7 @@ def point_row(idx: dict, n: int, part: str, offset: float) -> np.ndarray:
     return r
 
 
+@by_identity  # one per vehicle, shared by every build of its runs: not to be changed (numba types read-only arrays apart)
 def vehicle_system(v: Vehicle) -> VehicleSystem:
     idx = dof_index(v)
     n = len(idx)
