@@ -101,3 +101,44 @@ def test_warm_compiles_what_a_run_loads(tmp_path):
 
     warmup.warm(("central_difference",))
     assert stepping.advance_central_difference.signatures
+
+
+# ---------------------------------------------------------------- what a run's build and verification repeat
+def test_the_contact_rules_drift_is_the_largest_over_every_position_and_contact():
+    # the definition, formed for each mode n as (positions x contacts), against modes._drift's max over
+    # contacts once per position: equal to the last bit where the factors are (tails >= 0), in any case to 1e-15
+    import numpy as np
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from vbcs_mb.engines.modes import _drift
+
+    @settings(max_examples=30, deadline=None)
+    @given(st.integers(1, 12), st.integers(1, 6), st.integers(1, 9), st.integers(0, 2**32 - 1))
+    def check(n_pos, n_contacts, n_modes, seed):
+        rng = np.random.default_rng(seed)
+        w, memory, k = (rng.random(n_contacts) * 10.0 ** rng.uniform(-3, 3, n_contacts) for _ in range(3))
+        flex = rng.random((n_pos, n_modes)) * 10.0 ** rng.uniform(-12, -3)
+        tail = np.cumsum(flex[:, ::-1], axis=1)[:, ::-1]
+        total = tail[:, 0]
+        direct = np.array([np.max(w[None, :] * memory[None, :] * k[None, :] * tail[:, n, None]
+                                  / (2 * (1 + k[None, :] * total[:, None]) ** 1.5)) for n in range(n_modes)])
+        np.testing.assert_allclose(_drift(w * memory * k, k, tail, total), direct, rtol=1e-15, atol=0)
+
+    check()
+
+
+def test_a_verified_run_without_a_recording_runs_each_step_once(monkeypatch, tmp_path):
+    # the reported run is repeated only for a recorder (rerun, the live view); and its builds share the cut-off
+    from vbcs_mb import api, run
+    from vbcs_mb.engines import modes
+
+    steps, cutoffs = [], []
+    simulate, contact = run.simulate, modes._contact_hz.__wrapped__
+    monkeypatch.setattr(run, "simulate", lambda eng, *a, **k: steps.append(eng.setup.dt) or simulate(eng, *a, **k))
+    modes._needed_hz.forget()
+    monkeypatch.setattr(modes, "_contact_hz", modes.by_identity(lambda *a: cutoffs.append(a) or contact(*a)))
+    r = api.run(api.load(ROOT / "scenarios" / "case1.toml", ["run.t_end=0.3"]), out=tmp_path / "out")
+    v = r.summary["verification"]
+    assert v["status"] == "verified" and steps == v["steps"] and len(steps) >= 2
+    assert len(cutoffs) == 1

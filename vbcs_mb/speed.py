@@ -7,15 +7,17 @@ target (:data:`TARGETS`), each best and median of ``--repeat`` (stepping) or
 1. **whole command / import floor**: ``vbcs run scenarios/case2.toml`` and ``case1.toml`` in a
    fresh process (start-up, imports, build, stepping, summary, files) against a fresh
    interpreter that only imports the numerical stack a run needs (:data:`FLOOR`), taken in turn;
-   the ratio is what the toolkit adds to what any program using that stack pays;
+   the ratio is what the toolkit adds to what any program using that stack pays; each with its
+   verification (the default: the runs at halved steps are the command's work) and as one solve
+   (``run.verify = "off"``);
 2. **first run**: ``vbcs run scenarios/case1.toml`` on an empty numba cache (every kernel
    compiles, as after ``pip install``);
 3. **stepping**, hand-coded Case 2: the time loop alone (a fresh engine each repeat, its build
    timed apart) as ``vbcs run`` steps it (:meth:`engine.advance` blocks) and step by step
    (``step()`` + ``sample()``, the hybrid loop's way): us/step and real-time factor;
 4. **the Exudyn reference**, Case 2, stepping, the same way;
-5. **verification cost**: ``vbcs run scenarios/case2.toml`` with its verification (the default)
-   and with ``run.verify = "off"``, interleaved: the ratio is what measuring a run's own error costs;
+5. **verification cost**: the whole commands of 1., with their verification over one solve (the
+   same interleaved runs): the ratio is what measuring a run's own error costs;
 6. **sweep throughput**: an HSLM speed sweep, every train, ``--no-timeseries``, on
    ``--workers`` local processes, as a fresh ``vbcs sweep``: runs per second.
 
@@ -128,18 +130,23 @@ def time_command(argv, repeat: int = 5, cwd=None, env=None) -> dict:
     return _summary([w for w, _ in runs], [c for _, c in runs])
 
 
+OFF = 'run.verify="off"'  # one solve: the run without its verification's runs at halved steps
+
+
 def floor_and_run(scenario: Path, repeat: int) -> tuple:
-    """``vbcs run SCENARIO`` as a user types it (into a temporary folder) and a bare interpreter importing
-    :data:`FLOOR`, taken in turn (floor, run, floor, run, ...) so both see the same machine; the run is
-    warmed once first (a fresh install's one-off compilation is the first-run figure). Returns
-    (floor, run) as :func:`time_command` does."""
+    """``vbcs run SCENARIO`` as a user types it (into a temporary folder: with its verification, the default),
+    the same with ``run.verify = "off"`` (one solve) and a bare interpreter importing :data:`FLOOR`, taken in
+    turn (floor, run, one solve, floor, ...) so all three see the same machine; each warmed once first (a
+    fresh install's one-off compilation is the first-run figure). Returns (floor, run, one solve) as
+    :func:`time_command` does."""
     with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
         argv = [sys.executable, "-m", "vbcs_mb.cli", "run", str(scenario), "--out", str(Path(tmp) / "out")]
+        one = argv[:-1] + [str(Path(tmp) / "one"), "--set", OFF]
         floor_cmd = [sys.executable, "-c", "import " + ", ".join(FLOOR)]
         _once(argv)
-        pairs = [(_once(floor_cmd), _once(argv)) for _ in range(repeat)]
-    f, r = [p[0] for p in pairs], [p[1] for p in pairs]
-    return _summary([w for w, _ in f], [c for _, c in f]), _summary([w for w, _ in r], [c for _, c in r])
+        _once(one)
+        runs = [(_once(floor_cmd), _once(argv), _once(one)) for _ in range(repeat)]
+    return tuple(_summary([r[i][0] for r in runs], [r[i][1] for r in runs]) for i in range(3))
 
 
 def whole_run(scenario: Path, repeat: int, overrides=()) -> dict:
@@ -168,23 +175,9 @@ def first_run(scenario: Path, timeout: float = 600.0) -> dict:
         return r
 
 
-def verification_cost(scenario: Path, repeat: int) -> dict:
-    """``vbcs run SCENARIO`` with verification (the default) and with ``run.verify = "off"``, the two
-    interleaved (so a change of the machine's load falls on both), warmed once each: wall, CPU, ratio."""
-    with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
-        on = ["run", str(scenario), "--out", str(Path(tmp) / "on")]
-        off = ["run", str(scenario), "--out", str(Path(tmp) / "off"), "--set", 'run.verify="off"']
-        time_command(on, 1)
-        time_command(off, 1)
-        runs = {"on": [], "off": []}
-        for _ in range(repeat):
-            runs["on"].append(time_command(on, 1))
-            runs["off"].append(time_command(off, 1))
-    out = {k: {"wall": min(r["wall"] for r in v), "wall_median": statistics.median(r["wall"] for r in v),
-               "cpu": min(r["cpu"] for r in v)} for k, v in runs.items()}
-    out["ratio"] = out["on"]["wall_median"] / out["off"]["wall_median"]
-    out["cpu_ratio"] = out["on"]["cpu"] / out["off"]["cpu"]
-    return out
+def verification_cost(on: dict, off: dict) -> dict:
+    """The verification's cost from the interleaved runs of :func:`floor_and_run`: with it / one solve."""
+    return {"ratio": on["wall_median"] / off["wall_median"], "cpu_ratio": on["cpu"] / off["cpu"]}
 
 
 def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, repeat: int = 1) -> dict:
@@ -246,15 +239,19 @@ def table(folder: Path, args, step: dict) -> str:
     T = TARGETS
     rep = args.repeat
     rows = ["| measure | best | median | CPU (best) | target |", "| --- | --- | --- | --- | --- |"]
+    costs = {}
     for case in ("case2", "case1"):
-        f, w = floor_and_run(folder / f"{case}.toml", args.command_repeat)
-        ratio, cratio = w["wall"] / f["wall"], w["cpu"] / f["cpu"]
-        rows.append(f"| `vbcs run scenarios/{case}.toml` / import floor (`import {', '.join(FLOOR)}`) | "
-                    f"{w['wall']:.2f} s / {f['wall']:.2f} s = **{ratio:.2f}** | "
-                    f"{w['wall_median']:.2f} s / {f['wall_median']:.2f} s = {w['wall_median'] / f['wall_median']:.2f} | "
-                    f"{w['cpu']:.2f} s / {f['cpu']:.2f} s = {cratio:.2f} | <= {T['ratio']} ({_met(ratio <= T['ratio'])}) |")
-        print(f"measured: {case} whole command {w['wall']:.2f} s, floor {f['wall']:.2f} s", file=sys.stderr,
-              flush=True)  # progress
+        f, w, one = floor_and_run(folder / f"{case}.toml", args.command_repeat)
+        costs[case] = (w, one)
+        for what, r in (("", w), (", one solve (`run.verify = \"off\"`)", one)):
+            ratio, cratio = r["wall"] / f["wall"], r["cpu"] / f["cpu"]
+            rows.append(f"| `vbcs run scenarios/{case}.toml`{what} / import floor (`import {', '.join(FLOOR)}`) | "
+                        f"{r['wall']:.2f} s / {f['wall']:.2f} s = **{ratio:.2f}** | "
+                        f"{r['wall_median']:.2f} s / {f['wall_median']:.2f} s = "
+                        f"{r['wall_median'] / f['wall_median']:.2f} | {r['cpu']:.2f} s / {f['cpu']:.2f} s = {cratio:.2f} | "
+                        f"<= {T['ratio']} ({_met(ratio <= T['ratio'])}) |")
+        print(f"measured: {case} whole command {w['wall']:.2f} s ({one['wall']:.2f} s one solve), floor "
+              f"{f['wall']:.2f} s", file=sys.stderr, flush=True)  # progress
     if args.first_run:
         r = first_run(folder / "case1.toml")
         bg = "" if r["compiled"] is None else f"; kernels compiled in the background {r['compiled']:.0f} s after its start"
@@ -275,15 +272,11 @@ def table(folder: Path, args, step: dict) -> str:
                     f"real time) | {x['us_per_step_median']:.0f} us/step | {x['cpu_us_per_step']:.0f} us/step "
                     f"({x['steps'] * x['dt'] / x['cpu']:.1f}x) | >= {T['exudyn']:g}x "
                     f"({_met(x['real_time_factor'] >= T['exudyn'])}) |")
-    v = verification_cost(folder / "case2.toml", args.command_repeat)
-    for mode in ("on", "off"):
-        w = v[mode]
-        rows.append(f"| `vbcs run scenarios/case2.toml`, whole command, run.verify = \"{mode}\" | {w['wall']:.2f} s | "
-                    f"{w['wall_median']:.2f} s | {w['cpu']:.2f} s | - |")
-    rows.append(f"| the verification's cost on Case 2 (on / off, interleaved runs) | - | **{v['ratio']:.2f}x** | "
-                f"{v['cpu_ratio']:.2f}x | <= {T['verify']:g}x ({_met(v['ratio'] <= T['verify'])}) |")
-    print(f"measured: case2 whole command {v['on']['wall']:.2f} s verified, {v['off']['wall']:.2f} s not",
-          file=sys.stderr, flush=True)  # progress
+    for case, (w, one) in costs.items():
+        v = verification_cost(w, one)
+        rows.append(f"| the verification's cost on {case.replace('case', 'Case ')} (with it / one solve, interleaved "
+                    f"runs) | - | **{v['ratio']:.2f}x** | {v['cpu_ratio']:.2f}x | <= {T['verify']:g}x "
+                    f"({_met(v['ratio'] <= T['verify'])}) |")
     if args.workers > 0:
         sw = sweep_throughput(folder / "hslm_a1.toml", args.sweep_speeds, args.sweep_trains, args.workers)
         rows.append(f"| HSLM {args.sweep_trains.split(',')[0]}-{args.sweep_trains.split(',')[-1]}, "

@@ -64,6 +64,8 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser(argv[0] if argv else None).parse_args(argv)
     common.QUIET = bool(getattr(args, "quiet", False))
+    if common.QUIET:  # the library's own progress lines too (the first compile's: vbcs_mb.engines.jit.notice)
+        os.environ["VBCS_PROGRESS"] = "0"
     return guarded(args.func, args)
 
 

@@ -272,10 +272,12 @@ def cold(k) -> bool:
 
 
 def notice(line: str) -> None:
-    """A progress line on stderr, where someone watches (a terminal, or ``VBCS_PROGRESS=1``)."""
+    """A progress line on stderr, where someone watches: a terminal, or ``VBCS_PROGRESS=1``; never with
+    ``VBCS_PROGRESS=0`` (what ``--quiet`` sets)."""
     import sys
 
-    if os.environ.get("VBCS_PROGRESS", "") not in ("", "0") or sys.stderr.isatty():
+    wanted = os.environ.get("VBCS_PROGRESS", "")
+    if wanted != "0" and (wanted or sys.stderr.isatty()):
         print(line, file=sys.stderr, flush=True)
 
 

@@ -74,13 +74,19 @@ def first_run_in_python(setup, integrator: str, method) -> bool:
     jit.set_python_mode(on)
     if on and cold:
         in_background(integrator)
-        jit.notice(f"vbcs: first run on this machine: stepping in plain Python (~{python_seconds(setup):.1f} s) "
-                   f"while the compiled kernels build in the background (about {jit.COMPILE_ESTIMATE} of CPU, once)")
+        if not _said:  # one line for the command, not one per build of a verified run
+            _said.append(True)
+            runs, what = (VERIFIED, " with its verification's runs") if setup.verify == "level" else (1, "")
+            jit.notice(f"vbcs: first run on this machine: the compiled kernels build in the background (about "
+                       f"{jit.COMPILE_ESTIMATE} of CPU, once); meanwhile this run steps in plain Python "
+                       f"(~{runs * python_seconds(setup):.1f} s{what})")
     elif cold:
         jit.announce_compiles()
     return on
 
 
+_said: list = []  # non-empty: this process has said it steps in plain Python
+VERIFIED = 1 + 2 + 4  # a verified run's steps, in runs at its step: at dt, dt/2 and (mostly) dt/4
 PYTHON_BUDGET = 3.0  # s: a plain-Python run estimated below this beats the first compile
 PYTHON_STEP = (250e-6, 100e-6)  # s per step, and per contact per step, of a plain-Python run (Case 1: 0.4 s, 2: 48 s)
 
