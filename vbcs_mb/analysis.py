@@ -16,6 +16,8 @@ assumed. For one force P on one span its peak is P L^3 / (48 EI):
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg as sl
 
@@ -54,7 +56,14 @@ def lowpass(x, dt, fc=30.0, order=4) -> np.ndarray:
     """Zero-phase Butterworth low-pass (EN 1990 A2 deck acceleration: 30 Hz)."""
     if fc >= 0.5 / dt or len(x) <= 3 * (order + 1):  # the filter needs more than its 3 (order + 1) padding
         return np.asarray(x)
-    return sosfiltfilt(butter_sos(order, fc, 1.0 / dt), x)  # scipy.signal's butter + sosfiltfilt
+    return sosfiltfilt(_design(order, fc, 1.0 / dt), x)  # scipy.signal's butter + sosfiltfilt
+
+
+@functools.lru_cache(maxsize=16)
+def _design(order, fc, fs):
+    """butter_sos, designed once per (order, fc, fs): a verification filters ~100 channels a run at one step
+    (shared: not to be changed; not made read-only, which numba would type, and compile, apart)."""
+    return butter_sos(order, fc, fs)
 
 
 def settle_time(fc=30.0) -> float:

@@ -38,6 +38,7 @@ import numpy as np
 
 from . import verification as vf
 from .errors import DivergedError, ScenarioError, VbcsError, VerificationRefused
+from .memo import by_identity
 from .result import Result
 
 MAX_HALVINGS = 6  # the finest run: the requested step / 64
@@ -64,6 +65,13 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
     ``signals``: a :class:`~vbcs_mb.run.Signals` the caller installed (every run stops on it); ``stream``:
     a (partial) folder the first run's ``timeseries.csv`` is written into as it goes (nothing computed is
     lost if the process dies; the caller writes the reported result over it)."""
+    try:
+        return _run(setup, engine, provenance, log, on_first, allow_large, signals, stream)
+    finally:
+        _compared.forget()  # the runs' arrays go with the result
+
+
+def _run(setup, engine, provenance, log, on_first, allow_large, signals, stream) -> Result:
     from .run import simulate
 
     mode, tol, h_out = setup.verify, tolerance_of(setup, engine), setup.dt
@@ -201,7 +209,12 @@ def _grids(setup, levels):
     h0 = levels[0][0]
     n = int(round(setup.t_end / h0))
     n = min(n, *(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels))
-    return [vf.compared(setup, vf.on_grid(r.channels, int(round(h0 / h)), n), h0) for h, r in levels]
+    return [_compared(setup, r, int(round(h0 / h)), n, h0) for h, r in levels]
+
+
+@by_identity(keep=8)  # a run's channels on a grid, once: _block and _level_table both need them; forgotten by run()
+def _compared(setup, result, stride, n, h0):
+    return vf.compared(setup, vf.on_grid(result.channels, stride, n), h0)
 
 
 def _block(setup, levels, tol) -> dict:
