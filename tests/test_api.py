@@ -156,13 +156,25 @@ def test_sigkill_during_a_rerun_leaves_the_earlier_result_whole(tmp_path):
     assert partial.exists() and not (partial.parent / "summary.json").exists()
 
 
-def test_hybrid_result_holds_its_reference(tmp_path):
+def test_hybrid_result_holds_its_reference(tmp_path, monkeypatch):
+    from vbcs_mb.hybrid import prepare
+
+    monkeypatch.setattr(prepare, "_IDENTIFIED", {})  # no plant of an earlier test in this process
     r = vb.hybrid(vb.load(CASE1, run={"t_end": 0.4}), compensation="inverse", out=tmp_path / "h")
     ref = r.parts["reference"]
     assert ref.path == tmp_path / "h" / "reference" and (ref.path / "summary.json").exists()
     assert r.summary["metrics"]["span1.mid.disp"]["rmsd"] < 0.01
     assert (tmp_path / "h" / "commands.csv").exists() and sorted(tmp_path.iterdir()) == [tmp_path / "h"]
     assert math.isfinite(r.summary["tracking"]["act1"]["J2"])
+    # the folder names its parts relative to itself (it was written under a scratch name, then renamed)
+    assert r.summary["reference"]["dir"] == "reference"
+    assert r.summary["hybrid"]["plant"]["source"].startswith("identified before this test")
+    assert (tmp_path / "h" / "identify" / "commands.csv").exists()
+    # the same virtual lab again in this process: its plant is reused, and the folder says so
+    again = vb.hybrid(vb.load(CASE1, run={"t_end": 0.4}), compensation="inverse", out=tmp_path / "h2")
+    assert again.summary["hybrid"]["plant"]["source"].startswith("earlier in this process")
+    assert (tmp_path / "h2" / "identify" / "plant.json").exists()
+    assert not (tmp_path / "h2" / "identify" / "commands.csv").exists()
 
 
 def test_a_sweep_of_a_loaded_scenario_runs_its_values_not_only_its_file(monkeypatch, tmp_path):

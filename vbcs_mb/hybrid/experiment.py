@@ -316,7 +316,7 @@ def _report(exp, result, out, reference, sig) -> None:
 def _compare(exp, result, out, ref, s) -> None:
     """The summary's reference fields and metrics (the reference run complete) or why they are undefined."""
     if ref is not None:
-        s["reference"] = {"dir": str(out / "reference") if out else None, "status": ref.summary["status"],
+        s["reference"] = {"dir": "reference" if out else None, "status": ref.summary["status"],  # in the folder
                           "real_time_factor": ref.summary["timing"]["real_time_factor"]}
         if ref.summary["status"] != "complete":
             s.setdefault("undefined", {})["metrics"] = (f"the reference run {ref.summary['status']} at t = "

@@ -68,14 +68,21 @@ def loop_plant(scenario, setup, cfg, xs, make_site, limits, log=None):
         path = Path(cfg.plant_file)
         if not path.is_absolute() and getattr(scenario, "path", None):
             path = Path(scenario.path).parent / path
-        return load_plant(path, setup.dt, names), []
+        plant = load_plant(path, setup.dt, names)
+        plant.source = str(path)
+        return plant, []
     key = scenario.digest() if cfg.site == "local" else None
-    if key in _IDENTIFIED:
-        return _IDENTIFIED[key], []
+    if key in _IDENTIFIED:  # nothing is sent: the folder gets plant.json, no identify/commands.csv
+        plant = _IDENTIFIED[key]
+        plant.source = "earlier in this process (the same virtual lab; no command sent for this test)"
+        if log:
+            log(f"identified: the plant of this virtual lab identified {plant.source}")
+        return plant, []
     audit = MemoryAudit()
     plant = identify(make_site(), limits, setup.dt, IdentifyOptions.from_hybrid(cfg), cfg.ramp_time, audit,
                      log=log)
     plant.site, plant.scenario = cfg.site, str(getattr(scenario, "path", ""))
+    plant.source = "identified before this test (identify/commands.csv)"
     if key is not None:
         _IDENTIFIED[key] = plant
     if log:
@@ -213,6 +220,7 @@ def prepared_summary(prep: Prepared | None) -> dict:
         return {"plant": None}
     p = prep.plant
     out = {"plant": {"order": p.order, "fit": {k: v for k, v in p.fit.items() if k != "scores"}, "site": p.site,
+                     "source": getattr(p, "source", ""),
                      "modes": [m for m in p.modes if 0 < m["hz"] <= float(p.excitation.get("f_max_hz", 0) or 1e9)]}}
     if prep.design is not None:
         out["design"] = prep.design.as_dict()
