@@ -277,6 +277,34 @@ def test_h15_result_write_and_perturb_keep_the_same_discipline(tmp_path, capsys)
     assert [p.name for p in mine.iterdir()] == ["x"] and [p.name for p in theirs.iterdir()] == ["x"]
 
 
+def test_h15b_tables_keep_the_same_discipline(tmp_path, capsys, monkeypatch):
+    # the tables' folder holds many runs and a tables.md: a folder of the user's is refused before anything runs
+    # (its own tables.md was overwritten), and so is a second writer
+    from vbcs_mb import api
+    from vbcs_mb.lockfile import Lock
+    from vbcs_mb.studies import tables
+
+    monkeypatch.setattr(tables, "run_tables", lambda *a, **k: pytest.fail("ran into a folder it must refuse"))
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "tables.md").write_text("my notes")
+    with pytest.raises(VbcsError, match="the folder exists and is not a vbcs result"):
+        api.tables(ROOT / "scenarios", mine)
+    code, o, err = cli(capsys, "tables", "--csi", "--out", mine)
+    assert code == 2 and "the folder exists and is not a vbcs result" in one_line(err)
+    assert (mine / "tables.md").read_text() == "my notes" and [p.name for p in mine.iterdir()] == ["tables.md"]
+    held = Lock(tmp_path / "t").acquire()
+    try:
+        with pytest.raises(VbcsError, match="another vbcs is writing this result now"):
+            api.tables(ROOT / "scenarios", tmp_path / "t")
+    finally:
+        held.release()
+    monkeypatch.setattr(tables, "run_tables", lambda *a, **k: "| table |\n")
+    assert api.tables(ROOT / "scenarios", tmp_path / "t") == "| table |\n"
+    assert (tmp_path / "t" / "tables.md").read_text() == "| table |\n"
+    assert api.tables(ROOT / "scenarios", tmp_path / "t") == "| table |\n"  # its own folder: rewritten in place
+
+
 def test_h16_the_bench_never_removes_a_folder_it_did_not_make(tmp_path, monkeypatch):
     from vbcs_mb.sweep import core, speedup
 

@@ -260,10 +260,7 @@ def tables(scenarios="scenarios", out="results/tables", engine: str = "handcoded
     """``vbcs tables``: the paper's Tables 5 and 6 for our hybrid tests of ``scenarios``/case1.toml and case2.toml,
     every compensator against its numerical reference, as markdown (also written to ``out``/tables.md, each
     test's files beside it); ``log(line)`` as each test starts."""
-    from .studies.tables import run_tables
+    from .studies.tables import run_tables, written_table
 
-    text = run_tables(Path(scenarios), Path(out), engine=engine, log=log)
-    Path(out).mkdir(parents=True, exist_ok=True)
-    (Path(out) / "tables.md").write_text(text, encoding="utf-8")
-    return text
+    return written_table(Path(out), "tables.md", lambda: run_tables(Path(scenarios), Path(out), engine=engine, log=log))
 

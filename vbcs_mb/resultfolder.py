@@ -48,7 +48,7 @@ from .lockfile import Lock, signals_held
 
 MARKER = ".vbcs-result"
 PARTIAL = ".vbcs-partial-"  # scratch folders: NAME.vbcs-partial-XXXXXXXX
-SWEEP_KINDS = ("sweep", "envelope")  # folders that hold many runs, resumed in place (never replaced whole)
+SWEEP_KINDS = ("sweep", "envelope", "tables")  # folders that hold many runs, written in place (never replaced whole)
 
 
 def shown(dest: Path) -> str:

@@ -48,7 +48,15 @@ def _spread_cell(s) -> str:
 
 def run_csi_tables(scenarios: Path, out: Path, cases=("case1", "case2"), draws=20, seed=0, engine="handcoded",
                    workers=None, progress=False, overrides=()) -> str:
-    """Run every case and compensator (module doc); return the markdown tables (also written to out/csi-tables.md)."""
+    """Run every case and compensator (module doc); return the markdown tables (also written to out/csi-tables.md;
+    ``out`` is checked and locked first: :func:`~.tables.written_table`)."""
+    from .tables import written_table
+
+    return written_table(Path(out), "csi-tables.md", lambda: _tables(scenarios, out, cases, draws, seed, engine,
+                                                                       workers, progress, overrides))
+
+
+def _tables(scenarios, out, cases, draws, seed, engine, workers, progress, overrides) -> str:
     from .perturb import perturbed
 
     workers = workers if workers is not None else (os.cpu_count() or 1)
@@ -73,7 +81,4 @@ def run_csi_tables(scenarios: Path, out: Path, cases=("case1", "case2"), draws=2
             stopped = f", {len(p['failed'])} stopped" if p["failed"] else ""
             lines.append(f"| {comp} | CSI, perturbed ({p['completed']}{stopped}) | "
                          + " | ".join(_spread_cell(p["spread"].get(k)) for k, _ in COLUMNS) + " |")
-    text = "\n".join(lines) + "\n"
-    Path(out).mkdir(parents=True, exist_ok=True)
-    (Path(out) / "csi-tables.md").write_text(text)
-    return text
+    return "\n".join(lines) + "\n"

@@ -26,6 +26,21 @@ LABELS = {"span1.mid.disp": "midspan displacement", "span1.mid.vel": "midspan ve
           "car3.bogie1.disp": "bogie displacement (car 3, bogie 1)"}
 
 
+def written_table(out, name: str, make) -> str:
+    """``make()``'s markdown, written as ``out``/``name``. ``out`` is checked and locked first as a folder of vbcs
+    runs (:func:`~vbcs_mb.resultfolder.sweep_folder`): a folder of the user's (no vbcs marker in it) is refused in
+    one line before anything runs, and a second writer too."""
+    from ..resultfolder import sweep_folder, write_into
+
+    lock = sweep_folder(out, "tables")
+    try:
+        text = make()
+        write_into(out, name, text, "tables")
+    finally:
+        lock.release()
+    return text
+
+
 def run_tables(scenarios: Path, out: Path, cases=("case1", "case2"), engine="handcoded", log=None) -> str:
     """The paper's Tables 5 and 6 for our hybrid tests (every compensator, each against its numerical reference)
     as markdown; each test's files in ``out``/<case>/<compensation>/; ``log(line)``: a line as each test starts."""
