@@ -262,7 +262,7 @@ def test_a_scenario_built_in_code_runs_as_its_toml_file_does(tmp_path):
         vb.scenario({"bridge": {"span_lenght": 20.0}})
     # a sweep of it: its points load the resolved copy written beside the results
     res = vb.sweep(sc, [("run.speed_kmh", [100.0, 120.0])], workers=0, out=tmp_path / "sweep")
-    assert (tmp_path / "sweep" / "scenario.toml").is_file()
+    assert len(list((tmp_path / "sweep").glob("scenario-*.toml"))) == 1
     assert list(res.to_dataframe()["daf"])[1] == pytest.approx(a.summary["daf"], rel=1e-12)
 
 

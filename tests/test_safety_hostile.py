@@ -542,12 +542,19 @@ def test_h36_a_sweep_of_a_scenario_built_in_code_writes_its_copy_only_where_a_sw
     assert [p.name for p in mine.iterdir()] == ["scenario.toml"] and (mine / "scenario.toml").read_text() == "# my own\n"
     out = tmp_path / "s"
     api.sweep(sections, [("run.speed_kmh", [100.0])], workers=0, out=out)
-    copy = (out / "scenario.toml").read_text()
-    assert "scenario.toml" in read_marker(out)["files"]  # a file vbcs wrote, listed as such
+    (copy,) = out.glob("scenario-*.toml")
+    text = copy.read_text()
+    assert copy.name in read_marker(out)["files"]  # a file vbcs wrote, listed as such
     held = Lock(out).acquire()  # another vbcs is running this sweep now
     try:
         with pytest.raises(VbcsError, match=r"another vbcs is writing this result now"):
             api.sweep({**sections, "bridge": {"span_length": 30.0}}, [("run.speed_kmh", [100.0])], workers=0, out=out)
     finally:
         held.release()
-    assert (out / "scenario.toml").read_text() == copy  # the running sweep's copy untouched
+    assert copy.read_text() == text and len(list(out.glob("scenario-*.toml"))) == 1  # the running sweep's copy
+    # two sweeps of different scenarios into one out at once: each wrote its copy, then the other, then each ran;
+    # named by their content, each loads its own (one copy, overwritten by the second, ran the second's values)
+    other = {**sections, "bridge": {"span_length": 30.0, "elements_per_span": 10}}
+    first, _ = api._source(api.scenario(sections), [], None, out)
+    second, _ = api._source(api.scenario(other), [], None, out)
+    assert first != second and load(first).bridge().span_length == 20.0 and load(second).bridge().span_length == 30.0

@@ -189,7 +189,7 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
           scheduler=None, progress=False, drop_timeseries=False):
     """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
     point, of a path, a loaded scenario or one built in code (:func:`scenario`; written to
-    ``out``/scenario.toml for the points to load); runs on ``workers`` local processes (0: here) or a Dask
+    ``out``/scenario-HASH.toml for the points to load); runs on ``workers`` local processes (0: here) or a Dask
     ``scheduler``. Returns the
     sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
     set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
@@ -203,8 +203,10 @@ def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="res
 def _source(scenario, axes, seeds, out, kind="sweep") -> tuple:
     """(the file a sweep's points load, the overrides that make it ``scenario``): a path as it is; a loaded
     scenario's own file and what was set on it; a scenario built in code (no file) written to
-    ``out``/scenario.toml, resolved, as a file of the sweep's folder: only into an ``out`` a sweep may write
-    (not a user's folder), never while another vbcs writes there, listed in the folder's marker."""
+    ``out``/scenario-HASH.toml (HASH: the first 12 hex digits of the text's SHA-256), resolved, as a file of the
+    sweep's folder: only into an ``out`` a sweep may write (not a user's folder), never while another vbcs writes
+    there, listed in the folder's marker. Named by its content, a copy is never replaced by another scenario's
+    (two sweeps of different scenarios started into one ``out`` at once each load their own)."""
     if isinstance(scenario, dict):
         scenario = _scenario(scenario)
     if not hasattr(scenario, "to_setup"):
@@ -215,11 +217,15 @@ def _source(scenario, axes, seeds, out, kind="sweep") -> tuple:
     from .resultfolder import sweep_folder, write_into
     from .scenario.loader import to_toml
 
+    import hashlib
+
+    text = to_toml(scenario)
+    name = f"scenario-{hashlib.sha256(text.encode()).hexdigest()[:12]}.toml"
     lock = sweep_folder(out, kind)  # refused as the sweep itself would be, before anything is written
     try:
-        src = write_into(out, "scenario.toml", to_toml(scenario), kind)
+        src = write_into(out, name, text, kind)
     except OSError as e:
-        raise VbcsError(f"--out {out}: cannot write scenario.toml: {e.strerror or e}") from None
+        raise VbcsError(f"--out {out}: cannot write {name}: {e.strerror or e}") from None
     finally:
         lock.release()
     return src, []
