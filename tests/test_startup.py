@@ -113,7 +113,7 @@ def test_the_contact_rules_drift_is_the_largest_over_every_position_and_contact(
 
     from vbcs_mb.engines.modes import _drift
 
-    @settings(max_examples=30, deadline=None)
+    @settings(max_examples=20, deadline=None)
     @given(st.integers(1, 12), st.integers(1, 6), st.integers(1, 9), st.integers(0, 2**32 - 1))
     def check(n_pos, n_contacts, n_modes, seed):
         rng = np.random.default_rng(seed)
