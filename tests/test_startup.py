@@ -142,3 +142,19 @@ def test_a_verified_run_without_a_recording_runs_each_step_once(monkeypatch, tmp
     v = r.summary["verification"]
     assert v["status"] == "verified" and steps == v["steps"] and len(steps) >= 2
     assert len(cutoffs) == 1
+
+
+def test_progress_lines_show_on_a_terminal_and_never_with_quiet(monkeypatch, capsys):
+    import sys
+
+    from vbcs_mb.cli import main
+    from vbcs_mb.engines import jit
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    monkeypatch.setenv("VBCS_PROGRESS", "")
+    jit.notice("vbcs: compiling")
+    assert capsys.readouterr().err == "vbcs: compiling\n"
+    assert main(["keys", "--quiet"]) == 0  # --quiet silences the library's lines too, on a terminal
+    capsys.readouterr()
+    jit.notice("vbcs: compiling")
+    assert capsys.readouterr().err == ""
