@@ -17,6 +17,7 @@ from scipy.signal import ss2tf
 
 from vbcs_mb.errors import VbcsError
 from vbcs_mb.hybrid.lab import vrths as plant_module
+from vbcs_mb.hybrid.lab import vrths_noise
 from vbcs_mb.hybrid.lab.vrths import (FrameLoad, VrthsParams, VrthsPlant, quantise, samples_per_step, state_space,
                                       transfer_function, valve_mode)
 from vbcs_mb.studies import vrths_frame
@@ -34,7 +35,7 @@ def quiet(**kw):
 
 
 def test_doctests_pass():
-    for module in (plant_module, vrths_frame):
+    for module in (plant_module, vrths_noise, vrths_frame):
         assert doctest.testmod(module).failed == 0, module.__name__
 
 
@@ -164,6 +165,41 @@ def test_noise_is_the_published_rms_and_seeded():
     assert np.array_equal(a, noise(3)) and not np.array_equal(a, noise(4))
 
 
+def test_the_benchmarks_generator_is_the_minimal_standard_and_polar():
+    # Park & Miller (1988)'s check of the minimal standard: from u = 1, the 10,000th draw is 1043618065
+    assert int(vrths_noise._powers(10000)[-1]) == 1043618065
+    assert vrths_noise.state_of_seed(0) == 1144108930 and vrths_noise.state_of_seed(1) == 65536
+    g = vrths_noise.MinimalStandardNormal(0)
+    a = np.concatenate([g.standard_normal(k) for k in (1, 0, 4095, 9000, 3)])  # any split: one stream
+    u, want = vrths_noise.state_of_seed(0), []  # the polar method, one try at a time
+    while len(want) < a.size:
+        u1 = u = 16807 * u % (2**31 - 1)
+        u2 = u = 16807 * u % (2**31 - 1)
+        v1, v2 = 2 * u1 / (2**31 - 1) - 1, 2 * u2 / (2**31 - 1) - 1
+        if (s := v1 * v1 + v2 * v2) <= 1:
+            want.append(v1 * np.sqrt(-2 * np.log(s) / s))
+    assert np.allclose(a, want, rtol=1e-13, atol=0) and g.state == u
+    z = vrths_noise.MinimalStandardNormal(7).standard_normal(200000)
+    assert abs(z.mean()) < 4 / np.sqrt(z.size) and z.std() == pytest.approx(1.0, abs=0.01)
+
+
+def test_the_benchmarks_noise_is_one_sequence_on_both_sensors():
+    def noise(**kw):
+        plant = VrthsPlant(VrthsParams(noise_source="benchmark", **kw), FrameLoad(M_E, C_E, K_E), DT)
+        plant.reset()
+        return np.array([np.concatenate(plant.step(np.zeros(1))) for _ in range(5000)])
+
+    a, p = noise(), VrthsParams()
+    z = vrths_noise.MinimalStandardNormal(0).standard_normal(5001)[1:]  # sample 0 is the reset's
+    assert np.allclose(a[:, 1] / p.noise_force, z, rtol=1e-12)  # the load cell: the block's normals, scaled
+    x = z * p.noise_disp  # the LVDT: the same normals (no motion: the plant stays at 0), through the A/D
+    assert np.allclose(a[:, 0], quantise(x, p.adc_step, p.adc_limit), rtol=0, atol=1e-18)
+    assert not np.array_equal(noise(seed=1), a)
+    with pytest.raises(VbcsError, match="hybrid.vrths_noise_source must be one of 'independent', 'benchmark', "
+                                        "got 'simulink'"):
+        VrthsParams(noise_source="simulink")
+
+
 def test_frame_data_are_the_papers_frame():
     # C from modal damping (paper Eqs. 2-3) and the frequencies of M, K
     for case, (mass, zeta) in {1: (1000, 0.05), 2: (1100, 0.04), 3: (1300, 0.03), 4: (1000, 0.03)}.items():
@@ -204,21 +240,19 @@ def test_j1_follows_the_benchmarks_window():
         criteria(np.roll(x, 60), x, ref, ref, DT)
 
 
-# J3 and J5 are peaks of the measured displacement's error, which carries 15.8 um of sensor noise: re-noising one
-# noise-free run of case 1 200 times moves them by a standard deviation of 0.17 (J5: 18.02-19.10; J2, J4: 0.006).
-# The published value is one realisation and ours another: their difference has sigma 0.24, so these two are held
-# to 3 sigma (0.75), the others to the issue's 0.5 (docs/actuator-csi.md, "The benchmark").
-NOISY = {"J3": 0.75, "J5": 0.75}
+# J3 and J5 are peaks of the measured displacement's error, which carries 15.8 um of sensor noise: over 30 other
+# seeds of the benchmark's generator case 1's J5 is 18.42 +- 0.15 (18.21-18.74). The published 19.0 is its seed 0:
+# a 3.1-sigma draw at the error's peak (7.573 s). Our plant draws the benchmark's own sequence, so every J is held to
+# the issue's 0.5 (docs/actuator-csi.md, "The benchmark").
 
 
 def off_table3(ours: dict, pub: dict) -> dict:
-    """The J's farther from the published than their tolerance: {(case, J): difference}."""
-    return {(c, j): ours[c][j] - pub[c][j] for c in ours for j in pub[c]
-            if abs(ours[c][j] - pub[c][j]) >= NOISY.get(j, 0.5)}
+    """The J's 0.5 or farther from the published: {(case, J): difference}."""
+    return {(c, j): ours[c][j] - pub[c][j] for c in ours for j in pub[c] if abs(ours[c][j] - pub[c][j]) >= 0.5}
 
 
 def test_one_case_reproduces_table3():
-    # case 1, the whole record (168,674 samples at 4096 Hz, every command through the gate)
+    # case 1, the whole record (168,674 samples at 4096 Hz, every command through the gate), the benchmark's noise
     r = run_case(1)
     assert off_table3({"1": r["J"]}, published()) == {}, r["J"]
     assert r["saturated"] == 0 and r["force_max"] < 8900 and r["steps"] == 168674

@@ -84,6 +84,7 @@ class HybridConfig:
     vrths_capacity: float  # N
     vrths_piston_mass: float  # kg
     vrths_seed: int  # -
+    vrths_noise_source: str  # independent | benchmark
     # the interlocks (the command gate) and the safe stop
     stroke_limit: float  # m
     velocity_limit: float  # m/s

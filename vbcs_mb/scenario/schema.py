@@ -184,6 +184,11 @@ SECTIONS = {
         "vrths_piston_mass": Param(30.0, "kg", "vrths: moving mass of piston and fixture under a carriage (the "
                                                "benchmark's frame has it in its 29.13 kg floor)", "float", "positive"),
         "vrths_seed": Param(0, "-", "vrths: seed of the sensor noise", "int", "nonneg"),
+        "vrths_noise_source": Param("independent", "-", "vrths: the sensor noise's normals: \"independent\" "
+                                                        "(numpy's, one stream per channel) or \"benchmark\" (the "
+                                                        "benchmark's Simulink generator from vrths_seed, one sequence "
+                                                        "on both channels; seed 0 is its Table 3's)", "choice",
+                                    "independent|benchmark"),
         "filter_hz": Param(0.0, "Hz", "low-pass on measured signals (0 = none); its delay is compensated", "float",
                            "nonneg"),
         "pid_kp": Param(0.0, "-", "proportional gain on the tracking error", "float", "nonneg"),

@@ -36,7 +36,7 @@ from ..metrics import nrms_error, peak_error, tracking
 from ..pacing import StopRun
 from .vrths_frame import CASES, Frame, SampleController, Substructure, ground_motion, published, record_end
 
-__all__ = ["LIMITS", "PERTURB", "run_case", "criteria", "table3", "perturbed", "markdown", "benchmark"]
+__all__ = ["LIMITS", "PERTURB", "NOMINAL", "run_case", "criteria", "table3", "perturbed", "markdown", "benchmark"]
 
 LIMITS = Limits(stroke=7e-3, force=8900.0)  # the benchmark's Sec. 3.4 item 3
 # the benchmark's perturbed plants (F1_input_file.m, paper Table 2): normal about the nominal values
@@ -45,6 +45,9 @@ PERTURB = {"beta1": {"dist": "normal", "mean": 425.0, "sigma": 3.3},
            "a3": {"dist": "normal", "mean": 3.3, "sigma": 1.3},
            "k_e": {"dist": "normal", "mean": 1.19e6, "sigma": 50e3}}
 ACT = (ActuatorSpec("act1", "vertical"),)
+# the benchmark's nominal plant with its own sensor noise: its generator, one sequence on both sensors, seed 0 its
+# Table 3's (:mod:`~vbcs_mb.hybrid.lab.vrths_noise`)
+NOMINAL = VrthsParams(noise_source="benchmark")
 RAMP_TIME = 0.5  # s: the safe ramp to the start after the run (or an interlock), as hybrid.ramp_time
 
 
@@ -63,13 +66,14 @@ def criteria(x_m, target, floors, ref, dt) -> dict:
 
 
 def run_case(case: int, params: VrthsParams | None = None, k_e=None, t_end=None, intensity=0.4, out=None) -> dict:
-    """One building case (1-4) of the benchmark; ``params`` the plant (default nominal, noise seed 0),
+    """One building case (1-4) of the benchmark; ``params`` the plant (default :data:`NOMINAL`: the benchmark's
+    noise, seed 0),
     ``k_e`` the specimen's stiffness (default nominal), ``t_end`` (s, default the record's end).
     Returns {"J": {J1..J9}, "force_max", "rate_max", "saturated", "safe_ramp", "steps", "seconds", "signals"};
     with ``out`` the commands go to ``out/commands.csv``. Whatever ends the run, the actuator is ramped
     back to its start through the gate (:func:`~vbcs_mb.hybrid.gate.ramp_to_safe`); an interlock then
     raises VbcsError naming it."""
-    p = params or VrthsParams()
+    p = params or NOMINAL
     dt = 1.0 / p.rate
     frame = Frame.of(case, k_e)
     t_end = record_end() if t_end is None else float(t_end)
@@ -145,7 +149,7 @@ def table3(out=None, cases=CASES, params: VrthsParams | None = None, t_end=None,
     seconds)."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 1000:
         raise VbcsError(f"--seeds: expected a whole number of noise realisations in 1..1000, got {seeds!r}")
-    p0 = params or VrthsParams()
+    p0 = params or NOMINAL
     ours, runs, spreads = {}, {}, {}
     for c in cases:
         rows = []
@@ -183,7 +187,7 @@ def perturbed(n: int = 20, seed: int = 0, out=None, cases=CASES, t_end=None, pro
     for c in cases:
         rows = []
         for i, d in enumerate(plans):
-            p = replace(VrthsParams(), beta1=d["beta1"], beta2=d["beta2"], a3=d["a3"], seed=i + 1)
+            p = replace(NOMINAL, beta1=d["beta1"], beta2=d["beta2"], a3=d["a3"], seed=i + 1)
             rows.append(run_case(c, p, k_e=d["k_e"], t_end=t_end)["J"])
             if progress:
                 progress(f"case {c} draw {i}: J2 {rows[-1]['J2']:.2f}, J4 {rows[-1]['J4']:.2f}")
@@ -206,7 +210,7 @@ def benchmark(out=None, cases=CASES, seed: int = 0, perturb: int | None = None, 
     from ..provenance import versions
 
     started = time.perf_counter()
-    params = replace(VrthsParams(), seed=seed)
+    params = replace(NOMINAL, seed=seed)
     ours = table3(out, cases, params, t_end, progress, seeds)
     pub = published()
     worst = max(abs(ours[c][j] - pub[c][j]) for c in ours for j in ours[c])

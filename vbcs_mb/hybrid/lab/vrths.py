@@ -25,7 +25,10 @@ integer (the multi-rate loop's ratio; anything else is refused). Per sample:
   the chamber force stops growing there (supply pressure x area);
 - the sensors (the LVDT's displacement, the load cell's force) add white noise, 0.002 V rms
   on each channel (Sec. 3.4 item 6; the benchmark's ``rms_noise_DT`` = 6.25e-14 m^2 s,
-  sqrt(6.25e-14 / dt) = 16 um at 4096 Hz, is the same within 1.4 %);
+  sqrt(6.25e-14 / dt) = 16 um at 4096 Hz, is the same within 1.4 %), one normal per
+  measurement: ``noise_source`` "independent" draws numpy's (one stream per channel, seeded
+  ``seed``), "benchmark" the benchmark's own sequence (:mod:`.vrths_noise`: its Simulink
+  generator from ``seed``, the same normals on both channels, as its two noise blocks share a seed);
 - the converters (18 bit over +-3.8 V, Sec. 3.4 item 4) quantise and clip the command and the
   measured displacement, in volts of the LVDT's conversion factor (item 5: 7.89 mm/V), zeroed
   at the start: a step of 7.6 V / 2^18 = 2.9e-5 V (0.229 um) and a range of +-30.0 mm. (The
@@ -59,6 +62,7 @@ import numpy as np
 from ...errors import VbcsError
 from .actuator import zoh
 from .csi import fastest_mode
+from .vrths_noise import MinimalStandardNormal
 
 __all__ = ["VrthsParams", "KEYS", "valve_mode", "transfer_function", "state_space", "quantise", "FrameLoad",
            "VrthsPlant", "samples_per_step"]
@@ -69,8 +73,9 @@ KEYS = {
     "vrths_a3": "a3", "vrths_gain": "gain", "vrths_rate": "rate", "vrths_adc_bits": "adc_bits",
     "vrths_adc_span": "adc_span", "vrths_m_per_volt": "m_per_volt", "vrths_n_per_volt": "n_per_volt",
     "vrths_noise": "noise", "vrths_capacity": "capacity", "vrths_piston_mass": "piston_mass",
-    "vrths_seed": "seed",
+    "vrths_seed": "seed", "vrths_noise_source": "noise_source",
 }
+NOISE_SOURCES = ("independent", "benchmark")
 
 
 @dataclass(frozen=True)
@@ -92,10 +97,16 @@ class VrthsParams:
     capacity: float = 8900.0  # N: the actuator's force
     piston_mass: float = 30.0  # kg: moving mass below the load cell (a carriage's pistons; the frame has none)
     seed: int = 0  # the sensor noise's
+    noise_source: str = "independent"  # or "benchmark": its generator, one sequence on both sensors (.vrths_noise)
 
     def __post_init__(self):
+        if self.noise_source not in NOISE_SOURCES:
+            raise VbcsError(f"vrths actuator: hybrid.vrths_noise_source must be one of "
+                            f"{', '.join(map(repr, NOISE_SOURCES))}, got {self.noise_source!r}")
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "noise_source":
+                continue
             free = f.name in ("a3",)
             nonneg = f.name in ("noise", "piston_mass", "seed")
             ok = np.isfinite(v) and (True if free else v >= 0 if nonneg else v > 0)
@@ -238,22 +249,26 @@ class VrthsPlant:
         self.specimen = getattr(load, "specimen", None)  # its own channels, for the site
         self.z = np.zeros(self.Phi.shape[0])
         self.saturated, self._fmax = 0, np.zeros(self.n)
+        self._adc = (params.adc_step, params.adc_limit)  # the converters' (step, range), once
 
     def _noise(self):
         """(LVDT m, load cell N) noise of the next sample: drawn 4096 samples at a time."""
         if self._i >= len(self._block):
             scale = np.array([self.p.noise_disp, self.p.noise_force])[None, :, None]
-            self._block, self._i = self.rng.standard_normal((4096, 2, self.n)) * scale, 0
+            if self.p.noise_source == "benchmark":  # one normal per sample and actuator, on both channels
+                z = self.rng.standard_normal(4096 * self.n).reshape(4096, 1, self.n)
+            else:
+                z = self.rng.standard_normal((4096, 2, self.n))
+            self._block, self._i = z * scale, 0
         e = self._block[self._i]
         self._i += 1
         return e
 
     def _measure(self):
-        p = self.p
         disp, force = self.load.measure(self.z[self.iX], self.z[self.iV], self.z[self.iF])
         nd, nf = self._noise()
         x0 = self.load.x0
-        return x0 + quantise(disp - x0 + nd, p.adc_step, p.adc_limit), force + nf
+        return x0 + quantise(disp - x0 + nd, *self._adc), force + nf
 
     def reset(self):
         """At rest at the load's start; the actuator's static force must be within its capacity."""
@@ -265,18 +280,19 @@ class VrthsPlant:
                             f"hybrid.vrths_capacity = {self.p.capacity:g} N (the benchmark's actuator is sized for "
                             f"its 29 kg frame)")
         self.z = np.zeros(self.Phi.shape[0])
-        self.rng, self._block, self._i = np.random.default_rng(int(self.p.seed)), np.zeros((0, 2, self.n)), 0
+        seed = int(self.p.seed)
+        self.rng = MinimalStandardNormal(seed) if self.p.noise_source == "benchmark" else np.random.default_rng(seed)
+        self._block, self._i = np.zeros((0, 2, self.n)), 0
         self.saturated, self._fmax = 0, np.abs(f0)
         self._low, self._high = -self.p.capacity - f0, self.p.capacity - f0
         return self._measure()
 
     def step(self, command):
         """Hold ``command`` (m, the actuators' absolute positions) over r samples; return the last measurement."""
-        p = self.p
         command = np.asarray(command, dtype=float)
         if command.shape != (self.n,):
             raise VbcsError(f"command must have shape ({self.n},), got {command.shape}")
-        Gu = self.G @ quantise(command - self.load.x0, p.adc_step, p.adc_limit)  # the D/A, held
+        Gu = self.G @ quantise(command - self.load.x0, *self._adc)  # the D/A, held
         z, iF = self.z, self.iF
         for _ in range(self.r):
             z = self.Phi @ z + Gu
@@ -298,5 +314,5 @@ class VrthsPlant:
         return {"model": "vrths", "valve_hz": hz, "valve_zeta": zeta, "rate_hz": self.p.rate,
                 "samples_per_step": self.r, "capacity": self.p.capacity, "force_max": self.force_max,
                 "saturated_samples": self.saturated, "adc_step_m": self.p.adc_step,
-                "noise_m": self.p.noise_disp, "noise_n": self.p.noise_force,
+                "noise_m": self.p.noise_disp, "noise_n": self.p.noise_force, "noise_source": self.p.noise_source,
                 "fastest_mode": {"growth_per_s": self.growth, "hz": self.growth_hz}}
