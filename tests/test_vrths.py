@@ -215,6 +215,21 @@ def test_frame_data_are_the_papers_frame():
         Frame.of(5)
 
 
+def test_the_reference_at_once_is_the_step_by_step_solution():
+    from vbcs_mb.studies.vrths_frame import Substructure
+
+    f = Frame.of(4)
+    ag = np.random.default_rng(5).standard_normal(3000) * np.hanning(3000)
+    once = Substructure(f.M, f.C, f.K, f.M, DT)
+    x = once.run(ag)
+    loop, want = Substructure(f.M, f.C, f.K, f.M, DT), []
+    for k in range(len(ag)):
+        want.append(loop.x.copy())
+        loop.step(ag[k], ag[min(k + 1, len(ag) - 1)])
+    assert np.allclose(x, want, rtol=0, atol=1e-11 * np.abs(want).max()) and np.abs(want).max() > 0
+    assert np.allclose(once.z, loop.z, rtol=0, atol=1e-11 * np.abs(loop.z).max())
+
+
 def test_sample_controller_is_tustins_pi_and_lead():
     c = SampleController(DT)
     s = lambda f: 2j * np.pi * f  # noqa: E731

@@ -131,7 +131,8 @@ def identify(scenario, site=None, out=None, key_file=None, realtime: bool = Fals
 def vrths(out=None, cases=(1, 2, 3, 4), seed: int = 0, perturb: int | None = None, perturb_seed: int = 0,
           t_end=None, progress=None, seeds: int = 1) -> dict:
     """The RTHS benchmark (Silva et al. 2020) through the hybrid layer: its frame's building ``cases``,
-    its sample controller, its plant (:mod:`vbcs_mb.hybrid.lab.vrths`, sensor noise seed ``seed``) and
+    its sample controller, its plant (:mod:`vbcs_mb.hybrid.lab.vrths`, sensor noise seed ``seed`` of the
+    benchmark's own generator, :mod:`vbcs_mb.hybrid.lab.vrths_noise`: 0 is its Table 3's realisation) and
     its criteria, against its Table 3 (:mod:`vbcs_mb.studies.vrths`), each J the mean over ``seeds``
     noise realisations (seeds ``seed``, ``seed + 1``, ...); ``perturb`` = n adds n normal
     draws of its perturbed plants per case (seed ``perturb_seed``). With ``out`` (a folder, replaced

@@ -13,7 +13,8 @@ def register(sub) -> None:
     p.add_argument("--out", default="results/vrths", help="where vrths.json, vrths.md and summary.json go "
                                                            "(default: results/vrths)")
     p.add_argument("--cases", default="1,2,3,4", help="building cases, comma-separated (default: 1,2,3,4)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise, drawn by the benchmark's own generator (default 0: "
+                                                          "the realisation of its Table 3)")
     p.add_argument("--seeds", type=int, default=1, metavar="N",
                    help="N realisations of the sensor noise per case (seeds S .. S+N-1), each J their mean (default 1)")
     p.add_argument("--perturb", type=int, nargs="?", const=20, default=None, metavar="N",

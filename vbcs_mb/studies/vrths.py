@@ -16,6 +16,10 @@ The benchmark's limits are the gate's interlocks: stroke +-7 mm, force 8900 N (i
 refuses a run that reaches it; the plant saturates there too). Its 300 mm/s is on the actuator's
 response, which the gate does not see: the run reports the largest measured rate. The criteria
 J1-J9 are :mod:`vbcs_mb.metrics`'s, J1 over F4_evaluation.m's integer lags 0..49 samples.
+
+The sensor noise is the benchmark's own sequence (:data:`NOMINAL`, :mod:`~vbcs_mb.hybrid.lab.vrths_noise`):
+J3 and J5 are peaks of a noisy signal, and its Table 3 is the realisation of its seed 0 (case 1's J5 of
+19.0 holds a 3.1-sigma draw at the error's peak; other seeds give 18.4 +- 0.15).
 """
 
 from __future__ import annotations

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.signal import bilinear
+from scipy.signal import bilinear, lfilter
 
 from ..errors import VbcsError
 
@@ -136,11 +136,19 @@ class Substructure:
         self.z = self.Phi @ self.z + self.G0 * a0 + self.G1 * a1 + self.Gf * f
 
     def run(self, ag) -> np.ndarray:
-        """x at every sample of the ground acceleration ag (f = 0): (len(ag), 3)."""
-        out = np.empty((len(ag), 3))
-        for k in range(len(ag)):
-            out[k] = self.z[:3]
-            self.step(ag[k], ag[min(k + 1, len(ag) - 1)])
+        """x at every sample of the ground acceleration ag (f = 0) from rest: (len(ag), 3), as :meth:`step`
+        would give them, at once: in Phi's eigenvectors (Phi = V diag(lambda) V^-1) each mode is
+        w_{k+1} = lambda w_k + b0 a_k + b1 a_{k+1}, a first-order filter (scipy's lfilter), and x = Re(V w)[:3].
+        The last step repeats the last sample (a_{n} = a_{n-1})."""
+        ag = np.asarray(ag, dtype=float)
+        lam, V = np.linalg.eig(self.Phi)
+        b0, b1 = np.linalg.solve(V, self.G0.astype(complex)), np.linalg.solve(V, self.G1.astype(complex))
+        nxt = np.append(ag[1:], ag[-1:])
+        w = np.zeros((len(ag), len(lam)), dtype=complex)
+        for j, lj in enumerate(lam):
+            w[1:, j] = lfilter([1.0], [1.0, -lj], b0[j] * ag[:-1] + b1[j] * nxt[:-1])
+        out = (w @ V.T).real[:, :3]
+        self.z = (V @ (lam * w[-1] + b0 * ag[-1] + b1 * nxt[-1])).real
         return out
 
 
