@@ -266,6 +266,7 @@ def off_table3(ours: dict, pub: dict) -> dict:
     return {(c, j): ours[c][j] - pub[c][j] for c in ours for j in pub[c] if abs(ours[c][j] - pub[c][j]) >= 0.5}
 
 
+@pytest.mark.heavy
 def test_one_case_reproduces_table3():
     # case 1, the whole record (168,674 samples at 4096 Hz, every command through the gate), the benchmark's noise
     r = run_case(1)
@@ -342,6 +343,7 @@ def test_the_benchmarks_actuator_refuses_what_it_cannot_carry(tmp_path):
                "handcoded", tmp_path / "c")
 
 
+@pytest.mark.heavy
 def test_perturbed_plants_are_the_benchmarks_normal_draws(tmp_path):
     from vbcs_mb.studies.draws import draws
     from vbcs_mb.studies.vrths import PERTURB, perturbed
