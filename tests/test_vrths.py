@@ -368,3 +368,5 @@ def test_vbcs_lab_serves_the_benchmarks_plant():
     assert isinstance(site.plant, VrthsPlant) and site.plant.r == 4
     site.connect()
     assert site.get_daq().force[0] == pytest.approx(500 * 9.81, abs=10)  # the load cell at rest: weight + noise
+    bench = lab_site(load(CASE1, LIGHT + ['hybrid.vrths_noise_source="benchmark"', "hybrid.vrths_seed=4"])).plant.p
+    assert bench.noise_source == "benchmark" and bench.seed == 4 and site.plant.p.noise_source == "independent"
