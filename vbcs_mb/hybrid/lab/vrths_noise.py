@@ -26,7 +26,6 @@ rng(seed)`` twice: the second returns the settings the first restored, so ``Seed
 
 from __future__ import annotations
 
-
 import numpy as np
 
 __all__ = ["MODULUS", "state_of_seed", "MinimalStandardNormal"]
