@@ -229,13 +229,16 @@ class LoopController:
             comp = make_compensator(cfg.compensation, **params)
         pid = PID(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, dt, n=n)
         self.ctl = Controller(comp, pid, LowPass(fc, dt, n=n) if fc > 0 else None)
+        self.preview = None  # the track's preview (:class:`~.preview.Preview`): added to step k's command
 
     def prime(self, x0, rate0) -> None:
         """Put the controller on the straight past x0 - j dt rate0, tracked for ever (a smooth start)."""
         self.ctl.reset(x0, rate0)
 
-    def command(self, target, meas):
-        return self.ctl.step(target, meas)
+    def command(self, target, meas, k=None):
+        """Step ``k``'s command (k >= 1: the test's steps from its start; the preview's index)."""
+        u = self.ctl.step(target, meas)
+        return u if self.preview is None or k is None else u + self.preview.at(k)
 
     def measured(self, disp, force):
         if self.filters is None:

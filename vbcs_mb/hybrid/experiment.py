@@ -35,6 +35,7 @@ from .link.remote import open_site, parse_site_url
 from .link.remote import site_options as remote_options
 from .loop import HybridDriver
 from .prepare import prepare, prepared_summary, write_identification
+from .preview import preview_of
 from .report import coupling_displacements, criteria_table, reference_table, tracking_table
 from .rig import ExperimentalSetup
 
@@ -181,6 +182,8 @@ def assemble(scenario, engine_name="handcoded", site_url=None, compensation=None
             engine.close()
             raise
     controller = LoopController(n, cfg, setup.dt, lag, prep.design)
+    if prep.design is not None and prep.design.preview > 0:
+        controller.preview = preview_of(setup, xs, prep.plant, prep.design, controller.ctl.compensator)
     gate = CommandGate(xs.actuators, limits(cfg), setup.dt)
     exp = Experiment(scenario, setup, cfg, xs, engine, site, controller, gate, engine_name=engine_name, prepared=prep)
     channels = site.channels() if hasattr(site, "channels") else ()

@@ -97,7 +97,7 @@ class HybridDriver:
                                         "the numerical substructure's start")
         self.target = self.targets(engine)
         with np.errstate(all="ignore"):  # an overflow in the controller is a trip, not a warning
-            cmd = self.controller.command(self.target, self.meas)
+            cmd = self.controller.command(self.target, self.meas, k)
         self.cmd = self.gate.admit(t1, self.k0 + k, "test", cmd)
         try:
             self.site.set_trial(self.k0 + k, t1, self.cmd)
