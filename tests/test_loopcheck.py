@@ -99,7 +99,8 @@ def test_the_design_passes_its_own_check(case2):
 
 def test_the_default_identifies_designs_checks_and_lands_case1_within_1_percent(tmp_path):
     """Case 1 under the servo-hydraulic actuator with the scenario's defaults, nothing tuned: identified,
-    designed (6 Hz: the sprung mass' mode lies inside the band, nothing to notch), checked, run."""
+    designed (6 Hz: the sprung mass' mode lies inside the band, nothing to notch; the roughness' preview up
+    to 60 Hz above it), checked, run: the structure within 1 % and the tracking better than none's."""
     from vbcs_mb import api
 
     s = api.hybrid(load(CASE1, ['hybrid.actuator="servo_hydraulic"', "hybrid.identify_period=0.5"]),
@@ -107,5 +108,8 @@ def test_the_default_identifies_designs_checks_and_lands_case1_within_1_percent(
     h = s["hybrid"]
     assert h["compensation"] == "inverse" and h["design"]["band_hz"] == 6.0 and h["design"]["notches"] == []
     assert h["loop_check"]["worst"]["amplification"] < 10  # Case 1's loop barely grows (1.2 measured)
-    assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.01  # measured 0.51 %
+    assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.01  # measured 0.35 % (0.50 % without the preview)
+    assert h["design"]["preview_hz"] == 60.0  # ||h_r||_1 5.3; 80 Hz has 6.6 > 6
+    # J2 measured 10.1 % (35.5 % uncompensated, 37.9 % predicted for none)
+    assert s["criteria"]["actuators"]["act1"]["J2"] < 0.5 * h["design"]["predicted_J2_none"]
     assert (tmp_path / "t/identify/plant.json").is_file() and (tmp_path / "t/identify/commands.csv").is_file()

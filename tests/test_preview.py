@@ -51,12 +51,26 @@ def test_the_corrections_are_the_filter_on_the_series_exactly():
     assert np.allclose(c, r[pad + m: 1200 - pad + m] - r[pad: 1200 - pad], atol=1e-9)
 
 
-def test_a_target_that_does_not_move_has_no_predicted_j2():
+def test_a_target_that_does_not_move_has_no_predicted_j2(monkeypatch):
     """A specimen that never reaches the bridge of a smooth track asks for nothing: J2 is undefined there
-    (its normalisation is the target's spread), reported as None, not NaN, and no preview is designed."""
+    (its normalisation is the target's spread), reported as None, not NaN (it divided by zero), no preview
+    is designed, and the band is chosen by the rest of the rule."""
+    from vbcs_mb.hybrid.config import HybridConfig
+    from vbcs_mb.hybrid.experiment import experimental_setup, virtual_lab
+    from vbcs_mb.hybrid.ident.model import servo_model
+
     G = eq15(np.linspace(0.1, 100.0, 50))
     zero = np.zeros_like(G)
     assert design_module.predicted_j2(G, zero, zero, np.ones_like(G)) is None
+    sc = load(CASE1, ['hybrid.actuator="servo_hydraulic"'])
+    setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
+    plant = servo_model(virtual_lab(setup, cfg, experimental_setup(setup, cfg, sc.path)).plant)
+    f = np.fft.rfftfreq(2000, setup.dt)
+    monkeypatch.setattr(design_module, "target_parts", lambda setup, sub: (f, 0 * f + 0j, 0 * f + 0j))
+    with np.errstate(all="raise"):
+        d = design_module.design(plant, setup, None, lambda comp: (0.0, True))
+    assert d.band == 6.0 and d.j2 is None and d.j2_none is None and d.preview == 0.0
+    json.dumps(d.as_dict(), allow_nan=False)
 
 
 def hybrid(sets):

@@ -91,8 +91,9 @@ SECTIONS = {
                               + COMPENSATIONS[-1] + " (inverse: designed on the identified plant, see "
                               "compensation_design)", "choice", "|".join(COMPENSATIONS)),
         "compensation_design": Param("plant", "-", "inverse compensation: \"plant\" = band, taps and notches "
-                                                   "designed on the identified plant for the least predicted tracking "
-                                                   "error (docs/actuator-csi.md; needs plant_file), \"eq15\" = "
+                                                   "designed on the identified plant (the widest band whose loop "
+                                                   "check passes), the track's roughness compensated ahead of time "
+                                                   "above it (docs/actuator-csi.md; needs plant_file), \"eq15\" = "
                                                    "Eq. 15's inverse over compensation_band_hz", "choice",
                                      "plant|eq15"),
         "plant_file": Param("auto", "-", "the loaded plant the design and the loop check use: \"auto\" = identify "
