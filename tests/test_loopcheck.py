@@ -109,7 +109,7 @@ def test_the_default_identifies_designs_checks_and_lands_case1_within_1_percent(
     assert h["compensation"] == "inverse" and h["design"]["band_hz"] == 6.0 and h["design"]["notches"] == []
     assert h["loop_check"]["worst"]["amplification"] < 10  # Case 1's loop barely grows (1.2 measured)
     assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.01  # measured 0.35 % (0.50 % without the preview)
-    assert h["design"]["preview_hz"] == 60.0  # ||h_r||_1 5.3; 80 Hz has 6.6 > 6
-    # J2 measured 10.1 % (35.5 % uncompensated, 37.9 % predicted for none)
+    assert h["design"]["preview_hz"] == 60.0  # ||h_r||_1 5.35; 80 Hz has 6.57 > 6
+    # J2 measured 11.5 % (35.5 % uncompensated, 37.9 % predicted for none)
     assert s["criteria"]["actuators"]["act1"]["J2"] < 0.5 * h["design"]["predicted_J2_none"]
     assert (tmp_path / "t/identify/plant.json").is_file() and (tmp_path / "t/identify/commands.csv").is_file()

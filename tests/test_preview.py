@@ -27,17 +27,20 @@ def eq15(f, xi=1.5, w=210.0, tau=5e-4):
 
 @settings(max_examples=40, deadline=None)
 @given(band=st.floats(1.0, 10.0), f_stop=st.floats(10.0, 100.0), lead=st.floats(0.0, 0.03))
-def test_above_twice_the_band_the_roughness_never_tracks_worse_than_none(band, f_stop, lead):
-    """H_r G - 1 = (1 - L)(G - 1) from 2 B on, whatever H is (here a lead e^(s lead), as a compensator's
-    correction that overshoots above its band); H_r = H inside the band."""
+def test_the_roughness_never_tracks_worse_than_with_the_causal_compensator(band, f_stop, lead):
+    """H_r G - 1 = (1 - S L)(H G - 1) at every frequency, whatever H is (here a lead e^(s lead) that
+    overshoots above its band, as a causal compensator's correction does): 0 from 2 B to f_stop / 2, and
+    H_r = H inside the band and above f_stop (the preview adds nothing there)."""
     f = np.linspace(0.0, 200.0, 2001)
     G, H = eq15(f), np.exp(2j * np.pi * f * lead) * (1.0 + (f > band))
     H_r = preview.response(G, f, f_stop, H, band)
-    L = preview.taper(f, f_stop)
-    above, inside = f >= 2 * band, f <= band
-    assert np.allclose((H_r * G - 1)[above], ((1 - L) * (G - 1))[above], atol=1e-12)
-    assert np.all(np.abs(H_r * G - 1)[above] <= np.abs(G - 1)[above] + 1e-12)
-    assert np.array_equal(H_r[inside], H[inside])
+    SL = preview.taper(f, f_stop) * (1.0 - preview.taper(f, 2 * band))
+    assert np.allclose(H_r * G - 1, (1 - SL) * (H * G - 1), atol=1e-12)
+    assert np.all(np.abs(H_r * G - 1) <= np.abs(H * G - 1) + 1e-12)
+    exact = (f >= 2 * band) & (f <= f_stop / 2)
+    assert np.allclose((H_r * G)[exact], 1.0, atol=1e-12)
+    outside = (f <= band) | (f >= f_stop)
+    assert np.array_equal(H_r[outside], H[outside])
 
 
 def test_the_corrections_are_the_filter_on_the_series_exactly():
@@ -82,7 +85,7 @@ def hybrid(sets):
 def test_on_a_short_case1_the_designed_loop_tracks_better_than_none():
     """The default (identify, design with the preview, check) against no compensation on 0.45 s of Case 1
     under the servo-hydraulic actuator: the design's J2 is below none's, as predicted, and the structure
-    as accurate as without the preview (the full Case 1: J2 10.1 % against 35.5 %, docs/actuator-csi.md)."""
+    as accurate as without the preview (the full Case 1: J2 11.5 % against 35.5 %, docs/actuator-csi.md)."""
     designed = hybrid(['hybrid.loop_check="nominal"'])
     none = hybrid(['hybrid.compensation="none"', 'hybrid.plant_file=""'])  # the same loop, nothing identified
     d = designed["hybrid"]["design"]

@@ -71,7 +71,7 @@ def target_parts(setup, sub, every=5):
     """(f Hz, R, D): the spectra (complex, zero-padded rfft) of the first vertical actuator's predicted
     target over the crossing, its two parts: R the mean roughness under its contacts (known ahead:
     :mod:`.preview`), D the bridge's quasi-static deflection there under every contact's static load
-    (sampled every ``every`` steps, linear in between). The target's mean is taken out of R."""
+    (sampled every ``every`` steps, linear in between), each without its mean."""
     from .preview import track_under
 
     xs, vs, b = sub.xs, sub.vs, sub.basis
@@ -91,7 +91,7 @@ def target_parts(setup, sub, every=5):
                    @ (b.operator(vs.contact_x + setup.speed * ti).T @ -loads)) for ti in ts])
     w = np.interp(t, ts, w)
     n = 8 * t.size  # zero-padded: lines every 1 / (8 t_end), finer than the plant's modes are wide
-    return np.fft.rfftfreq(n, dt), np.fft.rfft(r - r.mean() - w.mean(), n), np.fft.rfft(w, n)
+    return np.fft.rfftfreq(n, dt), np.fft.rfft(r - r.mean(), n), np.fft.rfft(w - w.mean(), n)
 
 
 def target_spectrum(setup, sub, every=5):

@@ -7,18 +7,21 @@ law are the scenario's). So the roughness can be compensated without Bode's pric
 compensator H that leads in its band B must overshoot above it (:mod:`.bandlimit`), a non-causal
 one need not. The command is
 
-    u = H T + phi_k c_k,    c = (H_r - H) r,    H_r = H + S (1 + L (1 / G - 1) - H),
+    u = H T + phi_k c_k,    c = (H_r - H) r,    H_r = H + S L (1 / G - H),
 
-so H acts on w and, inside its band, on r; above the band H_r takes over (phi_k:
+so H acts on w and, inside its band, on r; between 2 B and f_stop H_r takes over (phi_k:
 :func:`~.bandlimit.fade_in` after the start). G is the identified plant's own displacement
 channel (:meth:`~.ident.plant.IdentifiedPlant.own`), L a real, zero-phase taper, 1 up to
 f_stop / 2, a raised cosine to 0 at f_stop, and S the same taper rising from 0 at B to 1 at 2 B
-(:func:`taper`). From 2 B on the roughness' tracking error is
+(:func:`taper`). At every frequency the roughness' tracking error is
 
-    H_r G - 1 = (1 - L) (G - 1),    |H_r G - 1| <= |G - 1|    (0 <= L <= 1),
+    H_r G - 1 = (1 - S L) (H G - 1),    |H_r G - 1| <= |H G - 1|    (0 <= S L <= 1),
 
-never worse than no compensation, and 0 where L = 1. Inside the band r keeps H, the causal
-design whose accuracy the structure needs: an exact inverse there would invert the specimen's
+never worse than the causal compensator's, 0 where S L = 1 (2 B to f_stop / 2), and unchanged
+outside B..f_stop: c has nothing there, so the preview does not excite the loaded plant's
+modes above f_stop (a first version, H_r = 1 there, changed the command near Case 2's loaded
+mode; with it the perturbed draw nearest the worst corner, whose frozen loop grows at 3.9 1/s at
+26.8 Hz, stopped on a wheel lift-off at 4.0 s). Inside the band r keeps H, the causal design whose accuracy the structure needs: an exact inverse there would invert the specimen's
 own lightly damped mode (Case 1's sprung mass: 2.65 Hz, -0.35 %), whose response is not the
 steady state a frequency response describes (measured: it rang, the midspan RMSD went from
 0.50 % to 1.44 %). c enters outside the loop (it depends on nothing measured), so the loop
@@ -47,10 +50,10 @@ def taper(f, f_stop) -> np.ndarray:
 
 
 def response(G, f, f_stop, H, band) -> np.ndarray:
-    """H_r = H + S (1 + L (1 / G - 1) - H) at f (Hz): G the plant there, H the compensator, ``band`` its band
-    (Hz; module doc)."""
-    L, S = taper(f, f_stop), 1.0 - taper(f, 2.0 * band)
-    return H + S * (1.0 + L * (1.0 / np.where(L > 0, G, 1.0) - 1.0) - H)
+    """H_r = H + S L (1 / G - H) at f (Hz): G the plant there, H the compensator, ``band`` its band (Hz;
+    module doc)."""
+    W = taper(f, f_stop) * (1.0 - taper(f, 2.0 * band))
+    return H + W * (1.0 / np.where(W > 0, G, 1.0) - H)
 
 
 def peak_gain(plant, f_stop, H, band, dt, size=1 << 14) -> float:
