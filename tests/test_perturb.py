@@ -156,7 +156,9 @@ def test_plan_of_draws(tmp_path):
 
 
 def test_perturbed_runs_use_the_draws_and_report_the_spread(tmp_path):
-    sets = ['hybrid.actuator="servo_hydraulic"', "run.t_end=0.3", 'hybrid.compensation="inverse"']
+    # the draws and the nominal on the same loop: Eq. 15's inverse, nothing identified (the nominal's helper
+    # runs without a plant file; the designed default has the roughness' preview, J2 10 % against 33 %)
+    sets = ['hybrid.actuator="servo_hydraulic"', "run.t_end=0.3", 'hybrid.compensation="inverse"', 'hybrid.plant_file=""']
     r = perturbed(CASE1, 2, seed=1, overrides=sets, out=tmp_path, workers=0)
     assert r["completed"] == 2 and not r["failed"] and set(r["spread"]) == set(perturb.CRITERIA)
     for row in r["rows"]:
