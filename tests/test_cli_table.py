@@ -92,3 +92,40 @@ def test_quiet_keeps_the_result_line_and_drops_progress(capsys, tmp_path):
     assert capsys.readouterr().out == ""
     cli.main(["keys"])
     assert not common.QUIET
+
+
+def test_argument_parsing_lives_in_cli_only():
+    # the command line parses and prints; below it, functions take plain values: no module outside vbcs_mb/cli/
+    # defines a command's add_arguments or handler, imports argparse or names its Namespace
+    found = []
+    for path in sorted((ROOT / "vbcs_mb").rglob("*.py")):
+        rel = path.relative_to(ROOT)
+        if rel.parts[1] == "cli":
+            continue
+        tree = ast.parse(path.read_text())
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef) and node.name in ("add_arguments", "handler", "run_cli"):
+                found.append(f"{rel}: def {node.name}")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import) and any(a.name.split(".")[0] == "argparse" for a in node.names):
+                found.append(f"{rel}: import argparse")
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "argparse":
+                found.append(f"{rel}: from argparse import ...")
+            elif isinstance(node, (ast.Name, ast.Attribute)) and getattr(node, "id", getattr(node, "attr", "")) \
+                    == "Namespace":
+                found.append(f"{rel}: Namespace")
+    assert not found, found
+
+
+def test_the_perturb_option_default_is_the_studys():
+    from vbcs_mb.cli import hybrid
+    from vbcs_mb.studies import perturb
+
+    assert hybrid.DEFAULT_DRAWS == perturb.DEFAULT_DRAWS
+
+
+def test_the_lab_commands_limit_options_are_the_labs():
+    from vbcs_mb.cli import lab
+    from vbcs_mb.hybrid.link import labrun
+
+    assert lab.LIMITS == labrun.LIMITS

@@ -11,7 +11,7 @@ from conftest import ROOT
 from hypothesis import given, settings, strategies as st
 from labkit import ACTS, DT, KEY, LINK, Lag, Recording, Spring
 
-from vbcs_mb.hybrid.link.labcli import envelope_from
+from vbcs_mb.hybrid.link.labrun import envelope_from
 from vbcs_mb.hybrid.link.labserver import LabServer
 from vbcs_mb.hybrid.link.limits import Envelope
 from vbcs_mb.errors import LabLinkError

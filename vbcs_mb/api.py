@@ -53,10 +53,14 @@ def scenario(sections: dict, path=None):
     return from_dict(sections, path)
 
 
-def _scenario(scenario):
+def _pin() -> None:
     from .threads import pin
 
     pin()
+
+
+def _scenario(scenario):
+    _pin()
     if isinstance(scenario, dict):
         from .scenario.loader import from_dict
 
@@ -186,18 +190,21 @@ def crosscheck(scenario, engines=("handcoded", "exudyn"), out=None, rerun=None, 
 
 
 def sweep(scenario, axes, seeds=None, overrides=(), engine="handcoded", out="results/sweep", workers=None,
-          scheduler=None, progress=False, drop_timeseries=False):
-    """A parameter sweep: ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds per
-    point, of a path, a loaded scenario or one built in code (:func:`scenario`; written to
-    ``out``/scenario.toml for the points to load); runs on ``workers`` local processes (0: here) or a Dask
-    ``scheduler``. Returns the
-    sweep's result (rows per point; ``.csv`` is the table). A loaded scenario's own values (those
-    set with :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
-    from .sweep.core import plan, run_sweep
+          scheduler=None, progress=False, drop_timeseries=False, fast=False, plots=False, log=None):
+    """A parameter sweep (``vbcs sweep``): ``axes`` = [(key, [values]), ...] (a grid), ``seeds`` roughness seeds
+    per point, of a path, a loaded scenario or one built in code (:func:`scenario`; written to
+    ``out``/scenario.toml for the points to load); runs on ``workers`` local processes (default: every core;
+    0: here) or a Dask ``scheduler``; ``fast``: a moving-force vehicle's runs solved exactly as modal
+    oscillators in this process (seconds for hundreds; sweep.csv only, no runs/ folders); ``plots``: also
+    daf.png and deck_acceleration.png; ``log(line)``: one line as the runs start. Returns the sweep's result
+    (rows per point; ``.csv`` is the table, ``.to_dataframe()``). A loaded scenario's own values (those set with
+    :func:`load`'s keywords or overrides) are kept in every run, except the swept keys."""
+    from .sweep.study import sweep as _sweep
 
+    _pin()
     path, given = _source(scenario, axes, seeds, out)
-    pl = plan(path, axes, seeds, [*given, *overrides], engine, out, drop_timeseries)
-    return run_sweep(pl, workers=workers, scheduler=scheduler, progress=progress)
+    return _sweep(path, axes, seeds, [*given, *overrides], engine, out, workers, scheduler, progress, drop_timeseries,
+                  fast, plots, log)
 
 
 def _source(scenario, axes, seeds, out, kind="sweep") -> tuple:
@@ -267,3 +274,80 @@ def tables(scenarios="scenarios", out="results/tables", engine: str = "handcoded
     (Path(out) / "tables.md").write_text(text, encoding="utf-8")
     return text
 
+
+
+def keys(model=None, scenario=None) -> str:
+    """``vbcs keys``: the table of every scenario key (section, default, unit, meaning; the presets' vehicle
+    keys after them) as markdown, the text docs/scenario-keys.md is made of; with ``model`` (a script in
+    ./models or ``scenario``'s ``models/`` folders, or a preset), only that vehicle model's keys.
+
+    >>> text = keys()
+    >>> "| `speed_kmh` |" in text and "`[hybrid]`" in text
+    True
+    """
+    from .scenario.schema import docs, model_keys
+
+    if model:
+        return model_keys(model, scenario)
+    from .vehicle.presets import PRESETS
+
+    return docs({f"vehicle: model = \"{name}\"": table for name, (table, _) in PRESETS.items()})
+
+
+def bench(engines=None, cases="case1,case2", repeat: int = 3, command_repeat: int = 5, scenarios=None,
+          hybrid: bool = False, table: bool = True, first_run: bool = True, workers: int = 2,
+          sweep_speeds: str = "100:300:20", sweep_trains: str | None = None) -> dict:
+    """``vbcs bench``: what a user waits for, measured on this machine (:mod:`vbcs_mb.speed`): each engine's
+    stepping on ``cases`` (names in ``scenarios``, default ./scenarios), then, with ``table``, the whole
+    commands against the import floor, the first run (``first_run``), the verification's cost and a sweep's
+    throughput on ``workers`` processes. Prints its tables as it goes (minutes with ``table``); returns
+    {"stepping": [{"case", "engine", "us_per_step", "real_time_factor", ...}], "table": markdown or None}."""
+    from .speed import BenchOptions
+    from .speed import bench as _bench
+
+    opts = BenchOptions(tuple(engines) if engines else None, cases if isinstance(cases, str) else ",".join(cases),
+                        repeat, command_repeat, None if scenarios is None else str(scenarios), hybrid, table,
+                        first_run, workers, sweep_speeds, sweep_trains or BenchOptions.sweep_trains)
+    return _bench(opts)
+
+
+def serve_lab(scenario, listen: str, key_file=None, overrides=(), limits=None, log=print, alert=None) -> str | None:
+    """``vbcs lab``: serve ``scenario``'s virtual lab (actuators and specimen) on ``listen`` ("udp://HOST:PORT";
+    off loopback only with a key: ``key_file`` or the scenario's ``hybrid.key_file``) until SIGINT or SIGTERM,
+    for a ``vbcs hybrid --site udp://...`` on another host. ``limits``: the lab's own envelope, {"stroke_limit":
+    m, "velocity_limit": m/s, "acceleration_limit": m/s^2, "force_limit": N, "hold_timeout": s} (a None value
+    or a key left out: the scenario's ``[lab]``). ``log(line)``: the server's lines; ``alert(line)``: the
+    operator's warnings (default: stderr). Returns the signal that stopped it; raises
+    :class:`~vbcs_mb.errors.VbcsError` if its actuators did not come to rest."""
+    from .hybrid.experiment import lab_site
+    from .hybrid.link.labrun import limit_overrides, serve
+    from .scenario.loader import load_text, to_toml
+
+    extra = [*overrides, *limit_overrides(dict(limits or {}))]
+    if isinstance(scenario, (str, Path)):
+        _pin()
+        sc = load(scenario, extra)
+    else:
+        sc = _scenario(scenario)
+        if extra:  # what was set on it, then these
+            sc = load_text(to_toml(sc), sc.path, extra)
+    return serve(sc, listen, lab_site, key_file, log, **({"alert": alert} if alert else {}))
+
+
+def make_key(path):
+    """A new random key for the lab link, written to ``path`` (mode 0600; an existing file is never replaced);
+    returns the :class:`~vbcs_mb.hybrid.link.auth.Key` (``.id``). Copy it to the other host over a secure
+    channel and give both ends the file (``key_file``, ``hybrid.key_file``, ``--key``)."""
+    from .hybrid.link.auth import make_key_file
+
+    return make_key_file(path)
+
+
+def view(path, web=None, web_port: int = 9090, grpc_port: int = 9876, open_browser=None) -> int:
+    """``vbcs view``: show a rerun recording (``path``, a .rrd from ``rerun=``) in rerun's native viewer, or with
+    no display (``web`` None) or ``web=True`` its web viewer on 127.0.0.1:``web_port`` (the address printed);
+    blocks until the viewer is closed or Ctrl-C; returns the exit code (0). A missing or unreadable file raises
+    :class:`~vbcs_mb.errors.VbcsError` before anything starts."""
+    from .view import view as _view
+
+    return _view(path, web_port, grpc_port, open_browser, web)

@@ -32,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -206,7 +207,26 @@ def sweep_throughput(scenario: Path, speeds: str, trains: str, workers: int, rep
             "runs_per_s": runs / best}
 
 
-def bench(args) -> int:
+@dataclass(frozen=True)
+class BenchOptions:
+    """What ``vbcs bench`` measures (its options, as plain values; :func:`vbcs_mb.api.bench`)."""
+
+    engine: tuple | None = None  # engines to time (None: every registered one)
+    cases: str = "case1,case2"  # scenario names in ``scenarios``
+    repeat: int = 3  # repetitions of each stepping figure
+    command_repeat: int = 5  # repetitions of each whole command
+    scenarios: str | None = None  # folder of the scenarios (None: ./scenarios)
+    hybrid: bool = False  # also the hybrid loop in --realtime
+    table: bool = True  # False: only the stepping table
+    first_run: bool = True  # the first run on an empty numba cache
+    workers: int = 2  # the sweep figure's worker processes (0: skip it)
+    sweep_speeds: str = "100:300:20"
+    sweep_trains: str = ",".join(f"A{i}" for i in range(1, 11))
+
+
+def bench(args: BenchOptions) -> dict:
+    """Run the benchmark, printing its tables as it goes; returns {"stepping": [{case, engine, ...}, ...],
+    "table": the ratio rows as markdown, or None without ``table``}."""
     os.environ.setdefault("VBCS_KERNELS", "compiled")  # every figure but the first run's: the compiled kernels
     folder = Path(args.scenarios) if args.scenarios else Path("scenarios")
     engines = args.engine or list(ENGINES)
@@ -227,11 +247,13 @@ def bench(args) -> int:
                   f"{r['us_per_step']:.1f} | {r['real_time_factor']:.1f}x |", flush=True)
     if args.hybrid:
         hybrid_realtime(folder, args.cases.split(","))
+    rows = [{"case": case, "engine": name, **r} for (case, name), r in step.items()]
     if not args.table:
-        return 0
-    print("\n" + table(folder, args, step))
+        return {"stepping": rows, "table": None}
+    text = table(folder, args, step)
+    print("\n" + text)
     print(f"\nmachine after: {machine()}")
-    return 0
+    return {"stepping": rows, "table": text}
 
 
 TARGETS = {"ratio": 1.3, "first": 5.0, "blocks": 200.0, "step": 100.0, "exudyn": 3.0, "verify": 2.0}
@@ -241,7 +263,7 @@ def _met(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
-def table(folder: Path, args, step: dict) -> str:
+def table(folder: Path, args: BenchOptions, step: dict) -> str:
     """The ratio rows (each against its target: :data:`TARGETS`), then the sweep's throughput."""
     T = TARGETS
     rep = args.repeat
@@ -294,7 +316,7 @@ def table(folder: Path, args, step: dict) -> str:
 
 def hybrid_realtime(folder, cases) -> None:
     """The hybrid loop paced to the wall clock (virtual lab, hand-coded engine): latency per step."""
-    from .api import hybrid
+    from .compose import hybrid_scenario
 
     print("\n| case | hybrid, --realtime | dt (ms) | steps | latency p50 (us) | p99 (us) | max (us) | overruns |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -305,8 +327,11 @@ def hybrid_realtime(folder, cases) -> None:
         for comp, live in (("none", False), ("inverse", False), ("inverse", True)):
             opts = LiveOptions("127.0.0.1", free_port(), free_port(), hold=0.0) if live else None  # closed at once
             # live: served, no viewer connected (drawing is its cost); the address is not printed
-            r = hybrid(folder / f"{case}.toml", compensation=comp, realtime=True, reference=False, live=opts,
-                       log=lambda line: None).summary
+            result, rec = hybrid_scenario(load(folder / f"{case}.toml"), compensation=comp, realtime=True,
+                                          reference=False, live=opts, log=lambda line: None)
+            rec.linger(None)
+            rec.check()
+            r = result.summary
             r = r["timing"]["realtime"]
             comp = comp + (", live view" if live else "")
             print(f"| {case} | {comp} | {r['dt'] * 1e3:g} | {r['steps']} | {r['latency_p50_us']:.0f} | "

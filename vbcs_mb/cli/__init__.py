@@ -24,7 +24,7 @@ from .common import guarded  # noqa: E402
 COMMANDS: dict = {"run": "vbcs_mb.cli.run", "crosscheck": "vbcs_mb.cli.run", "keys": "vbcs_mb.cli.run",
                   "check": "vbcs_mb.cli.run",
                   "hybrid": "vbcs_mb.cli.hybrid", "identify": "vbcs_mb.cli.hybrid",
-                  "lab": "vbcs_mb.cli.hybrid", "tables": "vbcs_mb.cli.hybrid",
+                  "lab": "vbcs_mb.cli.lab", "tables": "vbcs_mb.cli.hybrid",
                   "bench": "vbcs_mb.cli.bench", "sweep": "vbcs_mb.cli.sweep", "envelope": "vbcs_mb.cli.envelope",
                   "vrths": "vbcs_mb.cli.vrths", "view": "vbcs_mb.cli.view"}
 PLUGINS: list = list(dict.fromkeys(COMMANDS.values()))  # the modules, in the table's order

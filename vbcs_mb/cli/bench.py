@@ -27,6 +27,9 @@ def add_arguments(p) -> None:
 
 
 def cmd_bench(args) -> int:
-    from ..speed import bench
+    from .. import api
 
-    return bench(args)
+    api.bench(engines=args.engine, cases=args.cases, repeat=args.repeat, command_repeat=args.command_repeat,
+              scenarios=args.scenarios, hybrid=args.hybrid, table=args.table, first_run=args.first_run,
+              workers=args.workers, sweep_speeds=args.sweep_speeds, sweep_trains=args.sweep_trains)
+    return 0  # a benchmark: it prints its numbers and never fails on them

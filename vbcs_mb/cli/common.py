@@ -21,13 +21,28 @@ def resource_arguments(p) -> None:
                         "--set run.allow_large=true)")
 
 
+def set_argument(p, every: str = "") -> None:
+    """``--set SECTION.KEY=VALUE`` (repeatable) into ``args.overrides``; ``every``: e.g. " for every run"."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help=f"override a scenario key{every} (repeatable)")
+
+
+def study_arguments(p, kind: str, plots: str, example: str = "") -> None:
+    """What the many-run commands (``vbcs sweep``, ``vbcs envelope``) share: ``--set`` (for every run), ``--out``
+    (default results/<scenario name>-<kind>), ``--no-plots`` (do not draw ``plots``) and ``--quiet`` (no progress
+    bar)."""
+    set_argument(p, " for every run" + (f", e.g. {example}" if example else ""))
+    p.add_argument("--out", default=None, help=f"output directory (default: results/<scenario name>-{kind})")
+    p.add_argument("--no-plots", action="store_true", help=f"do not draw {plots}")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def common(p: argparse.ArgumentParser, kind: str, engine: bool = True) -> None:
     """scenario, --engine, --set, --out (default: results/<scenario>-<kind>), --rerun."""
     p.add_argument("scenario", help="scenario TOML file")
     if engine:
         p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key (repeatable)")
+    set_argument(p)
     p.add_argument("--out", default=None, metavar="DIR",
                    help=f"output folder (default: results/<scenario name>-{kind}); an earlier vbcs result there is "
                         "replaced (with a notice), any other existing folder refused")
@@ -42,6 +57,11 @@ def say(line: str) -> None:
     --quiet."""
     if not QUIET:
         print(line, flush=True)
+
+
+def study_out(args, kind: str) -> Path:
+    """A many-run command's --out, or results/<scenario stem>-<kind>."""
+    return Path(args.out) if args.out else RESULTS / (Path(args.scenario).stem + f"-{kind}")
 
 
 def out_dir(args, kind: str) -> Path:

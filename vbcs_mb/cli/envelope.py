@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 from ..sweep.envelope import SPEED, SPEEDS, TRAINS
+from .common import study_arguments, study_out
 
 DESCRIPTION = """\
 The EN 1991-2 high-speed check of the scenario's bridge: every HSLM-A train (EN 1991-2
@@ -23,13 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trains", default=TRAINS, metavar="LIST", help=f"HSLM-A trains (default {TRAINS})")
     p.add_argument("--speeds", default=SPEEDS, metavar="LIST",
                    help=f"speeds in km/h, v1,v2,... or start:stop:step (default {SPEEDS})")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key for every crossing (repeatable), e.g. bridge.damping_ratio=0.02")
-    p.add_argument("--out", default=None, help="output directory (default: results/<scenario name>-envelope)")
+    study_arguments(p, "envelope", "envelope.png", "bridge.damping_ratio=0.02")
     p.add_argument("--design-speed", type=float, default=None, metavar="KMH",
                    help="the line's maximum speed: envelope.png marks 1.2 x it (default: the top of --speeds / 1.2)")
-    p.add_argument("--no-plots", action="store_true", help="do not draw envelope.png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def register(subparsers) -> None:
@@ -44,7 +40,7 @@ def handler(args) -> int:
 
     pin()
     t0 = time.perf_counter()
-    out = Path(args.out) if args.out else Path("results") / (Path(args.scenario).stem + "-envelope")
+    out = study_out(args, "envelope")
     from ..api import envelope
     from ..sweep.envelope import limits
     from ..sweep.grid import parse_values

@@ -1,4 +1,4 @@
-"""``vbcs hybrid``, ``vbcs lab`` and ``vbcs tables``."""
+"""``vbcs hybrid``, ``vbcs identify`` and ``vbcs tables``."""
 
 from __future__ import annotations
 
@@ -20,9 +20,8 @@ def register(sub) -> None:
     p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
     from .common import resource_arguments
     from .live import add_arguments as live_arguments
-    from ..studies.perturb import add_arguments
 
-    add_arguments(p)
+    perturb_arguments(p)
     resource_arguments(p)
     live_arguments(p)
     p.set_defaults(func=cmd_hybrid)
@@ -35,12 +34,6 @@ def register(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the excitation to the wall clock at dt")
     p.set_defaults(func=cmd_identify)
 
-    p = sub.add_parser("lab", help="the lab-side emulator: actuator model + specimen behind a network site")
-    from ..hybrid.link.labcli import add_arguments as lab_arguments
-
-    lab_arguments(p)
-    p.set_defaults(func=cmd_lab)
-
     p = sub.add_parser("tables", help="the paper's Tables 5 and 6 for our hybrid tests, every compensator")
     p.add_argument("--scenarios", default="scenarios", help="folder with case1.toml and case2.toml")
     p.add_argument("--out", default="results/tables", help="where the runs go (default: results/tables)")
@@ -51,6 +44,20 @@ def register(sub) -> None:
                                                          "RTHS benchmark's least)")
     p.add_argument("--workers", type=int, default=None, help="--csi: worker processes (default: os.cpu_count())")
     p.set_defaults(func=cmd_tables)
+
+
+DEFAULT_DRAWS = 20  # vbcs_mb.studies.perturb.DEFAULT_DRAWS: the benchmark's least (tests/test_cli_table.py)
+
+
+def perturb_arguments(p) -> None:
+    """``--perturb N`` and its options."""
+    p.add_argument("--perturb", type=int, nargs="?", const=DEFAULT_DRAWS, default=None, metavar="N",
+                   help=f"robustness: repeat the test over N draws (default {DEFAULT_DRAWS}, the benchmark's least) of "
+                        "the scenario's [perturb] ranges (uniform or normal) and report each criterion's spread "
+                        "(OUT/sweep.csv, OUT/perturb.json)")
+    p.add_argument("--perturb-seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="--perturb: local worker processes (default: os.cpu_count(); 0 = this process)")
 
 
 def hybrid_out(args, scenario) -> Path:
@@ -65,9 +72,7 @@ def cmd_hybrid(args) -> int:
     scenario = api.load(args.scenario, args.overrides)
     out = hybrid_out(args, scenario)
     if args.perturb is not None:
-        from ..studies.perturb import run_cli
-
-        return run_cli(args, out.with_name(out.name + "-perturb"))
+        return cmd_perturbed(args, out.with_name(out.name + "-perturb"))
     from ..hybrid.experiment import HybridStopped
     from .live import options_from_args
 
@@ -94,6 +99,29 @@ def cmd_hybrid(args) -> int:
     return 0
 
 
+def cmd_perturbed(args, out) -> int:
+    """``vbcs hybrid SCENARIO --perturb N``: the runs (:func:`vbcs_mb.api.perturbed`), then the spread table."""
+    from .. import api
+    from ..errors import VbcsError
+    from ..studies.perturb import spread_table
+
+    for flag, given in (("--site", args.site not in (None, "local")), ("--realtime", args.realtime),
+                        ("--rerun", args.rerun), ("--no-reference", args.no_reference)):
+        if given:
+            raise VbcsError(f"--perturb runs the virtual lab with its reference; it does not take {flag}")
+    sets = list(args.overrides) + ([f'hybrid.compensation="{args.compensation}"'] if args.compensation else [])
+    r = api.perturbed(args.scenario, args.perturb, args.perturb_seed, sets, args.engine, out, args.workers,
+                      progress=True)
+    print(f"{r['completed']} of {r['draws']} perturbed runs completed (seed {r['seed']}); spread of the criteria "
+          f"(J in %, J1 in ms):")
+    print(spread_table(r))
+    print(f"results in {out}/ (sweep.csv, perturb.json, runs/)")
+    if r["failed"]:
+        f = r["failed"][0]
+        print(f"{len(r['failed'])} run(s) failed or stopped, e.g. draw {f['draw']}: {f['error']}", file=sys.stderr)
+    return 130 if r["interrupted"] else (1 if r["failed"] else 0)
+
+
 def cmd_identify(args) -> int:
     from .. import api
 
@@ -105,13 +133,6 @@ def cmd_identify(args) -> int:
           f"force {plant.fit['nrmse_force']:.2%}); modes {modes or 'none below 100 Hz'}")
     print(f"results in {out}/ (plant.json, commands.csv); use it with --set hybrid.plant_file=\"{out}/plant.json\"")
     return 0
-
-
-def cmd_lab(args) -> int:
-    from ..hybrid.experiment import lab_site
-    from ..hybrid.link.labcli import run
-
-    return run(args, lab_site)
 
 
 def cmd_tables(args) -> int:

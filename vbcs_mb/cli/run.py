@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import common, out_dir, say, timing_line
+from .common import common, out_dir, say, set_argument, timing_line
 
 
 def register(sub) -> None:
@@ -23,8 +23,7 @@ def register(sub) -> None:
     p = sub.add_parser("check", help="check a scenario without running it: its values, set-up, resources and step")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key (repeatable)")
+    set_argument(p)
     add_arguments(p)
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("keys", help="print the table of scenario keys (or, with MODEL, of one vehicle model's keys)")
@@ -94,11 +93,7 @@ def cmd_check(args) -> int:
 
 
 def cmd_keys(args) -> int:
-    from ..scenario.schema import docs, model_keys
-    from ..vehicle.presets import PRESETS
+    from .. import api
 
-    if args.model:
-        print(model_keys(args.model, args.scenario))
-        return 0
-    print(docs({f"vehicle: model = \"{name}\"": table for name, (table, _) in PRESETS.items()}))
+    print(api.keys(args.model, args.scenario))
     return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -19,6 +18,8 @@ runs already finished, so an interrupted sweep resumes where it stopped."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from .common import study_arguments
+
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--param", action="append", default=[], metavar="KEY",
                    help="swept scenario key, section.key (repeatable; each with its own --values)")
@@ -27,22 +28,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="roughness realisations per point: roughness.seed = 0..N-1 (default: the scenario's seed)")
     p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key for every run (repeatable)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: os.cpu_count(); 0 = run in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on a Dask distributed cluster instead, e.g. tcp://HOST:8786 (the workers need this "
                         "package installed, no shared files: the scenario and its files travel with the tasks, "
                         "the results come back here)")
-    p.add_argument("--out", default=None, help="output directory (default: results/<scenario name>-sweep)")
     p.add_argument("--no-timeseries", action="store_true",
                    help="delete each run's timeseries.csv once its summary is written (saves disk)")
-    p.add_argument("--no-plots", action="store_true", help="do not draw daf.png and deck_acceleration.png")
     p.add_argument("--fast", action="store_true",
                    help="moving-force vehicles only: solve every run as exact modal oscillators in this process "
                         "(seconds for hundreds of runs; sweep.csv only, no runs/ folders; see docs/sweeps.md)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    study_arguments(p, "sweep", "daf.png and deck_acceleration.png")
 
 
 def register(subparsers) -> None:
@@ -60,67 +57,37 @@ def axes_from_args(params, values) -> list:
 
 
 def handler(args) -> int:
-    from ..sweep.core import plan, run_sweep
-    from ..sweep.plots import plot
+    from .. import api
+    from .common import study_out
 
-    if args.workers is not None and args.workers < 0:
-        raise SweepError(f"--workers: expected a whole number >= 0, got {args.workers}")
-    if args.scheduler is not None and args.workers is not None:
-        raise SweepError("--workers is for the local process pool; with --scheduler the cluster's workers run")
     axes = axes_from_args(args.param, args.values)
-    out = Path(args.out) if args.out else Path("results") / (Path(args.scenario).stem + "-sweep")
-    if args.fast:
-        return fast_handler(args, axes, out)
-    pl = plan(args.scenario, axes, args.seeds, args.overrides, args.engine, out, args.no_timeseries)
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    where = f"Dask cluster {args.scheduler}" if args.scheduler else (
-        "this process" if workers == 0 else f"{workers} local worker process{'es' if workers != 1 else ''}")
-    if not args.quiet:
-        print(f"sweep: {len(pl.points)} runs of {args.scenario} on {where}; results in {out}/", file=sys.stderr)
-    res = run_sweep(pl, workers=workers, scheduler=args.scheduler, progress=not args.quiet)
-    if not args.no_plots and not res.interrupted:
-        res.plots = plot(out)
-    return _report(res, pl, out)
+    out = study_out(args, "sweep")
+    res = api.sweep(args.scenario, axes, args.seeds, args.overrides, args.engine, out, args.workers, args.scheduler,
+                    progress=not args.quiet, drop_timeseries=args.no_timeseries, fast=args.fast,
+                    plots=not args.no_plots, log=None if args.quiet else lambda line: print(line, file=sys.stderr))
+    return report(res, out, tracebacks=not args.fast)
 
 
-def _report(res, pl, out, tracebacks=True) -> int:
+def report(res, out, tracebacks=True) -> int:
+    """The sweep's lines: its notes, the counts and files, then what was interrupted or failed; the exit code."""
+    n = len(res.plan.points)
     for note in res.notes:
         print(f"vbcs: {note}", file=sys.stderr)
-    line = (f"{len(pl.points)} runs: {res.executed} run now, {res.skipped} already finished, {res.failed} failed; "
+    line = (f"{n} runs: {res.executed} run now, {res.skipped} already finished, {res.failed} failed; "
             f"{res.wall_time:.1f} s; table {res.csv}")
     if res.plots:
         line += "; plots " + ", ".join(str(p) for p in res.plots)
     print(line)
     if res.interrupted:
         print(f"sweep interrupted: run the same command again to finish the remaining "
-              f"{len(pl.points) - len(res.rows)} runs", file=sys.stderr)
+              f"{n - len(res.rows)} runs", file=sys.stderr)
         return 130
     if res.failed:
         first = next(r for r in res.rows.values() if r["status"] == "failed")
-        where = f" (traceback in {out / 'runs' / first['id'] / 'error.txt'})" if tracebacks else ""
+        where = f" (traceback in {Path(out) / 'runs' / first['id'] / 'error.txt'})" if tracebacks else ""
         print(f"{res.failed} run(s) failed, e.g. {first['id']}: {first['error']}{where}", file=sys.stderr)
         return 1
     return 0
-
-
-def fast_handler(args, axes, out) -> int:
-    from ..sweep.core import plan
-    from ..sweep.fast import ENGINE, run_fast
-    from ..sweep.plots import plot
-    from ..threads import pin
-
-    if args.engine != "handcoded":
-        raise SweepError(f"--fast solves the runs itself (exact modal superposition); drop --engine {args.engine}")
-    if args.scheduler is not None or args.workers is not None:
-        raise SweepError("--fast runs in this process: drop --workers / --scheduler")
-    pin()
-    pl = plan(args.scenario, axes, args.seeds, args.overrides, ENGINE, out, keep=True)
-    if not args.quiet:
-        print(f"sweep: {len(pl.points)} runs of {args.scenario}, fast path; results in {out}/", file=sys.stderr)
-    res = run_fast(pl, progress=not args.quiet)
-    if not args.no_plots and not res.interrupted:
-        res.plots = plot(out)
-    return _report(res, pl, out, tracebacks=False)
 
 
 def main(argv=None) -> int:
@@ -132,8 +99,6 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     if argv and argv[0] == "--bench":
-        from ..sweep.speedup import main as bench_main
-
         return bench_main(argv[1:])
     if argv and argv[0] == "--plot":
         from ..sweep.plots import plot
@@ -149,3 +114,38 @@ def _main(argv) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(ap)
     return handler(ap.parse_args(argv))
+
+
+def bench_main(argv) -> int:
+    """``python -m vbcs_mb.sweep --bench``: the pool's speed-up (:mod:`vbcs_mb.sweep.speedup`), printed."""
+    from ..sweep import speedup
+
+    ap = argparse.ArgumentParser(prog="python -m vbcs_mb.sweep --bench", description=speedup.__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
+    ap.add_argument("--target", type=float, default=1.6, help="speed-up to reach (default 1.6)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds, the worker counts in turn; the best time of each is reported (default 1)")
+    ap.add_argument("--keep", default=None, help="keep the sweeps in a new folder vbcs-bench-XXXX inside this one")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    counts = [int(x) for x in args.workers.split(",")]
+    before = speedup.machine_speedup(counts[-1])
+    times = speedup.bench(args.runs, counts, args.keep, progress=not args.quiet, repeat=args.repeat)
+    after = speedup.machine_speedup(counts[-1])
+    one, top = times[counts[0]], times[counts[-1]]
+    ratio = one / top
+    if args.repeat > 1:
+        print(f"best of {args.repeat} rounds:")
+    print("| workers | runs | wall (s) | runs/s | speed-up |")
+    print("| --- | --- | --- | --- | --- |")
+    for n in counts:
+        print(f"| {n} | {args.runs} | {times[n]:.2f} | {args.runs / times[n]:.2f} | {one / times[n]:.2f}x |")
+    print(f"machine check, {counts[-1]} processes of a pure-Python loop vs one after the other: "
+          f"{before:.2f}x before, {after:.2f}x after the sweeps (about {counts[-1]} on an idle machine; "
+          f"less when other work shares the cores)")
+    ok = ratio >= args.target
+    print(f"speed-up {counts[-1]} vs {counts[0]} workers: {ratio:.2f}x (target {args.target:g}x): "
+          f"{'met' if ok else 'NOT met'}")
+    return 0 if ok else 1

@@ -17,6 +17,6 @@ def register(subparsers) -> None:
 
 
 def handler(a) -> int:
-    from ..view import view
+    from .. import api
 
-    return view(a.file, a.web_port, a.grpc_port, a.open_browser, a.web)
+    return api.view(a.file, a.web, a.web_port, a.grpc_port, a.open_browser)

@@ -28,14 +28,13 @@ the scenario (:mod:`vbcs_mb.scenario.ranges`). This module runs them and reports
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 
 from ..errors import VbcsError
 from ..scenario.ranges import SECTION
 
-__all__ = ["spread", "perturbed", "spread_table", "add_arguments", "run_cli"]
+__all__ = ["spread", "perturbed", "spread_table"]
 
 
 def spread(rows, names) -> dict:
@@ -86,6 +85,8 @@ def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded",
     from ..sweep.core import run_sweep
     from .draws import plan_draws
 
+    if workers is not None and workers < 0:
+        raise VbcsError(f"--workers: expected a whole number >= 0, got {workers}")
     if not any(o.split("=", 1)[0].strip() == "hybrid.loop_check" for o in overrides):
         overrides = [*overrides, 'hybrid.loop_check="nominal"']  # each draw checks its own loop; the box is the study
     plan = plan_draws(scenario, n, seed, overrides, engine, out)
@@ -117,35 +118,3 @@ def spread_table(report: dict) -> str:
         cells = ["" if s[k] is None else f"{s[k]:.3f}" for k in ("mean", "std", "min", "max")]
         lines.append(f"| {name} | {s['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def add_arguments(p) -> None:
-    """``--perturb N`` and its options, for ``vbcs hybrid``."""
-    p.add_argument("--perturb", type=int, nargs="?", const=DEFAULT_DRAWS, default=None, metavar="N",
-                   help=f"robustness: repeat the test over N draws (default {DEFAULT_DRAWS}, the benchmark's least) of "
-                        "the scenario's [perturb] ranges (uniform or normal) and report each criterion's spread "
-                        "(OUT/sweep.csv, OUT/perturb.json)")
-    p.add_argument("--perturb-seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="--perturb: local worker processes (default: os.cpu_count(); 0 = this process)")
-
-
-def run_cli(args, out) -> int:
-    """``vbcs hybrid SCENARIO --perturb N``: the runs, then the spread table."""
-    for flag, given in (("--site", args.site not in (None, "local")), ("--realtime", args.realtime),
-                        ("--rerun", args.rerun), ("--no-reference", args.no_reference)):
-        if given:
-            raise VbcsError(f"--perturb runs the virtual lab with its reference; it does not take {flag}")
-    if args.workers is not None and args.workers < 0:
-        raise VbcsError(f"--workers: expected a whole number >= 0, got {args.workers}")
-    sets = list(args.overrides) + ([f'hybrid.compensation="{args.compensation}"'] if args.compensation else [])
-    r = perturbed(args.scenario, args.perturb, args.perturb_seed, sets, args.engine, out, args.workers,
-                  progress=True)
-    print(f"{r['completed']} of {r['draws']} perturbed runs completed (seed {r['seed']}); spread of the criteria "
-          f"(J in %, J1 in ms):")
-    print(spread_table(r))
-    print(f"results in {out}/ (sweep.csv, perturb.json, runs/)")
-    if r["failed"]:
-        f = r["failed"][0]
-        print(f"{len(r['failed'])} run(s) failed or stopped, e.g. draw {f['draw']}: {f['error']}", file=sys.stderr)
-    return 130 if r["interrupted"] else (1 if r["failed"] else 0)

@@ -17,7 +17,6 @@ mistaken for a slow pool.
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -112,35 +111,3 @@ def bench(runs=40, workers=(1, 2), keep=None, progress=True, repeat=1) -> dict:
                 print(f"round {r + 1}: {n} worker(s): {runs} runs in {dt:.2f} s ({runs / dt:.2f} runs/s)",
                       flush=True)
     return times
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m vbcs_mb.sweep --bench", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", type=int, default=40)
-    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
-    ap.add_argument("--target", type=float, default=1.6, help="speed-up to reach (default 1.6)")
-    ap.add_argument("--repeat", type=int, default=1,
-                    help="rounds, the worker counts in turn; the best time of each is reported (default 1)")
-    ap.add_argument("--keep", default=None, help="keep the sweeps in a new folder vbcs-bench-XXXX inside this one")
-    ap.add_argument("--quiet", action="store_true")
-    args = ap.parse_args(argv)
-    counts = [int(x) for x in args.workers.split(",")]
-    before = machine_speedup(counts[-1])
-    times = bench(args.runs, counts, args.keep, progress=not args.quiet, repeat=args.repeat)
-    after = machine_speedup(counts[-1])
-    one, top = times[counts[0]], times[counts[-1]]
-    speedup = one / top
-    if args.repeat > 1:
-        print(f"best of {args.repeat} rounds:")
-    print("| workers | runs | wall (s) | runs/s | speed-up |")
-    print("| --- | --- | --- | --- | --- |")
-    for n in counts:
-        print(f"| {n} | {args.runs} | {times[n]:.2f} | {args.runs / times[n]:.2f} | {one / times[n]:.2f}x |")
-    print(f"machine check, {counts[-1]} processes of a pure-Python loop vs one after the other: "
-          f"{before:.2f}x before, {after:.2f}x after the sweeps (about {counts[-1]} on an idle machine; "
-          f"less when other work shares the cores)")
-    ok = speedup >= args.target
-    print(f"speed-up {counts[-1]} vs {counts[0]} workers: {speedup:.2f}x (target {args.target:g}x): "
-          f"{'met' if ok else 'NOT met'}")
-    return 0 if ok else 1
