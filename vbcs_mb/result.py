@@ -42,7 +42,7 @@ class Result:
         return [n for n in self.channels if n != "t"]
 
     @property
-    def status(self) -> str:
+    def status(self) -> str | None:
         return self.summary.get("status")
 
     @property

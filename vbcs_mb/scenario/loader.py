@@ -27,7 +27,7 @@ from ..bridge.spec import BridgeSpec
 from ..errors import ScenarioError, VbcsError
 from ..params import check_value
 from ..setup import Setup
-from ..vehicle.models import find_model, model_dirs
+from ..vehicle.models import Model, find_model, model_dirs
 from .ranges import SECTION as PERTURB
 from .ranges import check_ranges
 from .schema import MOVED, SECTIONS
@@ -39,7 +39,7 @@ class Scenario:
 
     path: Path
     values: dict
-    model: object  # vbcs_mb.vehicle.models.Model
+    model: Model  # the vehicle model: a script or a preset
 
     def __getitem__(self, dotted: str):
         section, key = dotted.split(".", 1)

@@ -327,7 +327,7 @@ def write_manifest(plan: Plan, executor: str) -> None:
 
 
 def _axes(plan: Plan) -> dict:
-    axes = {k: [] for k in plan.keys}
+    axes: dict = {k: [] for k in plan.keys}
     for p in plan.points:
         for k, v in p.values:
             if v not in axes[k]:
