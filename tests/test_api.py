@@ -71,7 +71,7 @@ def test_summary_json_is_strict_even_with_nan(tmp_path):
 
 
 def test_an_absurd_roughness_file_is_refused_before_the_first_step(tmp_path):
-    # issue 10: r = +-1e308 ran to exit 0 with NaN everywhere
+    # r = +-1e308 once ran to exit 0 with NaN everywhere: it must be refused before the first step
     prof = tmp_path / "bad.csv"
     prof.write_text("x,r\n0,0\n1,1e308\n2,-1e308\n3,0\n")
     r = subprocess.run([sys.executable, "-m", "vbcs_mb.cli", "run", str(CASE1), "--set", f'roughness.file="{prof}"',

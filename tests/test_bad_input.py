@@ -1,4 +1,4 @@
-"""Issue 13's table, row by row: bad and huge input end in one line naming the key (or the file),
+"""Bad and huge input, one case per row end in one line naming the key (or the file),
 exit code 2, no traceback and no result files; resources are estimated before anything big exists.
 
 Most rows run ``vbcs`` in-process (``vbcs_mb.cli.main``, the same parser and error funnel);

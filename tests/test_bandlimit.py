@@ -1,4 +1,4 @@
-"""Band-limited compensation (issue 11 item 7): commands a lab actuator can follow.
+"""Band-limited compensation: commands a lab actuator can follow.
 
 The frequency response of the band-limited inverse against the exact discrete actuator,
 the l1 bound on peak amplification, and, over roughness classes A-D, seeds, speeds and
@@ -279,7 +279,7 @@ def vertical_command_peaks(out, n):
 
 
 def test_case1_on_a_tabulated_track_asks_what_an_actuator_can_do(tmp_path):
-    """Issue 11, "What was seen" 6: Case 1 over a tabulated roughness (its own, sampled every 0.05 m; 100 km/h),
+    """Case 1 over a tabulated roughness (its own, sampled every 0.05 m; 100 km/h),
     whose target moves at 0.27 m/s at most; the exact inverse asked 9.3 m/s (17700 m/s^2) and adaptive 3.7 m/s.
     Band-limited, every compensator stays inside the default envelope (measured 0.56-0.58 m/s, 163-167 m/s^2)
     with the midspan within 1 % (measured 0.45-0.66 %); the exact inverse now meets the 1 m/s interlock."""

@@ -36,7 +36,7 @@ def test_uncompensated_error_is_the_actuator_lag(case1_runs, tmp_path):
 def test_inverse_compensation_case1_under_1_percent(case1_runs, tmp_path):
     s, out = case1_runs["inverse"]
     assert s["metrics"]["span1.mid.disp"]["rmsd"] < 0.01  # the issue's target
-    # band-limited (issue 11 item 7), the lag is compensated inside the band only: on the content below 5 Hz
+    # band-limited (docs/actuators.md), the lag is compensated inside the band only: on the content below 5 Hz
     # (both signals zero-phase low-passed) the measured lag is 1.9 ms, where uncompensated it is 14.0 ms; the
     # 3-tap fit leaves 0.6-2.5 ms of phase delay at 0.5-4 Hz (docs/actuators.md), so 0.5-3 ms
     from scipy import signal
@@ -68,7 +68,7 @@ def test_benchmark_criteria_of_a_run(case1_runs):
         assert act["J5"] == pytest.approx(peak_error(d["act1.meas"][:n], r["contact1.disp"][:n]), rel=1e-7)
         mid = c["numerical"]["span1.mid.disp"]
         assert mid["peak"] == pytest.approx(peak_error(d["span1.mid.disp"][:n], r["span1.mid.disp"][:n]), rel=1e-7)
-    # band-limited inverse compensation (issue 11 item 7, docs/actuators.md) lands the structure within 1 % of the
+    # band-limited inverse compensation (docs/actuators.md) lands the structure within 1 % of the
     # reference and cuts the peak errors (J3, J5), but passes the roughness' content above its 6 Hz band
     # uncompensated, so the broadband tracking errors J2 and J4 stay at the uncompensated level (measured 39 / 35 %)
     inv, none = (case1_runs[c][0]["criteria"]["actuators"]["act1"] for c in ("inverse", "none"))

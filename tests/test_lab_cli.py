@@ -1,5 +1,5 @@
 """``vbcs lab`` and ``vbcs hybrid --site udp://...`` from the command line: keys, listen checks, and a link
-that holds up off real time (issue 11, "What was seen" 5).
+that holds up off real time (a late or lost datagram is held, never a jump).
 
 The lab runs as its own process where the command line is the subject; elsewhere in a thread. Every
 wait is bounded (a loaded 2-core machine starts a ``vbcs`` process in about 2 s).

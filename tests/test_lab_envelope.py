@@ -1,4 +1,4 @@
-"""The lab's own envelope (issue 11, "What to build" 4): a command outside it is refused whatever the client
+"""The lab's own envelope, independent of the client's gate: a command outside it is refused whatever the client
 checked; the lab then ramps its actuators to rest within its limits and ends the session."""
 
 import math

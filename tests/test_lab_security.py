@@ -1,4 +1,4 @@
-"""Issue 11, "What was seen" 4: each attack on the lab link fails against a keyed lab, while the real test
+"""Each attack on the lab link fails against a keyed lab, while the real test
 runs on, bit-identical to the local lab, and the lab applies exactly the real client's commands.
 
 The relay between client and lab is the attacker on the path: it captures every datagram (a sniffer)

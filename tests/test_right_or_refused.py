@@ -1,4 +1,4 @@
-"""Issue 10's reproductions ("What was seen"), each with its new behaviour: a right answer
+"""Inputs that once gave a wrong answer with exit 0, each with its behaviour now: a right answer
 against the independent modal solution, or a one-line refusal with exit code 2.
 
 The default integrator (central differences) used to diverge silently on damped bridges
@@ -141,7 +141,7 @@ def test_a_start_that_is_not_physical_is_diverged_at_t_0(tmp_path, engine):
 def test_a_step_too_coarse_for_the_roughness_is_refused_in_one_line(capsys):
     # Case 1 at 140 km/h over ISO class C (RMS 15.9 mm, s = 3.98): the measured envelope 0.15 s (dt / 1 ms)^2 % of
     # central differences with a sprung mass allows dt <= 1 ms sqrt(0.5 / (0.15 s)) = 0.915 ms (vbcs_mb/accuracy.py)
-    # (run.tolerance = 0.5: issue 10's bound; the default, 2 %, lets this step run; run.verify = "off": the a-priori
+    # (run.tolerance = 0.5: the bound this case was refused at; the default, 2 %, lets this step run; run.verify = "off": the a-priori
     # rules alone, as before verification)
     rc = cli.main(["run", str(CASE1), "--set", "run.speed_kmh=140", "--set", 'roughness.class="C"', "--set",
                    "run.tolerance=0.5", "--set", 'run.verify="off"', "--out", "/nonexistent/never-written"])

@@ -1,4 +1,4 @@
-"""Safety of the hybrid test (issue 11): one command gate for the test and the safe ramp, the
+"""Safety of the hybrid test: one command gate for the test and the safe ramp, the
 audit log, interlocks on what is measured, metrics that cannot fail a run, the first row."""
 
 import csv

@@ -1,4 +1,4 @@
-"""Hostile cases of new kinds (issue 23, after its 18 reproductions): a tired technician and an attacker on
+"""Hostile cases beyond the safety reproductions (tests/test_safety_repro.py): a tired technician and an attacker on
 the lab link, a full disk at every write, hostile files and folders, odd numbers in every key class. Each is a
 row of docs/safety.md ("Hostile cases") with what happens now."""
 

@@ -1,5 +1,5 @@
-"""The 18 reproductions of issue 23 ("no bypass, no lost folder"), one test (or a few) per line, each
-ending as the issue says it should. docs/safety.md lists them with these tests."""
+"""The 18 safety reproductions ("no bypass, no lost folder"), one test (or a few) per case, each
+ending as docs/safety.md says it should. docs/safety.md lists them with these tests."""
 
 import json
 import os

@@ -1,4 +1,4 @@
-"""Ctrl-C and SIGTERM during a hybrid test and its safe ramp (issue 11): the first stops the test,
+"""Ctrl-C and SIGTERM during a hybrid test and its safe ramp: the first stops the test,
 the second finishes the ramp, the third forces exit; the summary records it and keeps its hybrid
 section. In process (signals sent at chosen steps) and through the command line (real signals)."""
 

@@ -141,7 +141,7 @@ def test_kernel_cache_stamp_includes_the_digest_of_every_kernel_source():
 
 
 def test_every_kernel_called_across_files_is_in_the_digest():
-    # a kernel compiled into another file's kernel must be in SOURCES, or its edits go unseen (numba #1833)
+    # a kernel compiled into another file's kernel must be in SOURCES, or its edits go unseen (numba tracks only the changes of its own file)
     import importlib
     from pathlib import Path
 

@@ -118,7 +118,7 @@ def test_ctrl_c_or_sigterm_stops_within_2_s_and_keeps_every_finished_run(tmp_pat
             os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=10)
     assert rc == 130
-    assert took < 2.0, f"stopped {took:.2f} s after {how}"  # issue 13: within 2 s (measured 0.2-1.0 s at load 10-15)
+    assert took < 2.0, f"stopped {took:.2f} s after {how}"  # a sweep stops within 2 s of Ctrl-C or SIGTERM
     statuses = check_table(out)
     # stopped part-way: some runs are not finished (interrupted in a worker, or not started: how many of
     # each depends on the machine's speed)

@@ -3,7 +3,7 @@
 Two things numba's cache does not do on its own, done here:
 
 - **Invalidation across files.** A cached function includes the functions it calls, but
-  numba checks only its own source file for changes (numba issue #1833): edit
+  numba checks only its own source file for changes (https://github.com/numba/numba/issues/1833): edit
   :func:`vbcs_mb.bridge.geometry.hermite_terms` and :mod:`.stepping`'s cached loop would
   keep the old shape functions. Every kernel's cache entry is therefore stamped with a
   digest of all the files in :data:`SOURCES` (a change in any recompiles them all).
