@@ -129,3 +129,32 @@ def test_the_lab_commands_limit_options_are_the_labs():
     from vbcs_mb.hybrid.link import labrun
 
     assert lab.LIMITS == labrun.LIMITS
+
+
+# what the command line may take from the library besides vbcs_mb.api: errors, and the small helpers that parse
+# an option or format a line (each named, so a new composition in cli/ fails this test and goes behind the API)
+CLI_HELPERS = {
+    "vbcs_mb.errors": "the exceptions it turns into one line",
+    "vbcs_mb.threads": "one BLAS thread before anything runs",
+    "vbcs_mb.hybrid.names": "the compensators' names for --compensation's help",
+    "vbcs_mb.sweep.grid": "parse_values / check_key: --values and --param",
+    "vbcs_mb.sweep.envelope": "the envelope's default trains and speeds, its column names and limits for the line",
+    "vbcs_mb.studies.perturb": "spread_table: the spread as markdown",
+    "vbcs_mb.wheels": "lift_off_line: the run line's wheel note",
+    "vbcs_mb.estimate": "size: bytes as text",
+    "vbcs_mb.record.hold": "the live view's default hold, for --help",
+    "vbcs_mb.record.live": "LiveOptions from --rerun-live",
+    "vbcs_mb.sweep.speedup": "python -m vbcs_mb.sweep --bench (a developer's entry point)",
+    "vbcs_mb.sweep.plots": "python -m vbcs_mb.sweep --plot DIR (a developer's entry point)",
+}
+
+
+def test_the_command_line_calls_the_api_and_only_named_helpers():
+    from test_import_graph import import_graph
+
+    graph = import_graph()
+    used = {m for name, targets in graph.items() if name.startswith("vbcs_mb.cli") for m in targets
+            if not m.startswith("vbcs_mb.cli") and m != "vbcs_mb"}
+    packages = {m for m in used if any(h.startswith(m + ".") for h in CLI_HELPERS)}  # run before their modules
+    assert "vbcs_mb.api" in used
+    assert not used - packages - {"vbcs_mb.api"} - set(CLI_HELPERS), used - packages - set(CLI_HELPERS)

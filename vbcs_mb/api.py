@@ -247,6 +247,7 @@ def envelope(scenario, trains, speeds, overrides=(), out="results/envelope", pro
     vehicle.model = "hslm"), a loaded scenario or one built in code (its values are kept, as in :func:`sweep`)."""
     from .sweep.envelope import SPEED, TRAIN, run as _envelope
 
+    _pin()
     path, given = _source(scenario, [(TRAIN, trains), (SPEED, speeds)], None, out, "envelope")
     return _envelope(path, trains, speeds, [*given, *overrides], out, progress, plots, design_speed)
 
@@ -263,14 +264,22 @@ def perturbed(scenario, n: int, seed: int = 0, overrides=(), engine="handcoded",
     return _perturbed(path, n, seed, [*given, *overrides], engine, out, workers, scheduler, progress)
 
 
-def tables(scenarios="scenarios", out="results/tables", engine: str = "handcoded", log=None) -> str:
+def tables(scenarios="scenarios", out="results/tables", engine: str = "handcoded", log=None, csi: bool = False,
+           draws: int = 20, workers=None) -> str:
     """``vbcs tables``: the paper's Tables 5 and 6 for our hybrid tests of ``scenarios``/case1.toml and case2.toml,
     every compensator against its numerical reference, as markdown (also written to ``out``/tables.md, each
-    test's files beside it); ``log(line)`` as each test starts."""
+    test's files beside it); ``log(line)`` as each test starts. ``csi``: instead every compensator under Eq. 15
+    and under the servo-hydraulic actuator, nominal and over ``draws`` perturbed plants on ``workers``
+    processes (``out``/csi-tables.md; :mod:`vbcs_mb.studies.csi_tables`)."""
     from .studies.tables import run_tables, written_table
 
-    return written_table(Path(out), "tables.md", lambda: run_tables(Path(scenarios), Path(out), engine=engine, log=log))
+    _pin()
+    if csi:
+        from .studies.csi_tables import run_csi_tables
 
+        return run_csi_tables(Path(scenarios), Path(out), draws=draws, engine=engine, workers=workers,
+                              progress=True)
+    return written_table(Path(out), "tables.md", lambda: run_tables(Path(scenarios), Path(out), engine=engine, log=log))
 
 
 def keys(model=None, scenario=None) -> str:

@@ -36,9 +36,6 @@ def register(subparsers) -> None:
 
 
 def handler(args) -> int:
-    from ..threads import pin
-
-    pin()
     t0 = time.perf_counter()
     out = study_out(args, "envelope")
     from ..api import envelope

@@ -73,7 +73,7 @@ def cmd_hybrid(args) -> int:
     out = hybrid_out(args, scenario)
     if args.perturb is not None:
         return cmd_perturbed(args, out.with_name(out.name + "-perturb"))
-    from ..hybrid.experiment import HybridStopped
+    from ..errors import HybridStopped
     from .live import options_from_args
 
     live = options_from_args(args)
@@ -136,14 +136,8 @@ def cmd_identify(args) -> int:
 
 
 def cmd_tables(args) -> int:
-
-    if args.csi:
-        from ..studies.csi_tables import run_csi_tables
-
-        print(run_csi_tables(Path(args.scenarios), Path(args.out), draws=args.draws, engine=args.engine,
-                             workers=args.workers, progress=True))
-        return 0
     from .. import api
 
-    print(api.tables(args.scenarios, args.out, engine=args.engine, log=say))
+    print(api.tables(args.scenarios, args.out, engine=args.engine, log=say, csi=args.csi, draws=args.draws,
+                     workers=args.workers))
     return 0
