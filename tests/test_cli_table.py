@@ -158,3 +158,14 @@ def test_the_command_line_calls_the_api_and_only_named_helpers():
     packages = {m for m in used if any(h.startswith(m + ".") for h in CLI_HELPERS)}  # run before their modules
     assert "vbcs_mb.api" in used
     assert not used - packages - {"vbcs_mb.api"} - set(CLI_HELPERS), used - packages - set(CLI_HELPERS)
+
+
+def test_perturb_writes_into_out_as_given_and_names_its_default():
+    from vbcs_mb.cli.hybrid import hybrid_out, perturb_out
+
+    case1 = str(ROOT / "scenarios" / "case1.toml")
+    sc = {"hybrid.compensation": "inverse"}
+    given = cli.parser("hybrid").parse_args(["hybrid", case1, "--perturb", "3", "--out", "results/perturb"])
+    assert perturb_out(given, hybrid_out(given, sc)).as_posix() == "results/perturb"
+    default = cli.parser("hybrid").parse_args(["hybrid", case1, "--perturb", "3"])
+    assert perturb_out(default, hybrid_out(default, sc)).as_posix() == "results/case1-hybrid-inverse-perturb"

@@ -72,7 +72,7 @@ def cmd_hybrid(args) -> int:
     scenario = api.load(args.scenario, args.overrides)
     out = hybrid_out(args, scenario)
     if args.perturb is not None:
-        return cmd_perturbed(args, out.with_name(out.name + "-perturb"))
+        return cmd_perturbed(args, perturb_out(args, out))
     from ..errors import HybridStopped
     from .live import options_from_args
 
@@ -97,6 +97,11 @@ def cmd_hybrid(args) -> int:
     print(line)
     print(f"results in {out}/ (timeseries.csv, summary.json, commands.csv)")
     return 0
+
+
+def perturb_out(args, out: Path) -> Path:
+    """--out as given, else the hybrid test's default folder with ``-perturb``."""
+    return Path(args.out) if args.out else out.with_name(out.name + "-perturb")
 
 
 def cmd_perturbed(args, out) -> int:
