@@ -37,7 +37,7 @@ def register(sub) -> None:
     p = sub.add_parser("tables", help="the paper's Tables 5 and 6 for our hybrid tests, every compensator")
     p.add_argument("--scenarios", default="scenarios", help="folder with case1.toml and case2.toml")
     p.add_argument("--out", default="results/tables", help="where the runs go (default: results/tables)")
-    p.add_argument("--engine", default="handcoded")
+    p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn: the engine of every test")
     p.add_argument("--csi", action="store_true", help="instead: every compensator under Eq. 15 and under the "
                    "servo-hydraulic actuator (CSI), nominal and perturbed")
     p.add_argument("--draws", type=int, default=20, help="--csi: perturbed draws per compensator (default 20, the "
