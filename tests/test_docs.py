@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from conftest import ROOT
 
 
@@ -29,6 +31,7 @@ def api_page_test(tmp_path):
     return doctest.DocTestParser().get_doctest(source, {"tmp": tmp_path}, "docs/api.md", str(ROOT / "docs/api.md"), 0)
 
 
+@pytest.mark.heavy
 def test_the_api_pages_examples_run_as_shown(tmp_path, monkeypatch):
     import doctest
     import io
