@@ -207,8 +207,8 @@ class HandcodedEngine:
         self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.travelled(s.t_end) + margin,
                                     travel=s.v_max * s.dt)  # averaged over a step's (longest) travel
         nc = len(vs.static_loads)
-        self.fext = np.zeros(nc)
-        self.w, self.wd, self.R = np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        self._FX = np.zeros((4, nc))  # one array for the compiled loop (:mod:`.stepping`): fext, w, wd, R
+        self.fext, self.w, self.wd, self.R = self._FX
         self._cxdof = np.where(vs.contact_xdof >= 0, vs.contact_xdof + self.nb, -1)
         Bi, Bv = vs.sparse_rows()
         bb = self.basis
@@ -241,8 +241,9 @@ class HandcodedEngine:
         if self._method is None:
             self.integrator.step(self.state, self.t)
         else:
-            self._advance(self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
-                          self._smp, self._no_rows, False, self._guard.limits, 0)
+            self._advance(self.k - 1, 1, self.setup.dt, self._S, self.coupling, self._fx(), self._bands,
+                          self._smp, self._step_row, True, self._guard.limits, 0)
+            self._sampled = self.k  # the call sampled the step's row too: sample() returns it
         if self.k % GUARD_EVERY == 0:
             self._check()
 
@@ -260,7 +261,7 @@ class HandcodedEngine:
                     raise
                 out[i, 0], out[i, 1:] = self.t, self.sample()
             return
-        done, bad = self._advance(self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
+        done, bad = self._advance(self.k, n, self.setup.dt, self._S, self.coupling, self._fx(),
                                   self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
         self.k += done
         self.t = self.k * self.setup.dt
@@ -273,8 +274,8 @@ class HandcodedEngine:
 
     def _fx(self):
         if self._car_forces_on:
-            return self.fext, self.w, self.wd, self.R, self._car_xdof_ok, self.car_f[self._car_has_x]
-        return self.fext, self.w, self.wd, self.R, self._no_idx, self._no_f
+            return self._FX, self._car_xdof_ok, self.car_f[self._car_has_x]
+        return self._fx_off
 
     def _prepare_compiled(self):
         """The compiled loop's arguments (:mod:`.stepping`), views of the engine's own arrays."""
@@ -282,19 +283,25 @@ class HandcodedEngine:
         if self._method is None:
             return
         st, it, sy = self.state, self.integrator, self.system
-        n = self.n
-        z = st.extra["alpha_a"] if self._method == CHEN_RICLES else np.zeros(n)
-        self._st = (st.u, st.v, st.a, z, np.empty(n), np.empty(n), np.empty(n))
-        tup = lambda b: (np.ascontiguousarray(b.ab), b.lo, b.hi)  # noqa: E731 - one layout, one specialisation
+        # the state's u, v, a (and Chen-Ricles' alpha a) become rows of one array, the loop's S
+        self._S = S = np.zeros((7, self.n))
+        S[0], S[1], S[2] = st.u, st.v, st.a
+        st.u, st.v, st.a = S[0], S[1], S[2]
+        if self._method == CHEN_RICLES:
+            S[3] = st.extra["alpha_a"]
+            st.extra["alpha_a"] = S[3]
         f1, f2 = (it.Ef, it.Ef) if self._method == CENTRAL_DIFFERENCE else (it.Mf, it.Df)
-        self._bands = (tup(sy.C), tup(sy.K), tup(sy.M), tup(f1), tup(f2))
-        self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof, self.coupling.mot)
-        self._no_rows = np.empty((1, 1 + len(self.channel_names)))
+        bands = (sy.C, sy.K, sy.M, f1, f2)  # all of one bandwidth (the engine's kd)
+        self._bands = tuple(np.ascontiguousarray(np.stack([getattr(b, f) for b in bands])) for f in ("ab", "lo", "hi"))
+        self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof)
+        self._step_row = np.empty((1, 1 + len(self.channel_names)))  # step(): [t, channels] of its step
+        self._row = self._step_row[0, 1:]
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
+        self._fx_off = (self._FX, self._no_idx, self._no_f)
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
         self._advance = jit.impl(ADVANCE[self._method])
-        self._advance(0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
-                      self._no_rows, False, self._guard.limits, 0)
+        self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
+                      self._step_row, False, self._guard.limits, 0)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -338,6 +345,7 @@ class HandcodedEngine:
         f = np.asarray(f, dtype=float)
         self.R += f - self.fext
         self.fext[:] = f
+        self._sampled = -1  # the sampled contact forces changed
 
     def deck_deflection(self, x) -> np.ndarray:
         """Bridge deflection (m, up) at track positions x now; 0 off the spans."""
@@ -379,6 +387,7 @@ class HandcodedEngine:
         self._car_dof = np.array([self.nb + idx[f"car{k}.x"] if f"car{k}.x" in idx else -1 for k in cars],
                                  dtype=np.int64)
         self._row = np.empty(len(self.channel_names))
+        self._sampled = -1  # the step whose row ``_row`` holds (-1: none)
         all_dofs = np.array([self.nb + idx[f"car{k}.x"] if f"car{k}.x" in idx else -1
                              for k in range(1, v.n_cars + 1)], dtype=np.int64)
         self._car_dof_all = all_dofs
@@ -388,7 +397,11 @@ class HandcodedEngine:
         self._car_forces_on = False
 
     def sample(self) -> np.ndarray:
-        st = self.state
-        self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
-                 self._law.at(self.t), self.w, self.R)
+        """The channels now (a buffer the next call overwrites); after a compiled ``step()`` the row it
+        sampled in the same call (the same kernel, the same numbers)."""
+        if self._sampled != self.k:
+            st = self.state
+            self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
+                           self._law.at(self.t), self.w, self.R)
+            self._sampled = self.k
         return self._row

@@ -10,16 +10,18 @@ and the point forces after a step with a touchdown, :func:`touchdown_central_dif
 and the first failing channel (-1: none); the engine turns a failure into the same
 :class:`~vbcs_mb.errors.DivergedError` as step-by-step stepping.
 
-The arguments are tuples of arrays (built once by the engine: :func:`pack`):
+The arguments are few arrays (built once by the engine; each array a compiled call takes from Python
+costs the call ~0.5 us to unbox, which the step-by-step path pays every step):
 
-- ``st`` = (u, v, a, z, r, tmp, vp): the state (z: Chen-Ricles' alpha a) and scratch;
-- ``fx`` = (fext, w, wd, R, car_idx, car_f): the injected contact forces, the contact
-  kinematics and forces written by the step, and the longitudinal carriage forces
+- ``S`` (7, n) = rows u, v, a, z, r, tmp, vp: the state (z: Chen-Ricles' alpha a) and scratch;
+- ``fx`` = (FX, car_idx, car_f): FX (4, contacts) = rows fext, w, wd, R, the injected contact forces,
+  the contact kinematics and forces written by the step; the longitudinal carriage forces
   (``car_f[i]`` at unknown ``car_idx[i]``; both empty when none are applied);
-- ``bands`` = the (ab, lo, hi) of C, K, M and the factor of the step's matrix
-  (central differences: M + dt/2 C; Chen-Ricles: the factor of M, then of 4M + 2dt C + dt^2 K);
-- ``smp`` = (mid, body_dofs, car_x0, car_dof, mot): what :func:`fill_row` needs (``mot``: the motion
-  table, :func:`~vbcs_mb.engines.coupling.travel` gives the front's travel s(t) the carriages follow).
+- ``bands`` = (AB, LO, HI): the (ab, lo, hi) of C, K, M and the factors of the step's matrices stacked,
+  in that order (central differences: M + dt/2 C twice; Chen-Ricles: the factor of M, then of
+  4M + 2dt C + dt^2 K; all of one bandwidth);
+- ``smp`` = (mid, body_dofs, car_x0, car_dof): what :func:`fill_row` needs (the motion table ``cpl.mot``
+  gives, by :func:`~vbcs_mb.engines.coupling.travel`, the front's travel s(t) the carriages follow).
 
 A Case 2 step (70 unknowns, 80 contacts) takes a few microseconds this way; through
 Python, one call per operation, it took 17-26 us (docs/performance.md).
@@ -60,29 +62,30 @@ def fill_row(row, mid, u, v, a, body_dofs, car_x0, car_dof, s, w, R):
 
 @kernel(inline="always")
 def _force(cpl, t, u, v, fx, out):
-    fext, w, wd, R, car_idx, car_f = fx
-    contact_forces(cpl, t, u, v, fext, w, wd, R, out)
+    FX, car_idx, car_f = fx
+    contact_forces(cpl, t, u, v, FX[0], FX[1], FX[2], FX[3], out)
     for i in range(car_idx.size):
         out[car_idx[i]] += car_f[i]
 
 
 @kernel(inline="always")
-def _residual(cpl, t, u, vf, v, fx, C, K, r, tmp):
+def _residual(cpl, t, u, vf, v, fx, bands, r, tmp):
     """r = f(t, u, vf) - C v - K u (as BandedSystem.residual; vf: the velocity the contacts see)."""
+    AB, LO, HI = bands
     _force(cpl, t, u, vf, fx, r)
-    _matvec(C[0], C[2], v, tmp)
+    _matvec(AB[0], HI[0], v, tmp)
     for i in range(r.size):
         r[i] -= tmp[i]
-    _matvec(K[0], K[2], u, tmp)
+    _matvec(AB[1], HI[1], u, tmp)
     for i in range(r.size):
         r[i] -= tmp[i]
 
 
 @kernel
-def step_central_difference(t1, dt, st, cpl, fx, bands):
+def step_central_difference(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.CentralDifference`."""
-    u, v, a, z, r, tmp, vp = st
-    C, K, M, F, F2 = bands
+    u, v, a, r, tmp, vp = S[0], S[1], S[2], S[4], S[5], S[6]
+    AB, LO, HI = bands
     h = 0.5 * dt * dt
     hd = 0.5 * dt
     for i in range(u.size):
@@ -91,64 +94,64 @@ def step_central_difference(t1, dt, st, cpl, fx, bands):
         vp[i] = v[i] + dt * a[i]
     for i in range(u.size):
         v[i] += hd * a[i]
-    _residual(cpl, t1, u, vp, v, fx, C, K, r, tmp)  # contacts at the predicted velocity, damping at v
-    _solve(F[0], F[1], F[2], r, a)
+    _residual(cpl, t1, u, vp, v, fx, bands, r, tmp)  # contacts at the predicted velocity, damping at v
+    _solve(AB[3], LO[3], HI[3], r, a)  # M + dt/2 C
     for i in range(u.size):
         v[i] += hd * a[i]
 
 
 @kernel
-def step_chen_ricles(t1, dt, st, cpl, fx, bands):
+def step_chen_ricles(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.ChenRicles` (z = alpha a)."""
-    u, v, a, z, r, tmp, vp = st
-    C, K, M, Mf, Df = bands
+    u, v, a, z, r, tmp = S[0], S[1], S[2], S[3], S[4], S[5]
+    AB, LO, HI = bands
     dt2 = dt * dt
     for i in range(u.size):
         u[i] += dt * v[i] + dt2 * z[i]
     for i in range(u.size):
         v[i] += dt * z[i]
-    _residual(cpl, t1, u, v, v, fx, C, K, r, tmp)
-    _solve(Mf[0], Mf[1], Mf[2], r, a)
-    _matvec(M[0], M[2], a, z)
+    _residual(cpl, t1, u, v, v, fx, bands, r, tmp)
+    _solve(AB[3], LO[3], HI[3], r, a)  # M
+    _matvec(AB[2], HI[2], a, z)
     for i in range(z.size):
         tmp[i] = 4.0 * z[i]
-    _solve(Df[0], Df[1], Df[2], tmp, z)
+    _solve(AB[4], LO[4], HI[4], tmp, z)  # 4M + 2dt C + dt^2 K
 
 
 @kernel(inline="always")
-def _touchdown(cpl, st, bands):
+def _touchdown(cpl, S, bands):
     """After a step whose forces had a touchdown within it (:mod:`.contact`): the acceleration at its end
     from the point forces, as :meth:`~vbcs_mb.engines.integrators.CentralDifference.step` corrects it
     (the same arithmetic)."""
-    u, v, a, z, r, tmp, vp = st
-    C, K, M, F1, F2 = bands
+    a, r, tmp = S[2], S[4], S[5]
+    AB, LO, HI = bands
     touchdown_correction(cpl, r)
-    _solve(F1[0], F1[1], F1[2], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
+    _solve(AB[3], LO[3], HI[3], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
     for i in range(a.size):
         a[i] += tmp[i]
 
 
 @kernel
-def touchdown_central_difference(cpl, st, bands):
+def touchdown_central_difference(cpl, S, bands):
     """:func:`_touchdown` for central differences."""
-    _touchdown(cpl, st, bands)
+    _touchdown(cpl, S, bands)
 
 
 @kernel
-def touchdown_chen_ricles(cpl, st, bands):
+def touchdown_chen_ricles(cpl, S, bands):
     """:func:`_touchdown`, then Chen-Ricles' z = alpha a from the corrected a, as
     :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` does."""
-    u, v, a, z, r, tmp, vp = st
-    C, K, M, F1, F2 = bands
-    _touchdown(cpl, st, bands)
-    _matvec(M[0], M[2], a, z)
+    a, z, tmp = S[2], S[3], S[5]
+    AB, LO, HI = bands
+    _touchdown(cpl, S, bands)
+    _matvec(AB[2], HI[2], a, z)
     for i in range(z.size):
         tmp[i] = 4.0 * z[i]
-    _solve(F2[0], F2[1], F2[2], tmp, z)
+    _solve(AB[4], LO[4], HI[4], tmp, z)
 
 
 @kernel(inline="always")
-def _advance(step, touchdown, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """Take ``m`` steps of ``step`` from step ``k0`` (t = k0 dt), unless the guard stops them; see the
     module docstring. Inlined into one kernel per integrator (:data:`ADVANCE`), so a run compiles
     only its own integrator's step (and ``touchdown``, its correction after a step with a landing).
@@ -159,20 +162,20 @@ def _advance(step, touchdown, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, li
     numba's array module, ~60 ms a process).
     Every step k with ``every > 0`` and ``k % every == 0`` is checked. Returns (steps taken,
     failing channel or -1); after a failure the state is the failing step's."""
-    u, v, a = st[0], st[1], st[2]
-    w, R = fx[1], fx[3]
-    mid, body_dofs, car_x0, car_dof, mot = smp
+    u, v, a = S[0], S[1], S[2]
+    w, R = fx[0][1], fx[0][3]
+    mid, body_dofs, car_x0, car_dof = smp
     for i in range(m):
         k = k0 + i + 1
         t1 = k * dt
-        step(t1, dt, st, cpl, fx, bands)
+        step(t1, dt, S, cpl, fx, bands)
         if commit(cpl.law, cpl.sc, cpl.cbuf, t1):
-            touchdown(cpl, st, bands)
+            touchdown(cpl, S, bands)
         check = every > 0 and k % every == 0
         if keep or check:
             row = rows[i] if keep else rows[0]
             row[0] = t1
-            fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(mot, t1)[0], w, R)
+            fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(cpl.mot, t1)[0], w, R)
             if check:
                 for j in range(limits.size):
                     if not (abs(row[j + 1]) <= limits[j]):
@@ -181,16 +184,16 @@ def _advance(step, touchdown, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, li
 
 
 @kernel
-def advance_central_difference(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+def advance_central_difference(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_central_difference`."""
-    return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits,
+    return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
 @kernel
-def advance_chen_ricles(k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits, every):
+def advance_chen_ricles(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_chen_ricles`."""
-    return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, st, cpl, fx, bands, smp, rows, keep, limits,
+    return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
