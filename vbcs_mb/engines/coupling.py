@@ -99,44 +99,42 @@ hermite_terms = kernel(inline="always")(geometry.hermite_terms)
 class Coupling(NamedTuple):
     """The constants of :func:`contact_forces` (built by :func:`make_coupling`), and its scratch.
 
-    ``geo`` = (pitch, L, elements_per_span, spans, h); ``elem_dofs`` (n_elem, 4) with -1 for a
-    removed DOF; with modes (``modal``), element e's four DOFs are ``PE[e] @ x[elo[e]:elo[e] +
-    ew[e]]`` (its span's modes: ``PE[e, i, m] = Phi[elem_dofs[e, i], elo[e] + m]``, 0 for a removed
-    DOF); ``tab`` = (x0, dx) of the roughness table ``rr``, ``rrx`` (``rough``: not all zero, else
-    the table is skipped: r = r' = 0 exactly as the table would give); contacts at ``cx + s(t)`` plus
-    their carriage's longitudinal DOF ``cxdof`` (-1: none), s(t) and v(t) by :func:`travel` of the motion
-    table ``mot`` (4, segments); ``Bi``, ``Bv``: the spring rows B
-    as (index, value) pairs, ``sc``, ``sk``, ``scc``: each contact spring's contact, k, c;
-    ``P``: the contacts' static loads (N); ``nb``: the number of bridge unknowns. ``el``, ``Nk``,
-    ``psi``: per-step scratch (each contact's element, shape functions and mode weights). ``law``, ``cbuf``:
-    the contact law and its state's buffer (:class:`~.contact.ContactState` on the springs ``sc``; the
-    springs' static compressions in it). ``ix``, ``im``:
-    the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
+    Arrays of one length share one array, a row each (each array a compiled call takes from Python
+    costs the call ~0.5 us to unbox; the hybrid loop's step-by-step path pays it every step):
+
+    - ``geo`` = (pitch, L, elements_per_span, spans, h, x0, dx): the bridge, then the roughness table's
+      start and spacing; ``rr`` = (r, r') (2, points) the table (``rough``: not all zero, else the
+      table is skipped: r = r' = 0 exactly as the table would give);
+    - ``E`` (n_elem, 6) per element: its four DOFs (-1 for a removed one), ``elo``, ``ew``: with modes
+      (``modal``), element e's four DOFs are ``PE[e] @ x[elo:elo + ew]`` (its span's modes:
+      ``PE[e, i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF);
+    - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
+      ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
+      ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step scratch,
+      each contact's element;
+    - ``Bi``, ``Bv``: the spring rows B as (index, value) pairs, ``sc``: each contact spring's contact,
+      ``sf`` (2, springs) = (k, c);
+    - ``NP`` (contacts, 4 + modes) scratch: each contact's shape functions N, then its mode weights psi;
+    - ``nb``: the number of bridge unknowns; ``law``, ``cbuf``: the contact law and its state's buffer
+      (:class:`~.contact.ContactState` on the springs ``sc``; the springs' static compressions in it);
+      ``ix``, ``im``: the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
     """
 
     nb: int
-    cx: np.ndarray
-    cxdof: np.ndarray
+    cc: np.ndarray
+    ci: np.ndarray
     mot: np.ndarray
     geo: np.ndarray
-    elem_dofs: np.ndarray
+    E: np.ndarray
     modal: bool
     PE: np.ndarray
-    elo: np.ndarray
-    ew: np.ndarray
     rough: bool
-    tab: np.ndarray
     rr: np.ndarray
-    rrx: np.ndarray
     Bi: np.ndarray
     Bv: np.ndarray
     sc: np.ndarray
-    sk: np.ndarray
-    scc: np.ndarray
-    P: np.ndarray
-    el: np.ndarray
-    Nk: np.ndarray
-    psi: np.ndarray
+    sf: np.ndarray
+    NP: np.ndarray
     law: int
     cbuf: np.ndarray
     ix: np.ndarray
@@ -176,11 +174,14 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
     else:
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 4, 1))
     c = np.ascontiguousarray
-    return Coupling(int(nb), c(cx, float), c(cxdof, np.int64), c(mot, float), c(geo, float), c(elem_dofs, np.int64),
-                    bool(modal), PE, c(elo, np.int64), c(ew, np.int64), bool(np.any(rr != 0) or np.any(rrx != 0)),
-                    c(tab, float), c(rr, float), c(rrx, float),
-                    c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(sk, float), c(scc, float), c(P, float),
-                    np.zeros(nc, np.int64), np.zeros((nc, 4)), np.zeros((nc, W)),
+    E = c(np.column_stack([elem_dofs, elo, ew]), np.int64)
+    ci = np.zeros((2, nc), np.int64)
+    ci[0] = cxdof
+    return Coupling(int(nb), c(np.vstack([np.asarray(cx, float), np.asarray(P, float)])), ci, c(mot, float),
+                    c(np.concatenate([np.asarray(geo, float), np.asarray(tab, float)])), E,
+                    bool(modal), PE, bool(np.any(rr != 0) or np.any(rrx != 0)), c(np.vstack([rr, rrx]), float),
+                    c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
+                    np.zeros((nc, 4 + W)),
                     *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
 
 
@@ -198,10 +199,11 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     """
     nb = c.nb
     st, V = travel(c.mot, t)
-    pitch, L, ne, spans, h = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4]
-    elem_dofs, PE, elo, ew, modal = c.elem_dofs, c.PE, c.elo, c.ew, c.modal
-    el, N, psi = c.el, c.Nk, c.psi
-    nc = c.cx.size
+    pitch, L, ne, spans, h, x0, dx = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4], c.geo[5], c.geo[6]
+    E, PE, modal, NP = c.E, c.PE, c.modal, c.NP
+    cx, P, cxdof, el = c.cc[0], c.cc[1], c.ci[0], c.ci[1]
+    sk, scc = c.sf[0], c.sf[1]
+    nc = cx.size
     law = c.law
     tm, sg, cf, rec = views(c.sc, c.cbuf)
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
@@ -217,30 +219,30 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         for i in range(c.ix.size):  # d'Alembert in the carriages' frame (module docstring); 0 at constant speed
             out[c.ix[i]] -= c.im[i] * A
     for k in range(nc):
-        xc = c.cx[k] + st + (x[c.cxdof[k]] if c.cxdof[k] >= 0 else 0.0)
+        xc = cx[k] + st + (x[cxdof[k]] if cxdof[k] >= 0 else 0.0)
         cf[k, XC] = xc
-        r0, r1 = table_at(xc, c.tab[0], c.tab[1], c.rr, c.rrx) if c.rough else (0.0, 0.0)
+        r0, r1 = table_at(xc, x0, dx, c.rr[0], c.rr[1]) if c.rough else (0.0, 0.0)
         on, ef, xi = element_at(xc, pitch, L, ne, spans, h)
         e = int(ef) if on else -1
         el[k] = e
         wk, wdk = r0, V * r1
-        R[k] = c.P[k] + fext[k]
+        R[k] = P[k] + fext[k]
         if e >= 0:
             N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(xi, h)
-            N[k, 0], N[k, 1], N[k, 2], N[k, 3] = N0, N1, N2, N3
+            NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
             if not modal:
                 Nx = (X0, X1, X2, X3)
                 for i in range(4):
-                    d = elem_dofs[e, i]
+                    d = E[e, i]
                     if d >= 0:
-                        wk += N[k, i] * x[d]
-                        wdk += N[k, i] * v[d] + V * Nx[i] * x[d]
+                        wk += NP[k, i] * x[d]
+                        wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
             else:
-                lo = elo[e]
-                for m in range(ew[e]):  # the contact's mode weights psi_m = N Phi_e[:, m]
+                lo = E[e, 4]
+                for m in range(E[e, 5]):  # the contact's mode weights psi_m = N Phi_e[:, m]
                     p = N0 * PE[e, 0, m] + N1 * PE[e, 1, m] + N2 * PE[e, 2, m] + N3 * PE[e, 3, m]
                     px = X0 * PE[e, 0, m] + X1 * PE[e, 1, m] + X2 * PE[e, 2, m] + X3 * PE[e, 3, m]
-                    psi[k, m] = p
+                    NP[k, 4 + m] = p
                     wk += p * x[lo + m]
                     wdk += p * v[lo + m] + V * px * x[lo + m]
         w[k], wd[k] = wk, wdk
@@ -251,13 +253,13 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         for i in range(Bi.shape[1]):
             yq += Bv[s, i] * x[nb + Bi[s, i]]
             yqd += Bv[s, i] * v[nb + Bi[s, i]]
-        ek = c.sk[s] * (yq - w[k])
-        e = ek + c.scc[s] * (yqd - wd[k])
+        ek = sk[s] * (yq - w[k])
+        e = ek + scc[s] * (yqd - wd[k])
         R[k] -= e
-        g = c.sk[s] * w[k] + c.scc[s] * wd[k]
+        g = sk[s] * w[k] + scc[s] * wd[k]
         S0 = sg[s, 4]
         F = S0 - e  # the spring's compression force, linear
-        gk = S0 - ek if c.sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
+        gk = S0 - ek if sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
         sg[s, 2], sg[s, 3] = gk, F
         if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
             off += 1
@@ -278,13 +280,13 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             continue
         if not modal:
             for i in range(4):
-                d = elem_dofs[e, i]
+                d = E[e, i]
                 if d >= 0:
-                    out[d] -= (R[k] + cf[k, DR]) * N[k, i] if touched else R[k] * N[k, i]
+                    out[d] -= (R[k] + cf[k, DR]) * NP[k, i] if touched else R[k] * NP[k, i]
             continue
-        lo = elo[e]
-        for m in range(ew[e]):
-            out[lo + m] -= (R[k] + cf[k, DR]) * psi[k, m] if touched else R[k] * psi[k, m]
+        lo = E[e, 4]
+        for m in range(E[e, 5]):
+            out[lo + m] -= (R[k] + cf[k, DR]) * NP[k, 4 + m] if touched else R[k] * NP[k, 4 + m]
     tm[TOUCH], tm[OFF] = touched, off
 
 
@@ -303,18 +305,18 @@ def touchdown_correction(c, out):
         k = c.sc[s]
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * d
-        e = c.el[k]
+        e = c.ci[1, k]
         if e < 0:
             continue
         if not c.modal:
             for i in range(4):
-                j = c.elem_dofs[e, i]
+                j = c.E[e, i]
                 if j >= 0:
-                    out[j] -= d * c.Nk[k, i]
+                    out[j] -= d * c.NP[k, i]
         else:
-            lo = c.elo[e]
-            for m in range(c.ew[e]):
-                out[lo + m] -= d * c.psi[k, m]
+            lo = c.E[e, 4]
+            for m in range(c.E[e, 5]):
+                out[lo + m] -= d * c.NP[k, 4 + m]
 
 
 @kernel(inline="always")
