@@ -53,6 +53,27 @@ def test_advance_gives_the_rows_of_step_by_step_bit_for_bit(integrator):
     assert e.t == e2.t == s.n_steps * s.dt
 
 
+@pytest.mark.parametrize("integrator", ["central_difference", "cr"])
+def test_the_row_a_step_samples_is_its_sample_and_a_force_set_after_it_shows_at_once(integrator):
+    # step() samples its row in the same compiled call; sample() returns it unless the engine changed since:
+    # contact forces set after the step (the hybrid loop's) show in the force channels at once, nothing else
+    s = train_setup(integrator, make_profile("A", seed=2), t_end=0.05)
+    e, ref = make_engine("handcoded", s), make_engine("handcoded", s)
+    rows = rows_by_advance(ref)
+    for k in range(20):
+        e.step()
+        assert np.array_equal(e.sample(), rows[k, 1:]) and e.t == rows[k, 0]
+    names = list(e.channel_names)
+    force = [i for i, n in enumerate(names) if n.endswith(".force")]
+    other = [i for i in range(len(names)) if i not in force]
+    before = e.sample().copy()
+    f = np.linspace(1e3, 2e3, len(force))
+    e.set_contact_forces(f)
+    after = e.sample()
+    assert np.array_equal(after[force], before[force] + f) and np.array_equal(after[force], e.contact_forces())
+    assert np.array_equal(after[other], before[other])
+
+
 def test_the_compiled_step_is_the_python_integrator():
     # the kernel repeats CentralDifference.step's arithmetic in its order: the same numbers to the last bit
     s = train_setup(profile=make_profile("B", seed=1), t_end=0.3)

@@ -294,7 +294,7 @@ class HandcodedEngine:
         bands = (sy.C, sy.K, sy.M, f1, f2)  # all of one bandwidth (the engine's kd)
         self._bands = tuple(np.ascontiguousarray(np.stack([getattr(b, f) for b in bands])) for f in ("ab", "lo", "hi"))
         self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof)
-        self._step_row = np.empty((1, 1 + len(self.channel_names)))  # step(): [t, channels] of its step
+        self._step_row = np.empty((1, 1 + self._row.size))  # step(): [t, channels] of its step
         self._row = self._step_row[0, 1:]
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
         self._fx_off = (self._FX, self._no_idx, self._no_f)
