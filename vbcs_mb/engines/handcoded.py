@@ -118,8 +118,7 @@ class HandcodedEngine:
         self._prepare_coupling()
         self._prepare_sampling()
         self.integrator = INTEGRATORS[integrator](self.system, setup.dt)
-        self.t = 0.0
-        self.k = 0
+        self.t, self.k, self._sampled = 0.0, 0, -1  # _sampled: the step whose row ``_row`` holds (-1: none)
         u0 = np.zeros(self.n)
         r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
@@ -207,8 +206,7 @@ class HandcodedEngine:
         self.rough = RoughnessTable(s.profile, -s.vehicle.length - margin, s.travelled(s.t_end) + margin,
                                     travel=s.v_max * s.dt)  # averaged over a step's (longest) travel
         nc = len(vs.static_loads)
-        self._FX = np.zeros((4, nc))  # one array for the compiled loop (:mod:`.stepping`): fext, w, wd, R
-        self.fext, self.w, self.wd, self.R = self._FX
+        self.fext, self.w, self.wd, self.R = self._FX = np.zeros((4, nc))  # one array for the compiled loop
         self._cxdof = np.where(vs.contact_xdof >= 0, vs.contact_xdof + self.nb, -1)
         Bi, Bv = vs.sparse_rows()
         bb = self.basis
@@ -283,21 +281,18 @@ class HandcodedEngine:
         if self._method is None:
             return
         st, it, sy = self.state, self.integrator, self.system
-        # the state's u, v, a (and Chen-Ricles' alpha a) become rows of one array, the loop's S
-        self._S = S = np.zeros((7, self.n))
-        S[0], S[1], S[2] = st.u, st.v, st.a
-        st.u, st.v, st.a = S[0], S[1], S[2]
+        self._S = S = np.zeros((7, self.n))  # the loop's state: the engine's u, v, a (Chen-Ricles' alpha a) its rows
+        S[:3] = st.u, st.v, st.a
+        st.u, st.v, st.a = S[:3]
         if self._method == CHEN_RICLES:
-            S[3] = st.extra["alpha_a"]
-            st.extra["alpha_a"] = S[3]
+            S[3], st.extra["alpha_a"] = st.extra["alpha_a"], S[3]
         f1, f2 = (it.Ef, it.Ef) if self._method == CENTRAL_DIFFERENCE else (it.Mf, it.Df)
         bands = (sy.C, sy.K, sy.M, f1, f2)  # all of one bandwidth (the engine's kd)
         self._bands = tuple(np.ascontiguousarray(np.stack([getattr(b, f) for b in bands])) for f in ("ab", "lo", "hi"))
         self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof)
         self._step_row = np.empty((1, 1 + self._row.size))  # step(): [t, channels] of its step
         self._row = self._step_row[0, 1:]
-        self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
-        self._fx_off = (self._FX, self._no_idx, self._no_f)
+        self._fx_off = (self._FX, np.zeros(0, np.int64), np.zeros(0))  # no carriage forces
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
         self._advance = jit.impl(ADVANCE[self._method])
         self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
@@ -387,7 +382,6 @@ class HandcodedEngine:
         self._car_dof = np.array([self.nb + idx[f"car{k}.x"] if f"car{k}.x" in idx else -1 for k in cars],
                                  dtype=np.int64)
         self._row = np.empty(len(self.channel_names))
-        self._sampled = -1  # the step whose row ``_row`` holds (-1: none)
         all_dofs = np.array([self.nb + idx[f"car{k}.x"] if f"car{k}.x" in idx else -1
                              for k in range(1, v.n_cars + 1)], dtype=np.int64)
         self._car_dof_all = all_dofs
@@ -397,11 +391,10 @@ class HandcodedEngine:
         self._car_forces_on = False
 
     def sample(self) -> np.ndarray:
-        """The channels now (a buffer the next call overwrites); after a compiled ``step()`` the row it
-        sampled in the same call (the same kernel, the same numbers)."""
+        """The channels now (a buffer the next call overwrites); after a compiled ``step()``, the row it sampled."""
         if self._sampled != self.k:
-            st = self.state
-            self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
+            u, v, a = self.state.u, self.state.v, self.state.a
+            self._fill_row(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof,
                            self._law.at(self.t), self.w, self.R)
             self._sampled = self.k
         return self._row
