@@ -3,7 +3,7 @@
 Two things numba's cache does not do on its own, done here:
 
 - **Invalidation across files.** A cached function includes the functions it calls, but
-  numba checks only its own source file for changes (numba issue #1833): edit
+  numba checks only its own source file for changes (https://github.com/numba/numba/issues/1833): edit
   :func:`vbcs_mb.bridge.geometry.hermite_terms` and :mod:`.stepping`'s cached loop would
   keep the old shape functions. Every kernel's cache entry is therefore stamped with a
   digest of all the files in :data:`SOURCES` (a change in any recompiles them all).
@@ -272,10 +272,12 @@ def cold(k) -> bool:
 
 
 def notice(line: str) -> None:
-    """A progress line on stderr, where someone watches (a terminal, or ``VBCS_PROGRESS=1``)."""
+    """A progress line on stderr, where someone watches: a terminal, or ``VBCS_PROGRESS=1``; never with
+    ``VBCS_PROGRESS=0`` (what ``--quiet`` sets)."""
     import sys
 
-    if os.environ.get("VBCS_PROGRESS", "") not in ("", "0") or sys.stderr.isatty():
+    wanted = os.environ.get("VBCS_PROGRESS", "")
+    if wanted != "0" and (wanted or sys.stderr.isatty()):
         print(line, file=sys.stderr, flush=True)
 
 
