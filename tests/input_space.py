@@ -282,6 +282,7 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None, judge_re
     run against one at a quarter of its step: the costliest run of a draw, for the table only)."""
     import time
 
+    import vbcs_mb.verification as vf
     from vbcs_mb import verified
     from vbcs_mb.errors import VbcsError
     from vbcs_mb.provenance import Provenance
@@ -314,6 +315,12 @@ def run_one(d: Draw, folder: Path, engine: str, integrator: str | None, judge_re
     runs = res.summary["timing"]["runs"]
     row.cost = sum(r["wall_time"] for r in runs) / max(runs[0]["wall_time"], 1e-9)
     tru = true_errors(setup, engine, res, res.summary["dt"], v["dt_reported"])
+    # an advisory channel (the raw acceleration's peak) is not judged, but never silent: whenever its true error is
+    # above the tolerance the run must carry its warning (verification.advisories); the judged channels as before
+    for name in [k for k in tru if vf.advisory(k)]:
+        if tru[name] > d.tolerance and not any(name in w for w in res.summary.get("warnings") or []):
+            row.status, row.message = "defect", f"{name} {tru[name]:.3g} % off without a warning"
+        del tru[name]
     row.true_channel = max(tru, key=tru.get)
     row.true, row.estimate_there = tru[row.true_channel], v["channels"][row.true_channel]["error"]
     return row, res
@@ -351,6 +358,8 @@ def _outcome(d: Draw, folder: Path, engines, judge_refusals: bool) -> list:
             bad = _absurd(res)
             if bad:
                 row.status, row.message = "defect", bad
+            elif row.status == "defect":  # found by run_one (an advisory channel off without its warning)
+                continue
             elif row.status == "complete":
                 row.rmsd = 100.0 * midspan_rmsd(res, ref, setup.bridge.spans)
             else:

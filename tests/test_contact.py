@@ -247,7 +247,8 @@ def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
     # but the landings are located within the step (the step force), so step halving still observes second
     # order (measured 1.7-2.4) and the estimate holds: every channel's true error (the same model at a
     # sixteenth of the reported step) within its estimate and the tolerance (measured: body 0.0036 % true,
-    # 0.0051 % estimated; the unfiltered acceleration peak governs, 0.24 % true, 0.29 % estimated)
+    # 0.0051 % estimated); the unfiltered acceleration peak is measured, not judged (verification.ADVISORY):
+    # within the tolerance, or warned
     import vbcs_mb.api as vb
     import vbcs_mb.verification as vf
 
@@ -255,7 +256,7 @@ def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
     sc = vb.load("scenarios/case1.toml", sets)
     r = vb.run(sc)
     v = r.verification
-    assert v["status"] == "verified" and v["steps"] == [1e-3, 5e-4, 2.5e-4, 1.25e-4]
+    assert v["status"] == "verified" and v["steps"][:3] == [1e-3, 5e-4, 2.5e-4]
     assert r.summary["separations"] == 4 and r.summary["contact_force_min"] == 0.0  # the reported run's flights
     for name in ("span1.mid.disp", "car1.body.disp", "contact1.force_30hz", "contact1.force.peak"):
         assert 1.6 < v["channels"][name]["order"] < 2.5, name
@@ -268,4 +269,7 @@ def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
     B = vf.compared(setup, vf.on_grid(fine.channels, round(setup.dt / h), n), setup.dt)
     for name, d in v["channels"].items():
         true = vf._rel(A[name] - B[name], float(np.linalg.norm(B[name])))
+        if vf.advisory(name):
+            assert true <= v["tolerance"] or any(name in w for w in r.warnings), (name, true, d)
+            continue
         assert true <= d["error"] and true <= v["tolerance"], (name, true, d)

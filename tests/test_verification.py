@@ -246,3 +246,20 @@ def test_the_pre_checks_advice_is_rounded_down_and_holds_for_every_rule(sets):
     assert f"{advised:.3g}" == f"{advised:g}"  # three digits at most
     make_engine("handcoded", vb.load(CASE1, over[:-2] + [f"run.dt={advised}", 'handcoded.integrator="cr"',
                                                           "bridge.elements_per_span=10"]).to_setup()).close()
+
+
+def test_the_raw_acceleration_peak_is_measured_and_warned_not_judged():
+    # an undamped FE bridge's top modes ring: its unfiltered acceleration peak may not converge at any step a run
+    # can afford (Case 1 in Exudyn: 8 % at 31 us); the 30 Hz acceleration governs, the peak gets a warning
+    import vbcs_mb.verification as vf
+
+    block = {"dt_reported": 2.5e-4, "channels": {
+        "span1.mid.disp": {"error": 0.3, "order": 2.0},
+        "span1.mid.acc_30hz": {"error": 0.9, "order": 1.8},
+        "span1.mid.acc.peak": {"error": 8.17, "order": None, "oscillating": True}}}
+    assert vf.governing(block) == ("span1.mid.acc_30hz", 0.9)
+    (line,) = vf.advisories(block, 2.0)
+    assert line.startswith("verification: span1.mid.acc.peak (the unfiltered acceleration's peak) is not converged: "
+                           "estimated 8.17 % at dt = 0.00025 s (oscillating), above run.tolerance 2 %")
+    block["channels"]["span1.mid.acc.peak"]["error"] = 1.0
+    assert vf.advisories(block, 2.0) == []

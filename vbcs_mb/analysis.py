@@ -63,8 +63,13 @@ def settle_time(fc=30.0) -> float:
     return 3.0 / fc
 
 
-def deck_acceleration_peak(acc, dt, fc=30.0) -> tuple[float | None, int | None]:
+def deck_acceleration_peak(acc, dt, fc=30.0, stride=1) -> tuple[float | None, int | None]:
     """max |low-passed deck acceleration| that no filter edge can set, and its sample index.
+
+    ``stride``: the record is reported every stride-th sample (a verified run's finest run on the output grid):
+    it is low-passed on its own grid (step dt) before it is sampled, since the top modes of a finer run, sampled
+    on the coarser grid, alias below 30 Hz (Exudyn's undamped Case 1 at 0.125 ms sampled every 1 ms: its 30 Hz
+    band moved by 7 % against the run at 0.25 ms; low-passed first, by 0.008 %).
 
     The record starts at rest (bridge undeformed, first contact at the support), so the
     acceleration before t = 0 is exactly zero: the record is padded with ``settle_time``
@@ -82,7 +87,7 @@ def deck_acceleration_peak(acc, dt, fc=30.0) -> tuple[float | None, int | None]:
     >>> round(peak, 4), k <= len(t) - 100
     (1.0, True)
     """
-    y = np.abs(lowpass_from_rest(acc, dt, fc))
+    y = np.abs(lowpass_from_rest(acc, dt, fc))[::stride]
     if not len(y):
         return None, None
     k = int(np.argmax(y))
@@ -112,10 +117,12 @@ def free_vibration_tail(bridge, fc=30.0) -> float:
     return 1.0 / bridge.frequency(1) + settle_time(fc)
 
 
-def summarize(setup, data: dict, flights=None) -> dict:
+def summarize(setup, data: dict, flights=None, deck=None) -> dict:
     """Peaks, DAF, filtered deck acceleration, contact-force extremes and the wheels' contact
     (:func:`vbcs_mb.wheels.wheel_fields`, with the engine's flight log ``flights``) of a run; a
-    ``"warnings"`` list when the wheels' contact makes the result unphysical."""
+    ``"warnings"`` list when the wheels' contact makes the result unphysical. ``deck``: {span: the 30 Hz deck
+    acceleration's peak} when computed on a finer grid than ``data``'s (:func:`deck_acceleration_peak`'s
+    ``stride``)."""
     from .wheels import wheel_fields
 
     t = data["t"]
@@ -126,7 +133,8 @@ def summarize(setup, data: dict, flights=None) -> dict:
     for j in range(spans):
         q = np.max(np.abs(qs[:, j]))
         daf[f"span{j + 1}"] = float(peaks[f"span{j + 1}.mid.disp"] / q) if q > 0 else None
-    acc = {f"span{j}": deck_acceleration_peak(data[f"span{j}.mid.acc"], setup.dt)[0] for j in range(1, spans + 1)}
+    acc = deck or {f"span{j}": deck_acceleration_peak(data[f"span{j}.mid.acc"], setup.dt)[0]
+                   for j in range(1, spans + 1)}
     static = vehicle_system(setup.vehicle).static_loads
     forces = np.array([data[f"{c.name}.force"] for c in setup.vehicle.contacts])
     loaded = static > 0

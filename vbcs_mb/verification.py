@@ -8,7 +8,8 @@ A run is repeated at dt/2 (and dt/4, ... where needed) with everything else the 
   (zero-phase 4th-order Butterworth at 30 Hz, from rest), and ``span{j}.mid.acc.peak``, the peak
   of the unfiltered midspan acceleration (what the summary reports of it: the history above
   30 Hz is the top kept modes ringing, dephased by any step's period error: Case 1 at 1 ms is
-  32 % RMSD off the converged history there, and converges to 2 % only at 0.125 ms);
+  32 % RMSD off the converged history there, and converges to 2 % only at 0.125 ms), measured,
+  stated and warned about but not judged (:data:`ADVISORY`);
 - ``{body}.disp`` of every vehicle body and ``{body}.acc_30hz``, its acceleration (the second
   difference of its displacement, low-passed at 30 Hz: the 30 Hz filter takes away the
   difference's noise, the band a ride-comfort or car-body check reads);
@@ -123,6 +124,24 @@ def compared(setup, rows: dict, dt: float) -> dict:
             if cut > 0 or not k.endswith("_30hz")}
 
 
+def compared_run(setup, rows: dict, h: float, stride: int, n: int) -> dict:
+    """:func:`compared` of a run at step h on the common grid (every ``stride``-th row, n + 1 points, step
+    stride h), its deck accelerations low-passed on the run's own grid before they are sampled: a finer run's top
+    modes, sampled on the coarser grid, alias below 30 Hz (Exudyn's undamped Case 1 to 0.2 s: the 30 Hz band's
+    differences between runs at 1, 0.5, 0.25, 0.125 ms, sampled every 1 ms, were 0.15, 0.64, 7.1 %: diverging;
+    low-passed first, 0.14, 0.033, 0.008 %: second order). The stride-1 run is :func:`compared` itself."""
+    from .analysis import lowpass
+
+    out = compared(setup, on_grid(rows, stride, n), stride * h)
+    m = int(math.ceil(_settle() / h))
+    for j in range(1, setup.bridge.spans + 1):
+        name = f"span{j}.mid.acc_30hz"
+        if stride > 1 and name in out:  # from rest, on the run's grid; then the common grid's points
+            y = lowpass(np.concatenate([np.zeros(m), rows[f"span{j}.mid.acc"]]), h)[m:]
+            out[name] = y[: stride * n + 1: stride][: out[name].size]
+    return out
+
+
 def differences(levels: list) -> dict:
     """{channel: [d_0, d_1, ...]} (percent) between consecutive runs (``levels``: on_grid dicts, coarse first)."""
     fine = levels[-1]
@@ -192,6 +211,8 @@ def verify_levels(levels: list, steps: list) -> dict:
         out[name] = {"error": _finite(E), "order": None if p is None else round(p, 3)}
         if wave:
             out[name]["oscillating"] = True
+        if advisory(name):
+            out[name]["advisory"] = True
         scale = float(np.linalg.norm(fine[name]))
         earlier[name] = [_rel(levels[i][name] - fine[name], scale) + E for i in range(len(levels) - 1)] + [E]
     return {"channels": out, "level_errors": earlier}
@@ -201,11 +222,59 @@ def _finite(x):
     return float(x) if np.isfinite(x) else None
 
 
+#: channels measured and reported but not judged (advisory): the peak of the unfiltered midspan acceleration. It
+#: is set by the model's highest modes ringing, beyond what the model represents: the hand-coded engine keeps the
+#: modes to its cut-off (43 Hz on Case 1), Exudyn's FE bridge every one of its mesh (to thousands of Hz, where a
+#: beam mesh's frequencies are no longer the beam's), and an undamped bridge never lets them die out, so the peak
+#: converges only once the step resolves them (Case 1 in Exudyn: +-5 % between halvings, still 8 % at 31 us,
+#: oscillating, every judged channel within 0.3 % at 0.25 ms). The design check reads the 30 Hz acceleration
+#: (EN 1990 A2.4.4.2.1: ``span{j}.mid.acc_30hz``, judged). An advisory channel is estimated like every other one
+#: and flagged ``"advisory": true`` in the block; above the tolerance it is a warning of the run
+#: (:func:`advisories`), never silent; a non-finite one is judged (governs: a NaN is never accepted).
+ADVISORY = (".acc.peak",)
+
+
+def advisory(name: str) -> bool:
+    """Whether a channel is measured but not judged (:data:`ADVISORY`).
+
+    >>> advisory("span2.mid.acc.peak"), advisory("span2.mid.acc_30hz"), advisory("contact1.force.peak")
+    (True, False, False)
+    """
+    return name.endswith(ADVISORY)
+
+
+def judged(channels: dict) -> list:
+    """The names of ``channels`` (name: {"error", ...}) that decide a run: every one but the advisory ones whose
+    estimate is finite; all of them if nothing else is compared."""
+    out = [k for k, c in channels.items() if not advisory(k) or c["error"] is None]
+    return out or list(channels)
+
+
 def governing(block: dict):
-    """(channel, error) with the largest estimate (None errors: not finite, govern first)."""
+    """(channel, error) with the largest estimate among the judged channels (:func:`judged`; None errors: not
+    finite, govern first)."""
     ch = block["channels"]
-    name = max(ch, key=lambda k: math.inf if ch[k]["error"] is None else ch[k]["error"])
+    name = max(judged(ch), key=lambda k: math.inf if ch[k]["error"] is None else ch[k]["error"])
     return name, ch[name]["error"]
+
+
+def advisories(block: dict, tolerance: float) -> list:
+    """One warning line for each advisory channel whose (finite) estimated error is above ``tolerance``.
+
+    >>> block = {"dt_reported": 2.5e-4, "channels": {"span1.mid.acc.peak": {"error": 6.1, "oscillating": True},
+    ...                                               "span1.mid.acc_30hz": {"error": 0.31}}}
+    >>> advisories(block, 2.0)[0][:106]
+    "verification: span1.mid.acc.peak (the unfiltered acceleration's peak) is estimated 6.1 % off at dt = 0.00025"
+    """
+    out = []
+    for name, c in block["channels"].items():
+        if advisory(name) and c["error"] is not None and c["error"] > tolerance:
+            span = name.split(".")[0]
+            out.append(f"verification: {name} (the unfiltered acceleration's peak) is estimated {c['error']:.3g} % "
+                       f"off at dt = {block['dt_reported']:g} s{' (oscillating)' if c.get('oscillating') else ''}, "
+                       f"above run.tolerance {tolerance:g} %: advisory, not judged (the model's top modes ringing); "
+                       f"the EN 1990 deck acceleration {span}.mid.acc_30hz is judged")
+    return out
 
 
 def step_for(h: float, error: float, order, tolerance: float, oscillating: bool = False) -> float:

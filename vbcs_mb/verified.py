@@ -6,7 +6,8 @@ vehicle, the compiled kernels), compares every channel the summary reports on
 (:mod:`vbcs_mb.verification`) and
 
 - accepts when the estimated error of the finest run is within ``run.tolerance`` on every
-  channel; two runs cannot observe the order, so a run at h/4 is added unless the two-run
+  judged channel (the advisory ones, :data:`vbcs_mb.verification.ADVISORY`, are estimated and,
+  above the tolerance, warned about in one line each); two runs cannot observe the order, so a run at h/4 is added unless the two-run
   estimate (the GCI's factor 3) is within a quarter of the tolerance (TWO_RUNS);
 - otherwise, with "on", halves again (a one-line notice in the summary's ``warnings``)
   while the resource estimate allows (:func:`vbcs_mb.estimate.check_resources` of the next
@@ -128,6 +129,8 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
         h_m, stride = levels[-1][0], int(round(out_dt / levels[-1][0]))
         levels[-1] = (h_m, level(h_m, hook=lambda eng: _every(on_first(eng), stride)))
     block.update(mode=mode, status="verified", verified_dt=verified[0][0] if verified else None)
+    for line in vf.advisories(block, tol):
+        notice(line)
     return _report(setup, levels[-1], levels, out_dt, block, notices)
 
 
@@ -201,7 +204,7 @@ def _grids(setup, levels):
     h0 = levels[0][0]
     n = int(round(setup.t_end / h0))
     n = min(n, *(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels))
-    return [vf.compared(setup, vf.on_grid(r.channels, int(round(h0 / h)), n), h0) for h, r in levels]
+    return [vf.compared_run(setup, r.channels, h, int(round(h0 / h)), n) for h, r in levels]
 
 
 def _block(setup, levels, tol) -> dict:
@@ -222,10 +225,13 @@ def _block(setup, levels, tol) -> dict:
 def _level_table(setup, levels, chans) -> list:
     grids = _grids(setup, levels)
     fine = grids[-1]
+    judge = set(vf.judged(chans))
     rows = []
     for (h, r), g in zip(levels, grids):
         worst = 0.0
         for name, x in fine.items():
+            if name not in judge:  # measured, not judged (verification.ADVISORY)
+                continue
             E = chans[name]["error"]
             e = math.inf if E is None else vf._rel(g[name] - x, float(np.linalg.norm(x))) + E
             worst = max(worst, e)
@@ -294,7 +300,11 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
                              "runs": [{"dt": x, "wall_time": r.summary["timing"]["wall_time_total"]}
                                       for x, r in levels]}
     if res.status in ("complete", "interrupted") and len(channels["t"]) >= 3:
-        summary.update(summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights")))
+        from .analysis import deck_acceleration_peak
+
+        deck = {f"span{j}": deck_acceleration_peak(res.channels[f"span{j}.mid.acc"], h, stride=stride)[0]
+                for j in range(1, setup.bridge.spans + 1)}  # low-passed on the run's own grid, then sampled
+        summary.update(summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights"), deck))
     summary["verification"] = block
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices

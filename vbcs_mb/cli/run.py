@@ -58,9 +58,11 @@ def cmd_run(args) -> int:
     v = s.get("verification") or {}
     if v.get("status") == "verified":
         g = v["governing"]
-        print(f"verified: estimated error <= {g['error']:.2g} % on every channel (largest: {g['channel']}; "
+        advisory = [f"{k} {'not finite' if c['error'] is None else format(c['error'], '.2g') + ' %'}"
+                    for k, c in v["channels"].items() if c.get("advisory")]  # estimated, not judged
+        print(f"verified: estimated error <= {g['error']:.2g} % on every channel it judges (largest: {g['channel']}; "
               f"run.tolerance {v['tolerance']:g} %), reported run at dt = {v['dt_reported']:g} s, "
-              f"{v['runs']} runs")
+              f"{v['runs']} runs" + (f"; advisory, not judged: {', '.join(advisory)}" if advisory else ""))
     print(f"results in {out}/ (timeseries.csv, summary.json)")
     return 0 if s["status"] == "complete" else 130
 
