@@ -271,8 +271,8 @@ def true_errors(setup, engine: str, res, out_dt: float, h: float) -> dict:
         eng.close()
     stride = int(round(out_dt / (h / FINER)))
     n = min(len(res.channels["t"]) - 1, (len(fine.channels["t"]) - 1) // stride)  # rounding of t_end / dt
-    rows = vf.on_grid(fine.channels, stride, n)
-    A, B = vf.compared(setup, vf.on_grid(res.channels, 1, n), out_dt), vf.compared(setup, rows, out_dt)
+    res = replace(res, channels=vf.on_grid(res.channels, 1, n))
+    A, B = vf.reported(setup, res, out_dt), vf.compared_run(setup, fine.channels, h / FINER, stride, n)
     return {k: vf._rel(A[k] - B[k], float(np.linalg.norm(B[k]))) for k in A}
 
 

@@ -246,9 +246,10 @@ def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
     # Case 1 on class D at 300 km/h lifts its wheel off 4 times: the channels are not smooth at the touchdowns,
     # but the landings are located within the step (the step force), so step halving still observes second
     # order (measured 1.7-2.4) and the estimate holds: every channel's true error (the same model at a
-    # sixteenth of the reported step) within its estimate and the tolerance (measured: body 0.0036 % true,
-    # 0.0051 % estimated); the unfiltered acceleration peak is measured, not judged (verification.ADVISORY):
-    # within the tolerance, or warned
+    # sixteenth of the reported step) within its estimate and the tolerance (measured at 0.25 ms: body 0.015 %
+    # true, 0.021 % estimated; the contact force's extremes govern, 0.020 % true, 0.025 % estimated); the
+    # unfiltered acceleration peak is measured, not judged (verification.ADVISORY): oscillating between its local
+    # maxima, estimated 17 % (0.86 % true), so warned
     import vbcs_mb.api as vb
     import vbcs_mb.verification as vf
 
@@ -256,7 +257,8 @@ def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
     sc = vb.load("scenarios/case1.toml", sets)
     r = vb.run(sc)
     v = r.verification
-    assert v["status"] == "verified" and v["steps"][:3] == [1e-3, 5e-4, 2.5e-4]
+    assert v["status"] == "verified" and v["steps"] == [1e-3, 5e-4, 2.5e-4]
+    assert v["governing"]["channel"] == "contact1.force.peak"
     assert r.summary["separations"] == 4 and r.summary["contact_force_min"] == 0.0  # the reported run's flights
     for name in ("span1.mid.disp", "car1.body.disp", "contact1.force_30hz", "contact1.force.peak"):
         assert 1.6 < v["channels"][name]["order"] < 2.5, name
@@ -265,11 +267,12 @@ def test_a_verified_run_with_lift_off_reports_an_error_that_holds():
     h = v["dt_reported"] / 16
     fine = simulate(make_engine("handcoded", replace(setup, dt=h, verify="level")), None, analyse=False)
     n = len(r.t) - 1
-    A = vf.compared(setup, r.channels, setup.dt)
-    B = vf.compared(setup, vf.on_grid(fine.channels, round(setup.dt / h), n), setup.dt)
+    A = vf.reported(setup, r, setup.dt)
+    B = vf.compared_run(setup, fine.channels, h, round(setup.dt / h), n)
     for name, d in v["channels"].items():
         true = vf._rel(A[name] - B[name], float(np.linalg.norm(B[name])))
-        if vf.advisory(name):
-            assert true <= v["tolerance"] or any(name in w for w in r.warnings), (name, true, d)
+        if vf.advisory(name):  # warned exactly when its estimate is above the tolerance
+            assert d["advisory"] and any(name in w for w in r.warnings) == (d["error"] > v["tolerance"]), name
+            assert true <= v["tolerance"] or d["error"] > v["tolerance"], (name, true, d)
             continue
         assert true <= d["error"] and true <= v["tolerance"], (name, true, d)

@@ -76,44 +76,48 @@ def test_case1_reports_the_finest_run_with_its_error_and_the_error_is_right():
     sc = vb.load(CASE1, **SHORT)
     r = vb.run(sc)
     v = r.verification
-    # 1, 0.5 ms: the two runs' estimate (1.2 %, the 30 Hz deck acceleration) is above a quarter of 2 %, so a third
-    # run at 0.25 ms observes the order
-    assert v["status"] == "verified" and v["mode"] == "on" and v["steps"] == [1e-3, 5e-4, 2.5e-4]
-    assert v["dt_reported"] == 2.5e-4 and v["channels"]["span1.mid.disp"]["order"] is not None
+    # 1, 0.5 ms: the two runs' estimate (0.21 %, the 30 Hz deck acceleration, the largest judged channel) is within
+    # a quarter of 2 %: accepted without a third run; the unfiltered peak, advisory, is estimated at 1.5 %
+    assert v["status"] == "verified" and v["mode"] == "on" and v["steps"] == [1e-3, 5e-4]
+    assert v["dt_reported"] == 5e-4 and v["channels"]["span1.mid.disp"]["order"] is None  # two runs: no order
     assert r.summary["dt"] == 1e-3 and len(r.t) == 501  # the output grid is the step asked for
     g = v["governing"]
-    assert g["error"] <= v["tolerance"] and g["channel"] in v["channels"]
+    assert g["error"] <= verified.TWO_RUNS * v["tolerance"] and g["channel"] == "span1.mid.acc_30hz"
     assert set(v["channels"]) >= {"span1.mid.disp", "span1.mid.acc.peak", "span1.mid.acc_30hz", "car1.body.disp",
                                   "car1.body.acc_30hz", "contact1.force.peak", "contact1.force_30hz"}
-    # the truth: the same model at a sixteenth of the reported step; every channel within its estimate
+    assert [k for k, c in v["channels"].items() if c.get("advisory")] == ["span1.mid.acc.peak"]
+    # the truth: the same model at a sixteenth of the reported step; every channel within its estimate (measured:
+    # 30 Hz deck acceleration 0.070 % true, 0.21 % estimated; the peak 0.39 % true, 1.5 % estimated)
     setup = sc.to_setup()
-    eng = make_engine("handcoded", replace(setup, dt=v["dt_reported"] / 16))
-    fine = simulate(eng, None, analyse=False)
-    A = vf.compared(setup, r.channels, 1e-3)
-    B = vf.compared(setup, vf.on_grid(fine.channels, round(1e-3 / (v["dt_reported"] / 16)), 500), 1e-3)
+    h = v["dt_reported"] / 16
+    fine = simulate(make_engine("handcoded", replace(setup, dt=h)), None, analyse=False)
+    A = vf.reported(setup, r, 1e-3)
+    B = vf.compared_run(setup, fine.channels, h, round(1e-3 / h), 500)
     for name, d in v["channels"].items():
         true = vf._rel(A[name] - B[name], float(np.linalg.norm(B[name])))
         assert true <= d["error"] * 1.01 + 1e-9, (name, true, d)
 
 
 def test_a_run_beyond_its_tolerance_is_refined_with_a_notice_or_refused_in_one_line(tmp_path):
-    # 0.5 %: the 30 Hz deck acceleration at 1 ms is ~1 % off; "on" halves until it holds, "refuse" refuses
-    sc = vb.load(CASE1, bridge=EL, run={"tolerance": 0.5, "t_end": 0.5})
+    # a judged channel beyond the tolerance: from 6 ms (central differences, 2 %), the 30 Hz deck acceleration is
+    # estimated 4.95 % off at 1.5 ms from the runs at 6, 3, 1.5 ms (observed order below 0.5: not yet asymptotic);
+    # "on" halves once (0.25 % at 0.75 ms), "refuse" refuses naming it, with the cautious step of order 0.5
+    sc = vb.load(CASE1, bridge=EL, run={"t_end": 0.5, "dt": 0.006})
     r = vb.run(sc)
     v = r.verification
-    assert v["status"] == "verified" and v["runs"] >= 3 and v["governing"]["error"] <= 0.5
-    assert any("repeating at dt" in w for w in r.warnings)
+    assert v["status"] == "verified" and v["steps"] == [6e-3, 3e-3, 1.5e-3, 7.5e-4] and v["governing"]["error"] <= 2
+    assert [w.split(" is ")[0] for w in r.warnings if "repeating at dt" in w] == ["verification: span1.mid.acc_30hz"]
     args = [sys.executable, "-m", "vbcs_mb.cli", "run", str(CASE1), "--out", str(tmp_path / "o"), "--set",
-            "run.tolerance=0.5", "--set", 'run.verify="refuse"', "--set", "run.t_end=0.5", "--set",
-            "bridge.elements_per_span=20"]
+            'run.verify="refuse"', "--set", "run.t_end=0.5", "--set", "bridge.elements_per_span=20", "--set",
+            "run.dt=0.006"]
     p = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
-    assert "run.dt: the estimated error of" in p.stderr and "use run.dt <= " in p.stderr
+    assert "run.dt: the estimated error of span1.mid.acc_30hz is " in p.stderr and "use run.dt <= " in p.stderr
     assert not (tmp_path / "o").exists()  # a refused run leaves no result behind
     advised = float(p.stderr.rsplit("use run.dt <= ", 1)[1].split(" s")[0])
     # following the advice: accepted (refuse mode), and right against the finer run
-    ok = vb.run(vb.load(CASE1, bridge=EL, run={"tolerance": 0.5, "t_end": 0.5, "dt": advised, "verify": "refuse"}))
-    assert ok.verification["status"] == "verified" and ok.verification["governing"]["error"] <= 0.5
+    ok = vb.run(vb.load(CASE1, bridge=EL, run={"t_end": 0.5, "dt": advised, "verify": "refuse"}))
+    assert ok.verification["status"] == "verified" and ok.verification["governing"]["error"] <= 2
 
 
 def test_dt_auto_finds_the_coarsest_step_that_meets_the_tolerance():
@@ -250,16 +254,63 @@ def test_the_pre_checks_advice_is_rounded_down_and_holds_for_every_rule(sets):
 
 def test_the_raw_acceleration_peak_is_measured_and_warned_not_judged():
     # an undamped FE bridge's top modes ring: its unfiltered acceleration peak may not converge at any step a run
-    # can afford (Case 1 in Exudyn: 8 % at 31 us); the 30 Hz acceleration governs, the peak gets a warning
-    import vbcs_mb.verification as vf
-
+    # can afford (Case 1 in Exudyn: 8 % at 31 us); the judged channels govern, the peak gets a warning; a judged
+    # channel above the tolerance governs whatever the peak's estimate; a peak that is not finite is judged
     block = {"dt_reported": 2.5e-4, "channels": {
         "span1.mid.disp": {"error": 0.3, "order": 2.0},
         "span1.mid.acc_30hz": {"error": 0.9, "order": 1.8},
         "span1.mid.acc.peak": {"error": 8.17, "order": None, "oscillating": True}}}
     assert vf.governing(block) == ("span1.mid.acc_30hz", 0.9)
     (line,) = vf.advisories(block, 2.0)
-    assert line.startswith("verification: span1.mid.acc.peak (the unfiltered acceleration's peak) is not converged: "
-                           "estimated 8.17 % at dt = 0.00025 s (oscillating), above run.tolerance 2 %")
+    assert line == ("verification: span1.mid.acc.peak (the unfiltered acceleration's peak) is estimated 8.17 % off "
+                    "at dt = 0.00025 s (oscillating), above run.tolerance 2 %: advisory, not judged (the model's top "
+                    "modes ringing); the EN 1990 deck acceleration span1.mid.acc_30hz is judged")
+    block["channels"]["span1.mid.acc_30hz"]["error"] = 2.5
+    assert vf.governing(block) == ("span1.mid.acc_30hz", 2.5)
     block["channels"]["span1.mid.acc.peak"]["error"] = 1.0
     assert vf.advisories(block, 2.0) == []
+    block["channels"]["span1.mid.acc.peak"]["error"] = None
+    assert vf.governing(block) == ("span1.mid.acc.peak", None) and vf.advisories(block, 2.0) == []
+
+
+def test_exudyn_case1_is_accepted_with_its_raw_peak_advisory(tmp_path, capsys):
+    # vbcs run of Case 1 in Exudyn (its 50 undamped elements, to 0.2 s: the entry and the first 7 m), verified: the
+    # unfiltered peak is estimated 3.1 % off at 0.5 ms (judged, it was refined to 31 us and refused at 8 %); the
+    # judged channels are within 0.15 % at two runs, so it is accepted, the peak stated and warned as advisory
+    from vbcs_mb import cli
+
+    rc = cli.main(["run", str(CASE1), "--engine", "exudyn", "--out", str(tmp_path / "r"), "--set", "run.t_end=0.2"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    (warning,) = err.splitlines()
+    assert warning.startswith("vbcs: warning: verification: span1.mid.acc.peak (the unfiltered acceleration's peak) "
+                              "is estimated ") and "advisory, not judged" in warning
+    assert "verified: " in out and "; advisory, not judged: span1.mid.acc.peak " in out
+    v = json.loads((tmp_path / "r/summary.json").read_text())["verification"]
+    peak = v["channels"]["span1.mid.acc.peak"]
+    assert v["status"] == "verified" and v["steps"] == [1e-3, 5e-4]
+    assert peak["advisory"] is True and peak["error"] > v["tolerance"]
+    judged = {k: c["error"] for k, c in v["channels"].items() if not c.get("advisory")}
+    assert v["governing"] == {"channel": max(judged, key=judged.get), "error": max(judged.values()), "order": None}
+    assert max(judged.values()) <= verified.TWO_RUNS * v["tolerance"]
+
+
+def test_the_deck_acceleration_is_low_passed_before_it_is_sampled():
+    # a finer run's top modes ring above the coarse grid's Nyquist frequency: 1005 Hz sampled every 1 ms reads as
+    # 5 Hz, inside the 30 Hz band. The verification's 30 Hz channel and the summary's deck acceleration low-pass the
+    # run on its own grid (8 kHz here) first: the 1005 Hz ringing, 3 x the 2 Hz signal, leaves them as they are
+    from vbcs_mb.analysis import deck_acceleration_peak, lowpass_from_rest
+
+    setup = vb.load(CASE1, run={"t_end": 1.0}).to_setup()
+    h, stride, n = 1.25e-4, 8, 1000
+    t = np.arange(8001) * h
+    slow = np.sin(2 * np.pi * 2 * t)
+    ring = 3 * np.sin(np.pi / 2 * np.minimum(t / 0.2, 1.0)) ** 2 * np.sin(2 * np.pi * 1005 * t)  # from rest
+    rows = {"t": t, "span1.mid.disp": slow, "span1.mid.acc": slow + ring,
+            "car1.body.disp": slow, "contact1.force": 5e4 + slow}
+    got = vf.compared_run(setup, rows, h, stride, n)["span1.mid.acc_30hz"]
+    clean = vf.compared_run(setup, {**rows, "span1.mid.acc": slow}, h, stride, n)["span1.mid.acc_30hz"]
+    sampled = lowpass_from_rest(rows["span1.mid.acc"][::stride], 1e-3)  # sampled first: aliased to 5 Hz
+    assert np.abs(got - clean).max() < 1e-4 and np.abs(sampled[:got.size] - clean).max() > 1.0
+    assert abs(deck_acceleration_peak(rows["span1.mid.acc"], h, stride=stride)[0] - 1.0) < 1e-3
+    assert deck_acceleration_peak(rows["span1.mid.acc"][::stride], 1e-3)[0] > 2.0

@@ -142,6 +142,17 @@ def compared_run(setup, rows: dict, h: float, stride: int, n: int) -> dict:
     return out
 
 
+def reported(setup, result, dt: float) -> dict:
+    """:func:`compared` of a reported result (rows on its output grid, step dt): its deck accelerations' 30 Hz
+    bands as the verification compared them (``result.parts["deck_30hz"]``: low-passed on the finest run's own
+    grid, then sampled), where the run was finer than its output grid."""
+    out = compared(setup, result.channels, dt)
+    for name, x in (result.parts.get("deck_30hz") or {}).items():
+        if name in out:
+            out[name] = x[: out[name].size]
+    return out
+
+
 def differences(levels: list) -> dict:
     """{channel: [d_0, d_1, ...]} (percent) between consecutive runs (``levels``: on_grid dicts, coarse first)."""
     fine = levels[-1]
@@ -263,7 +274,7 @@ def advisories(block: dict, tolerance: float) -> list:
 
     >>> block = {"dt_reported": 2.5e-4, "channels": {"span1.mid.acc.peak": {"error": 6.1, "oscillating": True},
     ...                                               "span1.mid.acc_30hz": {"error": 0.31}}}
-    >>> advisories(block, 2.0)[0][:106]
+    >>> advisories(block, 2.0)[0][:108]
     "verification: span1.mid.acc.peak (the unfiltered acceleration's peak) is estimated 6.1 % off at dt = 0.00025"
     """
     out = []

@@ -155,9 +155,24 @@ def _every(hook, stride):
 def _build(setup, engine, h):
     from .engines import make_engine
 
-    # t_end on the asked grid: every run ends on its last point (round(t_end / h) would drop it for some t_end);
     # "level": the pre-check's slack applies
-    return make_engine(engine, replace(setup, dt=h, t_end=setup.n_steps * setup.dt, verify="level"))
+    return make_engine(engine, replace(setup, dt=h, t_end=_t_end(setup), verify="level"))
+
+
+def _t_end(setup) -> float:
+    """Every run's end: t_end on the asked grid, so every run ends on its last point (round(t_end / h) would drop
+    it for some t_end); with ``run.dt = "auto"`` on the grid of the coarsest step the search may reach
+    (2^MAX_DOUBLINGS x the first), and not before t_end, so the output grid reaches t_end whatever step it
+    verifies (Case 1 to 0.5 s from 0.635 ms verified at 5.08 ms: its grid ended at 0.49784 s before).
+
+    >>> from types import SimpleNamespace as S
+    >>> round(_t_end(S(t_end=0.5, dt=0.635e-3, n_steps=787, dt_auto=True)), 5)   # 99 steps of 5.08 ms
+    0.50292
+    """
+    if not setup.dt_auto:
+        return setup.n_steps * setup.dt
+    k = 2**MAX_DOUBLINGS
+    return math.ceil(setup.t_end / (k * setup.dt) - 1e-9) * k * setup.dt
 
 
 def _start(setup, engine, mode, notice) -> tuple:
@@ -202,8 +217,7 @@ def _fits(setup, engine, h, allow_large) -> bool:
 def _grids(setup, levels):
     """Every run's verified channels on the coarsest of ``levels``' grid."""
     h0 = levels[0][0]
-    n = int(round(setup.t_end / h0))
-    n = min(n, *(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels))
+    n = min(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels)  # every run ends at _t_end
     return [vf.compared_run(setup, r.channels, h, int(round(h0 / h)), n) for h, r in levels]
 
 
@@ -308,7 +322,9 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
     summary["verification"] = block
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices
-    return Result(channels, summary)
+    n = len(channels["t"]) - 1
+    deck = {k: v for k, v in vf.compared_run(setup, res.channels, h, stride, n).items() if k.endswith("mid.acc_30hz")}
+    return Result(channels, summary, parts={"deck_30hz": deck} if stride > 1 else {})
 
 
 def reference_run(engine: str, setup, out, provenance, signals) -> Result:
