@@ -50,8 +50,9 @@ SECTIONS = {
         "tail": Param("auto", "s", "with t_end = \"auto\": free vibration after the last contact leaves the bridge; "
                                    "\"auto\" = one period of the first mode + the 30 Hz filter's settle time (0.1 s)",
                       "float|auto", "nonneg"),
-        "tolerance": Param("auto", "%", "the accuracy every reported channel must have (paper Eq. 17 RMSD against "
-                                        "the converged solution, measured by step halving with run.verify; "
+        "tolerance": Param("auto", "%", "the accuracy every judged channel must have (paper Eq. 17 RMSD against "
+                                        "the converged solution, measured by step halving with run.verify; the "
+                                        "unfiltered acceleration peak is estimated and warned about, not judged: "
                                         "docs/verification.md); \"auto\": 2 %", "float|auto", "positive"),
         "verify": Param("on", "-", "solution verification: \"on\" repeats the run at dt/2 (dt/4, ...), "
                                    "reports the finest run with its measured error and refines until "
