@@ -277,6 +277,34 @@ def test_h15_result_write_and_perturb_keep_the_same_discipline(tmp_path, capsys)
     assert [p.name for p in mine.iterdir()] == ["x"] and [p.name for p in theirs.iterdir()] == ["x"]
 
 
+def test_h15b_tables_keep_the_same_discipline(tmp_path, capsys, monkeypatch):
+    # the tables' folder holds many runs and a tables.md: a folder of the user's is refused before anything runs
+    # (its own tables.md was overwritten), and so is a second writer
+    from vbcs_mb import api
+    from vbcs_mb.lockfile import Lock
+    from vbcs_mb.studies import tables
+
+    monkeypatch.setattr(tables, "run_tables", lambda *a, **k: pytest.fail("ran into a folder it must refuse"))
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "tables.md").write_text("my notes")
+    with pytest.raises(VbcsError, match="the folder exists and is not a vbcs result"):
+        api.tables(ROOT / "scenarios", mine)
+    code, o, err = cli(capsys, "tables", "--csi", "--out", mine)
+    assert code == 2 and "the folder exists and is not a vbcs result" in one_line(err)
+    assert (mine / "tables.md").read_text() == "my notes" and [p.name for p in mine.iterdir()] == ["tables.md"]
+    held = Lock(tmp_path / "t").acquire()
+    try:
+        with pytest.raises(VbcsError, match="another vbcs is writing this result now"):
+            api.tables(ROOT / "scenarios", tmp_path / "t")
+    finally:
+        held.release()
+    monkeypatch.setattr(tables, "run_tables", lambda *a, **k: "| table |\n")
+    assert api.tables(ROOT / "scenarios", tmp_path / "t") == "| table |\n"
+    assert (tmp_path / "t" / "tables.md").read_text() == "| table |\n"
+    assert api.tables(ROOT / "scenarios", tmp_path / "t") == "| table |\n"  # its own folder: rewritten in place
+
+
 def test_h16_the_bench_never_removes_a_folder_it_did_not_make(tmp_path, monkeypatch):
     from vbcs_mb.sweep import core, speedup
 
@@ -514,12 +542,19 @@ def test_h36_a_sweep_of_a_scenario_built_in_code_writes_its_copy_only_where_a_sw
     assert [p.name for p in mine.iterdir()] == ["scenario.toml"] and (mine / "scenario.toml").read_text() == "# my own\n"
     out = tmp_path / "s"
     api.sweep(sections, [("run.speed_kmh", [100.0])], workers=0, out=out)
-    copy = (out / "scenario.toml").read_text()
-    assert "scenario.toml" in read_marker(out)["files"]  # a file vbcs wrote, listed as such
+    (copy,) = out.glob("scenario-*.toml")
+    text = copy.read_text()
+    assert copy.name in read_marker(out)["files"]  # a file vbcs wrote, listed as such
     held = Lock(out).acquire()  # another vbcs is running this sweep now
     try:
         with pytest.raises(VbcsError, match=r"another vbcs is writing this result now"):
             api.sweep({**sections, "bridge": {"span_length": 30.0}}, [("run.speed_kmh", [100.0])], workers=0, out=out)
     finally:
         held.release()
-    assert (out / "scenario.toml").read_text() == copy  # the running sweep's copy untouched
+    assert copy.read_text() == text and len(list(out.glob("scenario-*.toml"))) == 1  # the running sweep's copy
+    # two sweeps of different scenarios into one out at once: each wrote its copy, then the other, then each ran;
+    # named by their content, each loads its own (one copy, overwritten by the second, ran the second's values)
+    other = {**sections, "bridge": {"span_length": 30.0, "elements_per_span": 10}}
+    first, _ = api._source(api.scenario(sections), [], None, out)
+    second, _ = api._source(api.scenario(other), [], None, out)
+    assert first != second and load(first).bridge().span_length == 20.0 and load(second).bridge().span_length == 30.0
