@@ -76,6 +76,9 @@ def cmd_crosscheck(args) -> int:
     rows, failed = check.rows, check.failed
     print(f"crosscheck {args.scenario}: {len(rows) - len(failed)}/{len(rows)} channels within tolerance; "
           f"report {out}/report.md")
+    for name, r in check.results.items():  # each engine's own notices (its verification's, its contact's)
+        for w in r.warnings:
+            print(f"vbcs: warning: {name}: {w}", file=sys.stderr)
     for r in failed[:10]:
         print(f"  {r['channel']}: RMSD {r['rmsd']:.2%} > {r['tolerance']:.0%}")
     if check.hint:
