@@ -99,7 +99,12 @@ def test_deck_acceleration_of_a_damped_bridge_matches_the_modal_solution(tmp_pat
     ref = lowpass(np.concatenate([np.zeros(n0), ref]), dt / fine)[n0::fine]
     expected = np.max(np.abs(ref[: len(res.t) - int(np.ceil(settle_time() / dt))]))
     assert peak == pytest.approx(expected, rel=0.02)
-    assert res.summary["max_deck_acceleration_30hz"] == pytest.approx(peak, rel=1e-12)
+    # the summary's figure: the finest run low-passed on its own grid, then sampled on the output grid (as the
+    # reference here), the 30 Hz band the verification compared
+    finest = res.parts.get("deck_30hz", {}).get("span1.mid.acc_30hz")
+    assert res.summary["max_deck_acceleration_30hz"] == pytest.approx(
+        peak if finest is None else float(np.max(np.abs(finest))), rel=1e-12)
+    assert res.summary["max_deck_acceleration_30hz"] == pytest.approx(expected, rel=0.02)
 
 
 def test_roughness_of_1e308_is_refused_in_one_line(tmp_path, capsys):
