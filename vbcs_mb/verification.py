@@ -126,26 +126,28 @@ def compared(setup, rows: dict, dt: float) -> dict:
 
 def compared_run(setup, rows: dict, h: float, stride: int, n: int) -> dict:
     """:func:`compared` of a run at step h on the common grid (every ``stride``-th row, n + 1 points, step
-    stride h), its deck accelerations low-passed on the run's own grid before they are sampled: a finer run's top
-    modes, sampled on the coarser grid, alias below 30 Hz (Exudyn's undamped Case 1 to 0.2 s: the 30 Hz band's
+    stride h), its deck accelerations and contact forces low-passed on the run's own grid before they are sampled:
+    a finer run's top modes, sampled on the coarser grid, alias below 30 Hz (Exudyn's undamped Case 1 to 0.2 s: the 30 Hz band's
     differences between runs at 1, 0.5, 0.25, 0.125 ms, sampled every 1 ms, were 0.15, 0.64, 7.1 %: diverging;
     low-passed first, 0.14, 0.033, 0.008 %: second order). The stride-1 run is :func:`compared` itself."""
     from .analysis import lowpass
 
     out = compared(setup, on_grid(rows, stride, n), stride * h)
     m = int(math.ceil(_settle() / h))
-    for j in range(1, setup.bridge.spans + 1):
-        name = f"span{j}.mid.acc_30hz"
-        if stride > 1 and name in out:  # from rest, on the run's grid; then the common grid's points
-            y = lowpass(np.concatenate([np.zeros(m), rows[f"span{j}.mid.acc"]]), h)[m:]
+    raw = {f"span{j}.mid.acc_30hz": f"span{j}.mid.acc" for j in range(1, setup.bridge.spans + 1)}
+    raw.update({f"{c.name}.force_30hz": f"{c.name}.force" for c in setup.vehicle.contacts})
+    for name, src in raw.items():
+        if stride > 1 and name in out:  # from rest (a force from its first value), on the run's grid; then sampled
+            x = rows[src]
+            y = lowpass(np.concatenate([np.full(m, 0.0 if src.endswith(".acc") else x[0]), x]), h)[m:]
             out[name] = y[: stride * n + 1: stride][: out[name].size]
     return out
 
 
 def reported(setup, result, dt: float) -> dict:
-    """:func:`compared` of a reported result (rows on its output grid, step dt): its deck accelerations' 30 Hz
-    bands as the verification compared them (``result.parts["deck_30hz"]``: low-passed on the finest run's own
-    grid, then sampled), where the run was finer than its output grid."""
+    """:func:`compared` of a reported result (rows on its output grid, step dt): its 30 Hz bands of the deck
+    accelerations and contact forces as the verification compared them (``result.parts["deck_30hz"]``:
+    low-passed on the finest run's own grid, then sampled), where the run was finer than its output grid."""
     out = compared(setup, result.channels, dt)
     for name, x in (result.parts.get("deck_30hz") or {}).items():
         if name in out:

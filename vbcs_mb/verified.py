@@ -323,7 +323,8 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices
     n = len(channels["t"]) - 1
-    deck = {k: v for k, v in vf.compared_run(setup, res.channels, h, stride, n).items() if k.endswith("mid.acc_30hz")}
+    deck = {k: v for k, v in vf.compared_run(setup, res.channels, h, stride, n).items()
+            if k.endswith(("mid.acc_30hz", ".force_30hz"))}  # as compared: low-passed, then sampled
     return Result(channels, summary, parts={"deck_30hz": deck} if stride > 1 else {})
 
 
