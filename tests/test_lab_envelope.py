@@ -1,4 +1,4 @@
-"""The lab's own envelope (issue 11, "What to build" 4): a command outside it is refused whatever the client
+"""The lab's own envelope, independent of the client's gate: a command outside it is refused whatever the client
 checked; the lab then ramps its actuators to rest within its limits and ends the session."""
 
 import math
@@ -11,7 +11,7 @@ from conftest import ROOT
 from hypothesis import given, settings, strategies as st
 from labkit import ACTS, DT, KEY, LINK, Lag, Recording, Spring
 
-from vbcs_mb.hybrid.link.labcli import envelope_from
+from vbcs_mb.hybrid.link.labrun import envelope_from
 from vbcs_mb.hybrid.link.labserver import LabServer
 from vbcs_mb.hybrid.link.limits import Envelope
 from vbcs_mb.errors import LabLinkError

@@ -39,6 +39,7 @@ import numpy as np
 
 from . import verification as vf
 from .errors import DivergedError, ScenarioError, VbcsError, VerificationRefused
+from .memo import by_identity
 from .result import Result
 
 MAX_HALVINGS = 6  # the finest run: the requested step / 64
@@ -65,6 +66,13 @@ def run(setup, engine: str, provenance=None, log=None, on_first=None, allow_larg
     ``signals``: a :class:`~vbcs_mb.run.Signals` the caller installed (every run stops on it); ``stream``:
     a (partial) folder the first run's ``timeseries.csv`` is written into as it goes (nothing computed is
     lost if the process dies; the caller writes the reported result over it)."""
+    try:
+        return _run(setup, engine, provenance, log, on_first, allow_large, signals, stream)
+    finally:
+        _compared.forget()  # the runs' arrays go with the result
+
+
+def _run(setup, engine, provenance, log, on_first, allow_large, signals, stream) -> Result:
     from .run import simulate
 
     mode, tol, h_out = setup.verify, tolerance_of(setup, engine), setup.dt
@@ -218,7 +226,12 @@ def _grids(setup, levels):
     """Every run's verified channels on the coarsest of ``levels``' grid."""
     h0 = levels[0][0]
     n = min(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels)  # every run ends at _t_end
-    return [vf.compared_run(setup, r.channels, h, int(round(h0 / h)), n) for h, r in levels]
+    return [_compared(setup, r, h, int(round(h0 / h)), n) for h, r in levels]
+
+
+@by_identity(keep=8)  # a run's channels on a grid, once: _block and _level_table both need them; forgotten by run()
+def _compared(setup, result, h, stride, n):
+    return vf.compared_run(setup, result.channels, h, stride, n)
 
 
 def _block(setup, levels, tol) -> dict:
