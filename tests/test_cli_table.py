@@ -92,3 +92,80 @@ def test_quiet_keeps_the_result_line_and_drops_progress(capsys, tmp_path):
     assert capsys.readouterr().out == ""
     cli.main(["keys"])
     assert not common.QUIET
+
+
+def test_argument_parsing_lives_in_cli_only():
+    # the command line parses and prints; below it, functions take plain values: no module outside vbcs_mb/cli/
+    # defines a command's add_arguments or handler, imports argparse or names its Namespace
+    found = []
+    for path in sorted((ROOT / "vbcs_mb").rglob("*.py")):
+        rel = path.relative_to(ROOT)
+        if rel.parts[1] == "cli":
+            continue
+        tree = ast.parse(path.read_text())
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef) and node.name in ("add_arguments", "handler", "run_cli"):
+                found.append(f"{rel}: def {node.name}")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import) and any(a.name.split(".")[0] == "argparse" for a in node.names):
+                found.append(f"{rel}: import argparse")
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "argparse":
+                found.append(f"{rel}: from argparse import ...")
+            elif isinstance(node, (ast.Name, ast.Attribute)) and getattr(node, "id", getattr(node, "attr", "")) \
+                    == "Namespace":
+                found.append(f"{rel}: Namespace")
+    assert not found, found
+
+
+def test_the_perturb_option_default_is_the_studys():
+    from vbcs_mb.cli import hybrid
+    from vbcs_mb.studies import perturb
+
+    assert hybrid.DEFAULT_DRAWS == perturb.DEFAULT_DRAWS
+
+
+def test_the_lab_commands_limit_options_are_the_labs():
+    from vbcs_mb.cli import lab
+    from vbcs_mb.hybrid.link import labrun
+
+    assert lab.LIMITS == labrun.LIMITS
+
+
+# what the command line may take from the library besides vbcs_mb.api: errors, and the small helpers that parse
+# an option or format a line (each named, so a new composition in cli/ fails this test and goes behind the API)
+CLI_HELPERS = {
+    "vbcs_mb.errors": "the exceptions it turns into one line",
+    "vbcs_mb.threads": "one BLAS thread before anything runs",
+    "vbcs_mb.hybrid.names": "the compensators' names for --compensation's help",
+    "vbcs_mb.sweep.grid": "parse_values / check_key: --values and --param",
+    "vbcs_mb.sweep.envelope": "the envelope's default trains and speeds, its column names and limits for the line",
+    "vbcs_mb.studies.perturb": "spread_table: the spread as markdown",
+    "vbcs_mb.wheels": "lift_off_line: the run line's wheel note",
+    "vbcs_mb.estimate": "size: bytes as text",
+    "vbcs_mb.record.hold": "the live view's default hold, for --help",
+    "vbcs_mb.record.live": "LiveOptions from --rerun-live",
+    "vbcs_mb.sweep.speedup": "python -m vbcs_mb.sweep --bench (a developer's entry point)",
+    "vbcs_mb.sweep.plots": "python -m vbcs_mb.sweep --plot DIR (a developer's entry point)",
+}
+
+
+def test_the_command_line_calls_the_api_and_only_named_helpers():
+    from test_import_graph import import_graph
+
+    graph = import_graph()
+    used = {m for name, targets in graph.items() if name.startswith("vbcs_mb.cli") for m in targets
+            if not m.startswith("vbcs_mb.cli") and m != "vbcs_mb"}
+    packages = {m for m in used if any(h.startswith(m + ".") for h in CLI_HELPERS)}  # run before their modules
+    assert "vbcs_mb.api" in used
+    assert not used - packages - {"vbcs_mb.api"} - set(CLI_HELPERS), used - packages - set(CLI_HELPERS)
+
+
+def test_perturb_writes_into_out_as_given_and_names_its_default():
+    from vbcs_mb.cli.hybrid import hybrid_out, perturb_out
+
+    case1 = str(ROOT / "scenarios" / "case1.toml")
+    sc = {"hybrid.compensation": "inverse"}
+    given = cli.parser("hybrid").parse_args(["hybrid", case1, "--perturb", "3", "--out", "results/perturb"])
+    assert perturb_out(given, hybrid_out(given, sc)).as_posix() == "results/perturb"
+    default = cli.parser("hybrid").parse_args(["hybrid", case1, "--perturb", "3"])
+    assert perturb_out(default, hybrid_out(default, sc)).as_posix() == "results/case1-hybrid-inverse-perturb"

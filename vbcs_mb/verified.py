@@ -6,7 +6,8 @@ vehicle, the compiled kernels), compares every channel the summary reports on
 (:mod:`vbcs_mb.verification`) and
 
 - accepts when the estimated error of the finest run is within ``run.tolerance`` on every
-  channel; two runs cannot observe the order, so a run at h/4 is added unless the two-run
+  judged channel (the advisory ones, :data:`vbcs_mb.verification.ADVISORY`, are estimated and,
+  above the tolerance, warned about in one line each); two runs cannot observe the order, so a run at h/4 is added unless the two-run
   estimate (the GCI's factor 3) is within a quarter of the tolerance (TWO_RUNS);
 - otherwise, with "on", halves again (a one-line notice in the summary's ``warnings``)
   while the resource estimate allows (:func:`vbcs_mb.estimate.check_resources` of the next
@@ -136,6 +137,8 @@ def _run(setup, engine, provenance, log, on_first, allow_large, signals, stream)
         h_m, stride = levels[-1][0], int(round(out_dt / levels[-1][0]))
         levels[-1] = (h_m, level(h_m, hook=lambda eng: _every(on_first(eng), stride)))
     block.update(mode=mode, status="verified", verified_dt=verified[0][0] if verified else None)
+    for line in vf.advisories(block, tol):
+        notice(line)
     return _report(setup, levels[-1], levels, out_dt, block, notices)
 
 
@@ -160,9 +163,24 @@ def _every(hook, stride):
 def _build(setup, engine, h):
     from .engines import make_engine
 
-    # t_end on the asked grid: every run ends on its last point (round(t_end / h) would drop it for some t_end);
     # "level": the pre-check's slack applies
-    return make_engine(engine, replace(setup, dt=h, t_end=setup.n_steps * setup.dt, verify="level"))
+    return make_engine(engine, replace(setup, dt=h, t_end=_t_end(setup), verify="level"))
+
+
+def _t_end(setup) -> float:
+    """Every run's end: t_end on the asked grid, so every run ends on its last point (round(t_end / h) would drop
+    it for some t_end); with ``run.dt = "auto"`` on the grid of the coarsest step the search may reach
+    (2^MAX_DOUBLINGS x the first), and not before t_end, so the output grid reaches t_end whatever step it
+    verifies (Case 1 to 0.5 s from 0.635 ms verified at 5.08 ms: its grid ended at 0.49784 s before).
+
+    >>> from types import SimpleNamespace as S
+    >>> round(_t_end(S(t_end=0.5, dt=0.635e-3, n_steps=787, dt_auto=True)), 5)   # 99 steps of 5.08 ms
+    0.50292
+    """
+    if not setup.dt_auto:
+        return setup.n_steps * setup.dt
+    k = 2**MAX_DOUBLINGS
+    return math.ceil(setup.t_end / (k * setup.dt) - 1e-9) * k * setup.dt
 
 
 def _start(setup, engine, mode, notice) -> tuple:
@@ -207,14 +225,13 @@ def _fits(setup, engine, h, allow_large) -> bool:
 def _grids(setup, levels):
     """Every run's verified channels on the coarsest of ``levels``' grid."""
     h0 = levels[0][0]
-    n = int(round(setup.t_end / h0))
-    n = min(n, *(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels))
-    return [_compared(setup, r, int(round(h0 / h)), n, h0) for h, r in levels]
+    n = min(int(len(r.t) - 1) // int(round(h0 / h)) for h, r in levels)  # every run ends at _t_end
+    return [_compared(setup, r, h, int(round(h0 / h)), n) for h, r in levels]
 
 
 @by_identity(keep=8)  # a run's channels on a grid, once: _block and _level_table both need them; forgotten by run()
-def _compared(setup, result, stride, n, h0):
-    return vf.compared(setup, vf.on_grid(result.channels, stride, n), h0)
+def _compared(setup, result, h, stride, n):
+    return vf.compared_run(setup, result.channels, h, stride, n)
 
 
 def _block(setup, levels, tol) -> dict:
@@ -235,10 +252,13 @@ def _block(setup, levels, tol) -> dict:
 def _level_table(setup, levels, chans) -> list:
     grids = _grids(setup, levels)
     fine = grids[-1]
+    judge = set(vf.judged(chans))
     rows = []
     for (h, r), g in zip(levels, grids):
         worst = 0.0
         for name, x in fine.items():
+            if name not in judge:  # measured, not judged (verification.ADVISORY)
+                continue
             E = chans[name]["error"]
             e = math.inf if E is None else vf._rel(g[name] - x, float(np.linalg.norm(x))) + E
             worst = max(worst, e)
@@ -307,11 +327,18 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
                              "runs": [{"dt": x, "wall_time": r.summary["timing"]["wall_time_total"]}
                                       for x, r in levels]}
     if res.status in ("complete", "interrupted") and len(channels["t"]) >= 3:
-        summary.update(summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights")))
+        from .analysis import deck_acceleration_peak
+
+        deck = {f"span{j}": deck_acceleration_peak(res.channels[f"span{j}.mid.acc"], h, stride=stride)[0]
+                for j in range(1, setup.bridge.spans + 1)}  # low-passed on the run's own grid, then sampled
+        summary.update(summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights"), deck))
     summary["verification"] = block
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices
-    return Result(channels, summary)
+    n = len(channels["t"]) - 1
+    deck = {k: v for k, v in vf.compared_run(setup, res.channels, h, stride, n).items()
+            if k.endswith(("mid.acc_30hz", ".force_30hz"))}  # as compared: low-passed, then sampled
+    return Result(channels, summary, parts={"deck_30hz": deck} if stride > 1 else {})
 
 
 def reference_run(engine: str, setup, out, provenance, signals) -> Result:

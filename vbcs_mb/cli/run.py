@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import common, out_dir, say, timing_line
+from .common import common, out_dir, say, set_argument, timing_line
 
 
 def register(sub) -> None:
@@ -23,8 +23,7 @@ def register(sub) -> None:
     p = sub.add_parser("check", help="check a scenario without running it: its values, set-up, resources and step")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key (repeatable)")
+    set_argument(p)
     add_arguments(p)
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("keys", help="print the table of scenario keys (or, with MODEL, of one vehicle model's keys)")
@@ -58,9 +57,11 @@ def cmd_run(args) -> int:
     v = s.get("verification") or {}
     if v.get("status") == "verified":
         g = v["governing"]
-        print(f"verified: estimated error <= {g['error']:.2g} % on every channel (largest: {g['channel']}; "
+        advisory = [f"{k} {'not finite' if c['error'] is None else format(c['error'], '.2g') + ' %'}"
+                    for k, c in v["channels"].items() if c.get("advisory")]  # estimated, not judged
+        print(f"verified: estimated error <= {g['error']:.2g} % on every channel it judges (largest: {g['channel']}; "
               f"run.tolerance {v['tolerance']:g} %), reported run at dt = {v['dt_reported']:g} s, "
-              f"{v['runs']} runs")
+              f"{v['runs']} runs" + (f"; advisory, not judged: {', '.join(advisory)}" if advisory else ""))
     print(f"results in {out}/ (timeseries.csv, summary.json)")
     return 0 if s["status"] == "complete" else 130
 
@@ -74,6 +75,9 @@ def cmd_crosscheck(args) -> int:
     rows, failed = check.rows, check.failed
     print(f"crosscheck {args.scenario}: {len(rows) - len(failed)}/{len(rows)} channels within tolerance; "
           f"report {out}/report.md")
+    for name, r in check.results.items():  # each engine's own notices (its verification's, its contact's)
+        for w in r.warnings:
+            print(f"vbcs: warning: {name}: {w}", file=sys.stderr)
     for r in failed[:10]:
         print(f"  {r['channel']}: RMSD {r['rmsd']:.2%} > {r['tolerance']:.0%}")
     if check.hint:
@@ -94,11 +98,7 @@ def cmd_check(args) -> int:
 
 
 def cmd_keys(args) -> int:
-    from ..scenario.schema import docs, model_keys
-    from ..vehicle.presets import PRESETS
+    from .. import api
 
-    if args.model:
-        print(model_keys(args.model, args.scenario))
-        return 0
-    print(docs({f"vehicle: model = \"{name}\"": table for name, (table, _) in PRESETS.items()}))
+    print(api.keys(args.model, args.scenario))
     return 0

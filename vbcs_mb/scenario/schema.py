@@ -50,8 +50,9 @@ SECTIONS = {
         "tail": Param("auto", "s", "with t_end = \"auto\": free vibration after the last contact leaves the bridge; "
                                    "\"auto\" = one period of the first mode + the 30 Hz filter's settle time (0.1 s)",
                       "float|auto", "nonneg"),
-        "tolerance": Param("auto", "%", "the accuracy every reported channel must have (paper Eq. 17 RMSD against "
-                                        "the converged solution, measured by step halving with run.verify; "
+        "tolerance": Param("auto", "%", "the accuracy every judged channel must have (paper Eq. 17 RMSD against "
+                                        "the converged solution, measured by step halving with run.verify; the "
+                                        "unfiltered acceleration peak is estimated and warned about, not judged: "
                                         "docs/verification.md); \"auto\": 2 %", "float|auto", "positive"),
         "verify": Param("on", "-", "solution verification: \"on\" repeats the run at dt/2 (dt/4, ...), "
                                    "reports the finest run with its measured error and refines until "
@@ -91,8 +92,9 @@ SECTIONS = {
                               + COMPENSATIONS[-1] + " (inverse: designed on the identified plant, see "
                               "compensation_design)", "choice", "|".join(COMPENSATIONS)),
         "compensation_design": Param("plant", "-", "inverse compensation: \"plant\" = band, taps and notches "
-                                                   "designed on the identified plant for the least predicted tracking "
-                                                   "error (docs/actuator-csi.md; needs plant_file), \"eq15\" = "
+                                                   "designed on the identified plant (the widest band whose loop "
+                                                   "check passes), the track's roughness compensated ahead of time "
+                                                   "above it (docs/actuator-csi.md; needs plant_file), \"eq15\" = "
                                                    "Eq. 15's inverse over compensation_band_hz", "choice",
                                      "plant|eq15"),
         "plant_file": Param("auto", "-", "the loaded plant the design and the loop check use: \"auto\" = identify "
