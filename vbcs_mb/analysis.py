@@ -134,7 +134,31 @@ def summarize(setup, data: dict, flights=None) -> dict:
     wheels, warnings = wheel_fields(setup, data, static, flights)
     out = {**engineering(peaks, {f"span{j + 1}": float(np.max(np.abs(qs[:, j]))) for j in range(spans)}, daf, acc,
                          float(forces.min()), float(forces.max()), ratio), **wheels}
+    if setup.stations:
+        out["stations"] = station_fields(setup, data)
     return {**out, "warnings": warnings} if warnings else out
+
+
+def station_fields(setup, data: dict) -> dict:
+    """{station: extremes} of ``output.stations`` (docs/stations.md): displacement (m, up), the unfiltered and
+    the 30 Hz (EN 1990, edge-free) acceleration peaks (m/s^2), the moment's sagging maximum and hogging
+    minimum (N m), the reaction's extremes (N, up, the traffic's share) and its dead-load share (N)."""
+    from .bridge.stations import dead_load_reactions
+
+    out = {}
+    for st in setup.stations:
+        n, d = st.name, {}
+        if f"{n}.disp" in data:
+            w, a = data[f"{n}.disp"], data[f"{n}.acc"]
+            d.update(disp_min=float(w.min()), disp_max=float(w.max()), acc_peak=float(np.max(np.abs(a))),
+                     acc_30hz_peak=deck_acceleration_peak(a, setup.dt)[0])
+        if f"{n}.M" in data:
+            d.update(M_max=float(data[f"{n}.M"].max()), M_min=float(data[f"{n}.M"].min()))
+        if f"{n}.R" in data:
+            d.update(R_max=float(data[f"{n}.R"].max()), R_min=float(data[f"{n}.R"].min()),
+                     R_dead_load=float(dead_load_reactions(setup.bridge)[st.support]))
+        out[n] = d
+    return out
 
 
 def engineering(peaks, quasi_static_peak, daf, acc, force_min, force_max, ratio) -> dict:

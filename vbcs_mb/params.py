@@ -29,7 +29,7 @@ class Param:
     default: Any
     unit: str
     doc: str
-    kind: str = "float"  # float, int, bool, str, floats, float|auto, choice
+    kind: str = "float"  # float, int, bool, str, strs, floats, float|auto, choice
     rule: str = ""  # positive, nonneg, fraction, or "a|b|c" for a choice
 
 
@@ -83,6 +83,10 @@ def check_value(path, key: str, value, p: Param):
         if fixed not in options:
             bad("one of " + ", ".join(options))
         return fixed
+    elif kind == "strs":
+        if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) for x in value):
+            bad("a list of strings")
+        return list(value)
     elif kind == "floats":
         if not isinstance(value, list) or not value or not all(
             isinstance(x, (int, float)) and not isinstance(x, bool) for x in value

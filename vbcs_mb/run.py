@@ -195,7 +195,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
         if driver is not None and hasattr(driver, "flights"):  # the specimen's wheels, in the lab
             flights = {**(flights or {}), **driver.flights()}
         fields = summarize(summary_setup or setup, channels, flights)
-        for line in fields.pop("warnings", ()):
+        for line in [*fields.pop("warnings", ()), *getattr(engine, "station_warnings", ())]:
             add_warning(summary, line)
         summary.update(fields)
     elif status in ("diverged", "failed"):

@@ -40,6 +40,7 @@ class Setup:
     verify: str = "off"  # run.verify: "on" (measure the error, refine until it holds), "refuse", "off"
     contact_law: str = "unilateral"
     motion: object = None  # vbcs_mb.motion.Motion, or None: constant speed
+    stations: tuple = ()  # vbcs_mb.bridge.stations.Station of output.stations: extra channels
 
     @cached_property
     def law(self):

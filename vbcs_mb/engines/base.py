@@ -27,6 +27,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ..bridge.stations import channels as station_channels
 from ..setup import Setup
 
 
@@ -92,10 +93,12 @@ def channel_names(setup: Setup) -> list:
     train bodies are named ``car{k}.body`` and ``car{k}.bogie{b}``; ``car{k}.x`` (m,
     track position of the carriage's centre); per contact ``contact{c}.disp`` (m,
     bridge plus roughness under it) and ``contact{c}.force`` (N, pressing down, static
-    weight included).
+    weight included). The stations of ``output.stations`` (:mod:`vbcs_mb.bridge.stations`) add
+    their channels after the midspans'.
     """
     v = setup.vehicle
     names = [f"span{j}.mid.{q}" for j in range(1, setup.bridge.spans + 1) for q in ("disp", "vel", "acc")]
+    names += station_channels(setup.stations, setup.bridge)
     for b in v.bodies:
         names.append(f"{b.name}.disp")
         if b.pitches:

@@ -41,6 +41,7 @@ class BridgeModel:
     elements: list = None  # Exudyn object numbers of the cable elements, in track order
     dofs: np.ndarray = None  # (n_elements, 4) global ODE2 indices of [y_i, y'_i, y_j, y'_j]
     n_coords: int = 0  # size of the generic object's force vector
+    bearings: list = None  # [(support line from 0, CoordinateConstraint holding y there)], in track order
 
     def finish(self, mbs) -> None:
         """Look up global coordinate indices; call after ``mbs.Assemble()``."""
@@ -67,7 +68,7 @@ def add_bridge(mbs, spec, ground_coordinate: int) -> BridgeModel:
     ne, L = spec.elements_per_span, spec.span_length
     le = L / ne
     a0, a1 = spec.rayleigh() if spec.damping_ratio > 0 else (0.0, 0.0)
-    nodes, elements, supports = [], [], []  # supports: (node, coordinate)
+    nodes, elements, supports, lines = [], [], [], []  # supports: (node, coordinate); lines: its support line
     for j, x0 in enumerate(spec.span_starts()):
         first = 0 if (j == 0 or not spec.continuous) else 1
         span_nodes = [nodes[-1]] if first else []
@@ -83,16 +84,21 @@ def add_bridge(mbs, spec, ground_coordinate: int) -> BridgeModel:
                 useReducedOrderIntegration=1)))
         if j == 0 or not spec.continuous:
             supports += [(span_nodes[0], 0), (span_nodes[0], 1)]
+            lines += [j, j]
         supports.append((span_nodes[-1], 1))
-    for node, c in supports:
+        lines.append(j + 1)
+    bearings = []
+    for (node, c), line in zip(supports, lines):
         m = mbs.AddMarker(ei.MarkerNodeCoordinate(nodeNumber=node, coordinate=c))
-        mbs.AddObject(ei.CoordinateConstraint(markerNumbers=[ground_coordinate, m]))
+        obj = mbs.AddObject(ei.CoordinateConstraint(markerNumbers=[ground_coordinate, m]))
+        if c == 1:
+            bearings.append((line, obj))
 
     kwargs = {}
     if a0 > 0:
         kwargs["dampingMatrix"] = _mass_damping(spec, le, a0, len(nodes))
     generic = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=nodes, forceVector=np.zeros(4 * len(nodes)), **kwargs))
-    return BridgeModel(spec, nodes, generic, le, elements)
+    return BridgeModel(spec, nodes, generic, le, elements, bearings=bearings)
 
 
 def _mass_damping(spec, le, a0, n_nodes):

@@ -50,6 +50,7 @@ from . import exudyn_exchange as xc
 from .base import channel_names
 from .exudyn_bridge import add_bridge
 from .exudyn_contact import check_exchange, law_forces
+from .exudyn_stations import ExudynStations
 from .exudyn_solver import ExudynDiverged, ExudynSolverError, _Quiet, _settings  # noqa: F401 - re-exported
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
 
@@ -131,6 +132,8 @@ class ExudynEngine:
         # midspans: element, shape functions
         self._mid_dofs, self._mid_S = self._deck_operator(setup.bridge.midspans())
         self._decks = {}
+        self._stations = ExudynStations(setup, self.bridge, mbs) if setup.stations else None
+        self.station_warnings = self._stations.warnings if self._stations is not None else []
         self._bound = displacement_bound(setup.bridge, roughness_bound(setup))
         # output channel plan
         self._body_y = vm.body_y
@@ -292,7 +295,9 @@ class ExudynEngine:
         mid = self._mid
         x, w, wd, F = self._now
         contacts = np.stack([w, F], axis=1).ravel()
-        return np.concatenate([mid, q[self._body_out], self._car_centre + q[self._car_xidx], contacts])
+        at = [] if self._stations is None else [self._stations.values(q, self.qd, self.qdd, *((x, F) if self.k == 0
+                                                                                              else ()))]
+        return np.concatenate([mid, *at, q[self._body_out], self._car_centre + q[self._car_xidx], contacts])
 
     def contact_state(self) -> tuple:
         x, w, wd, F = self._now

@@ -32,6 +32,7 @@ from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupli
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
 from .stability import critical_omega, modal_damping, window_sum
+from .stationrows import StationRows
 from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
@@ -242,7 +243,7 @@ class HandcodedEngine:
             self.integrator.step(self.state, self.t)
         else:
             self._advance(self.k - 1, 1, self.setup.dt, self._st, self.coupling, self._fx(), self._bands,
-                          self._smp, self._no_rows, False, self._guard.limits, 0)
+                          self._smp, self._no_rows, False, self._limits, 0)
         if self.k % GUARD_EVERY == 0:
             self._check()
 
@@ -260,8 +261,11 @@ class HandcodedEngine:
                     raise
                 out[i, 0], out[i, 1:] = self.t, self.sample()
             return
+        rows = out if self._stations is None else np.empty((n, 1 + self._row.size))  # stations: wide rows
         done, bad = self._advance(self.k, n, self.setup.dt, self._st, self.coupling, self._fx(),
-                                  self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
+                                  self._bands, self._smp, rows, True, self._limits, GUARD_EVERY)
+        if self._stations is not None:  # the output rows from the wide ones
+            out[:done] = self._stations.rows(rows[:done])
         self.k += done
         self.t = self.k * self.setup.dt
         if bad >= 0:
@@ -289,12 +293,13 @@ class HandcodedEngine:
         f1, f2 = (it.Ef, it.Ef) if self._method == CENTRAL_DIFFERENCE else (it.Mf, it.Df)
         self._bands = (tup(sy.C), tup(sy.K), tup(sy.M), tup(f1), tup(f2))
         self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof, self.coupling.mot)
-        self._no_rows = np.empty((1, 1 + len(self.channel_names)))
+        self._no_rows = np.empty((1, 1 + self._row.size))
+        self._limits = self._guard.limits if self._stations is None else self._stations.limits(self._guard.limits)
         self._no_idx, self._no_f = np.zeros(0, np.int64), np.zeros(0)
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
         self._advance = jit.impl(ADVANCE[self._method])
         self._advance(0, 0, self.setup.dt, self._st, self.coupling, self._fx(), self._bands, self._smp,
-                      self._no_rows, False, self._guard.limits, 0)
+                      self._no_rows, False, self._limits, 0)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -386,9 +391,10 @@ class HandcodedEngine:
         self._car_has_x = all_dofs >= 0
         self._car_xdof_ok = all_dofs[self._car_has_x]
         self._car_forces_on = False
+        self._stations = StationRows.attach(self) if s.stations else None
 
     def sample(self) -> np.ndarray:
         st = self.state
         self._fill_row(self._row, self._mid, st.u, st.v, st.a, self._body_dofs, self._car_x0, self._car_dof,
                  self._law.at(self.t), self.w, self.R)
-        return self._row
+        return self._row if self._stations is None else self._stations.narrow(np.array([self.t]), self._row[None])[0]

@@ -56,6 +56,8 @@ class Scenario:
         verification, can change the step) stays in."""
         values = {**self.values, "run": {k: v for k, v in self.values["run"].items()
                                          if k not in ("allow_large",)}}
+        if not values.get("output", {}).get("stations"):  # no stations: the digest of before the key existed
+            values.pop("output", None)
         values["input files"] = {key: file_sha256(path) for key, path in self.input_files().items()}
         return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -133,7 +135,7 @@ class Scenario:
                 from ..accuracy import floor3
 
                 dt = floor3(dt)
-        setup = replace(setup, dt=dt)
+        setup = replace(setup, dt=dt, stations=self.stations(bridge))
         crossing = setup.t_end - self._tail(bridge) if self["run.t_end"] == "auto" else math.inf
         if crossing < dt:
             what = f"the crossing ({bridge.length:g} m of bridge + {vehicle.length:g} m of vehicle)"
@@ -149,6 +151,15 @@ class Scenario:
             raise ScenarioError(self.path, "run.t_end",
                                 f"expected at least one step (dt = {dt:g} s), got {setup.t_end:g} s")
         return setup
+
+    def stations(self, bridge) -> tuple:
+        """The output stations (:mod:`vbcs_mb.bridge.stations`) of ``output.stations`` on ``bridge``."""
+        from ..bridge.stations import parse
+
+        try:
+            return parse(self["output.stations"], bridge)
+        except ValueError as e:
+            raise ScenarioError(self.path, "output.stations", str(e)) from None
 
     def _tail(self, bridge) -> float:
         from ..analysis import free_vibration_tail

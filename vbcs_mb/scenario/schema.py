@@ -79,6 +79,13 @@ SECTIONS = {
                                         "the rail, pulling too: the paper's model; a run where it pulls says so); "
                                         "docs/vehicles.md", "choice", "unilateral|linear"),
     },
+    "output": {
+        "stations": Param([], "-", "extra output stations (docs/stations.md): \"span{j}@{fraction}\" (0 < fraction "
+                                   "< 1) or \"span{j}@{metres}m\" add {name}.disp, .vel, .acc (m, m/s, m/s^2, up) and "
+                                   ".M (N m, sagging positive, EI w'' of the FE); \"support{k}\" (k = 1 .. spans + 1 "
+                                   "from the entry) adds {name}.R (N, up, the traffic's share: no gravity on the "
+                                   "bridge) and over a continuous beam's interior support .M", "strs"),
+    },
     "hybrid": {
         "specimen_car": Param(0, "-", "the carriage tested in the lab (0 = the middle one; 1 for a one-car vehicle)",
                               "int", "nonneg"),
