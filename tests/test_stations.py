@@ -37,14 +37,10 @@ def static(bridge, names, loads):
     u = sla.spsolve(beam.K.tocsc(), f[:-1])
     rows = StationRows(s, beam, None)
     out = {}
-    for kind, st, i in rows.plan:
-        if kind == "span":
-            out[f"{st.name}.M"] = rows.physical[i + 1] @ u
-            continue
-        xs = np.array([[x for x, _ in loads]])
-        out[f"{st.name}.R"] = rows.physical[i] @ u + stn.load_share(bridge, st, xs, np.array([[p for _, p in loads]]))[0]
-        if stn.has_moment(st, bridge):
-            out[f"{st.name}.M"] = rows.physical[i + 3] @ u
+    xs, F = np.array([[x for x, _ in loads]]), np.array([[p for _, p in loads]])
+    for st, i, q in rows.plan:
+        if q is not None:  # static: K_s u (+ the direct share), EI w''
+            out[f"{st.name}.{q[0]}"] = rows.probes[i] @ u + (stn.load_share(bridge, st, xs, F)[0] if q[0] == "R" else 0)
     return out
 
 
@@ -139,7 +135,7 @@ def test_moment_mesh_check_is_measured():
     s = replace(s, stations=stn.parse(["span1@0.25", "support1"], s.bridge))
     assert stn.mesh_warnings(s) == [
         f"output.stations: span1@0.25's moment is {err(10):.2g} % off its converged static influence line on this "
-        "bridge model (10 elements per span); measured: 20 elements per span of the full FE reach 2 %"]
+        "bridge model (10 elements per span); measured: the full FE (every mode) on 20 elements per span reaches 2 %"]
     assert stn.mesh_warnings(replace(s, bridge=replace(s.bridge, elements_per_span=20))) == []
 
 
@@ -161,3 +157,48 @@ def test_engines_agree_on_a_continuous_bridge():
     R1 = [lowpass(r["support1.R"], s.dt) for r in (a, b)]  # the force's arrival rings in the hand-coded engine's
     assert np.sqrt(np.mean((R1[0] - R1[1]) ** 2) / np.mean(R1[0] ** 2)) < 5e-3  # top modes (Exudyn's alpha damps)
     assert a["support1.R"][0] == pytest.approx(b["support1.R"][0], rel=1e-12)  # at rest: the contact's direct share, in both
+
+
+def test_scenario_run_reports_and_verifies_the_stations(tmp_path):
+    """Through the API: the channels in the Result and timeseries.csv, the summary's "stations" block, the
+    verification comparing them, the measured mesh check's warning; an empty list is the default (the
+    scenario's digest unchanged)."""
+    import vbcs_mb.api as api
+
+    text = '[vehicle]\nmodel = "moving_force"\n[bridge]\nelements_per_span = 10\n[run]\nt_end = 0.5\n'
+    plain = load_text(text, tmp_path / "s.toml")
+    assert load_text(text + '[output]\nstations = []\n', tmp_path / "s.toml").digest() == plain.digest()
+    sc = load_text(text + '[output]\nstations = ["span1@0.5", "support2"]\n', tmp_path / "s.toml")
+    assert sc.digest() != plain.digest()
+    r = api.run(sc, out=tmp_path / "out")
+    assert [n for n in r.names if n.startswith(("span1@", "support"))] == \
+        ["span1@0.5.disp", "span1@0.5.vel", "span1@0.5.acc", "span1@0.5.M", "support2.R"]
+    assert np.array_equal(r["span1@0.5.disp"], r["span1.mid.disp"])
+    header = (tmp_path / "out" / "timeseries.csv").read_text().splitlines()[0]
+    assert "span1@0.5.M" in header and "support2.R" in header
+    assert set(r.summary["stations"]["span1@0.5"]) == {"disp_min", "disp_max", "acc_peak", "acc_30hz_peak", "M_max",
+                                                       "M_min"}
+    assert {"span1@0.5.M", "span1@0.5.acc_30hz", "support2.R_30hz"} <= set(r.verification["channels"])
+    assert set(r.summary["stations"]["support2"]) == {"R_30hz_max", "R_30hz_min", "R_dead_load"}
+    assert [w for w in r.warnings if w.startswith("output.stations:")] == [  # 10 elements: the moment, measured
+        "output.stations: span1@0.5's moment is 3 % off its converged static influence line on this bridge model "
+        "(10 elements per span); measured: the full FE (every mode) on 20 elements per span reaches 2 %"]
+
+
+def test_modal_basis_recovers_moment_and_reaction():
+    """With the default modal cut-off (3 modes below 43 Hz here) moments and reactions come by the mode-acceleration
+    method: against the full FE (every DOF) within 0.3 % RMSD (measured 0.04-0.1 % at 40 elements, 0.25 ms),
+    where the modes alone (13 % off the static moment, 86 % off the reaction) could not be."""
+    s = setup(ne=20, speed_kmh=100.0, dt=5e-4, damping_ratio=0.02)
+    s = replace(s, stations=stn.parse(["span1@0.25", "support1", "support2"], s.bridge))
+    modal = simulate(make_engine("handcoded", s))
+    assert make_engine("handcoded", s).basis.n == 3
+    full = simulate(make_engine("handcoded", replace(s, options=FULL_FE)))
+
+    def rmsd(n, f=lambda x: x):
+        a, b = f(modal[n]), f(full[n])
+        return np.sqrt(np.mean((a - b) ** 2) / np.mean(b ** 2))
+
+    assert rmsd("span1@0.25.M") < 3e-3
+    for n in ("support1.R", "support2.R"):  # the full FE's top modes ring at the arrival: compared at 30 Hz
+        assert rmsd(n, lambda x: lowpass(x, s.dt)) < 3e-3

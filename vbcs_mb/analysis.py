@@ -142,7 +142,8 @@ def summarize(setup, data: dict, flights=None) -> dict:
 def station_fields(setup, data: dict) -> dict:
     """{station: extremes} of ``output.stations`` (docs/stations.md): displacement (m, up), the unfiltered and
     the 30 Hz (EN 1990, edge-free) acceleration peaks (m/s^2), the moment's sagging maximum and hogging
-    minimum (N m), the reaction's extremes (N, up, the traffic's share) and its dead-load share (N)."""
+    minimum (N m), the extremes of the reaction low-passed at 30 Hz (N, up, the traffic's share; from its
+    first value, as the contact forces' in the verification) and its dead-load share (N)."""
     from .bridge.stations import dead_load_reactions
 
     out = {}
@@ -154,11 +155,18 @@ def station_fields(setup, data: dict) -> dict:
                      acc_30hz_peak=deck_acceleration_peak(a, setup.dt)[0])
         if f"{n}.M" in data:
             d.update(M_max=float(data[f"{n}.M"].max()), M_min=float(data[f"{n}.M"].min()))
-        if f"{n}.R" in data:
-            d.update(R_max=float(data[f"{n}.R"].max()), R_min=float(data[f"{n}.R"].min()),
+        if f"{n}.R" in data:  # 30 Hz: the raw reaction reads the shear, where a full FE's top modes ring
+            r = lowpass_from_start(data[f"{n}.R"], setup.dt)
+            d.update(R_30hz_max=float(r.max()), R_30hz_min=float(r.min()),
                      R_dead_load=float(dead_load_reactions(setup.bridge)[st.support]))
         out[n] = d
     return out
+
+
+def lowpass_from_start(x, dt, fc=30.0) -> np.ndarray:
+    """The zero-phase low-pass of a record held at its first value before it (a force that starts loaded)."""
+    m = int(np.ceil(settle_time(fc) / dt))
+    return lowpass(np.concatenate([np.full(m, x[0]), x]), dt, fc)[m:]
 
 
 def engineering(peaks, quasi_static_peak, daf, acc, force_min, force_max, ratio) -> dict:

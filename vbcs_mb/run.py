@@ -187,6 +187,10 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     if pacer:  # paced: the pacing says how fast it went; compute time alone is no real-time factor
         summary["timing"] = {"wall_time_total": summary["timing"]["wall_time_total"], "realtime": pacer.report(steps)}
     channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
+    for line in getattr(engine, "station_warnings", ()):  # output.stations on a mesh too coarse (measured)
+        from .wheels import add_warning
+
+        add_warning(summary, line)
     if status in ("complete", "interrupted") and steps >= 2 and analyse:
         from .analysis import summarize
         from .wheels import add_warning
@@ -195,7 +199,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
         if driver is not None and hasattr(driver, "flights"):  # the specimen's wheels, in the lab
             flights = {**(flights or {}), **driver.flights()}
         fields = summarize(summary_setup or setup, channels, flights)
-        for line in [*fields.pop("warnings", ()), *getattr(engine, "station_warnings", ())]:
+        for line in fields.pop("warnings", ()):
             add_warning(summary, line)
         summary.update(fields)
     elif status in ("diverged", "failed"):

@@ -9,8 +9,8 @@ A run is repeated at dt/2 (and dt/4, ... where needed) with everything else the 
   of the unfiltered midspan acceleration (what the summary reports of it: the history above
   30 Hz is the top kept modes ringing, dephased by any step's period error: Case 1 at 1 ms is
   32 % RMSD off the converged history there, and converges to 2 % only at 0.125 ms);
-- of every station of ``output.stations`` (docs/stations.md) its ``disp``, ``M`` and ``R`` histories,
-  ``acc_30hz`` and ``acc.peak`` as the midspans';
+- of every station of ``output.stations`` (docs/stations.md) its ``disp`` and ``M`` histories,
+  ``acc_30hz`` and ``acc.peak`` as the midspans', ``R_30hz`` as the contact forces' ``force_30hz``;
 - ``{body}.disp`` of every vehicle body and ``{body}.acc_30hz``, its acceleration (the second
   difference of its displacement, low-passed at 30 Hz: the 30 Hz filter takes away the
   difference's noise, the band a ride-comfort or car-body check reads);
@@ -85,9 +85,12 @@ def channels(setup, data: dict, dt: float) -> dict:
         out[f"span{j}.mid.acc.peak"] = np.array([np.max(np.abs(data[f"span{j}.mid.acc"]))])
         out[f"span{j}.mid.acc_30hz"] = from_rest(data[f"span{j}.mid.acc"])
     for st in setup.stations:  # output.stations: what the summary reports of them
-        for q in ("disp", "M", "R"):
+        for q in ("disp", "M"):
             if f"{st.name}.{q}" in data:
                 out[f"{st.name}.{q}"] = data[f"{st.name}.{q}"]
+        if f"{st.name}.R" in data:
+            r = data[f"{st.name}.R"]
+            out[f"{st.name}.R_30hz"] = lowpass(np.concatenate([np.full(m, r[0]), r]), dt)[m:]
         if f"{st.name}.acc" in data:
             out[f"{st.name}.acc.peak"] = np.array([np.max(np.abs(data[f"{st.name}.acc"]))])
             out[f"{st.name}.acc_30hz"] = from_rest(data[f"{st.name}.acc"])

@@ -294,7 +294,9 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
                              "runs": [{"dt": x, "wall_time": r.summary["timing"]["wall_time_total"]}
                                       for x, r in levels]}
     if res.status in ("complete", "interrupted") and len(channels["t"]) >= 3:
-        summary.update(summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights")))
+        fields = summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights"))
+        fields["warnings"] = list(summary.get("warnings") or []) + fields.get("warnings", [])  # the run's, kept
+        summary.update(fields if fields["warnings"] else {k: v for k, v in fields.items() if k != "warnings"})
     summary["verification"] = block
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices

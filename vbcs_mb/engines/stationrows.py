@@ -5,10 +5,11 @@ midspans' deflection rows). With stations, :class:`StationRows` appends its prob
 (a "wide" row: midspans, then three values per probe, then bodies, cars and contacts) and maps a
 block of wide rows to the output rows of :func:`~vbcs_mb.engines.base.channel_names`:
 
-- a span station's deflection row gives ``disp``, ``vel``, ``acc``; its curvature row ``EI N''`` gives
-  ``M`` (the first of its three values);
+- a span station's deflection row gives ``disp``, ``vel``, ``acc``; on the full FE its curvature row
+  ``EI N''`` gives ``M`` (the first of its three values);
 - a support's rows of the unreduced K, C = a0 M + a1 K and M give ``K_s u``, ``C_s v``, ``M_s a``
-  (one value of each row's three), and ``R = K_s u + C_s v + M_s a + sum_c F_c N_s(x_c)``.
+  (one value of each row's three), and ``R = K_s u + C_s v + M_s a + sum_c F_c N_s(x_c)``;
+- with a modal cut-off, moments and reactions by the mode-acceleration method (:class:`StationRows`).
 
 Without stations nothing changes (the engine keeps its own ``mid`` and rows: bit-identical).
 """
@@ -30,35 +31,71 @@ def _row(beam, parts) -> np.ndarray:
 
 
 class StationRows:
-    """Probe rows of ``setup.stations`` on ``beam`` and the map from wide rows to output rows."""
+    """Probe rows of ``setup.stations`` on ``beam`` and the map from wide rows to output rows.
 
-    def __init__(self, setup, beam, vs):
-        self.setup, self.bridge, self.vs = setup, setup.bridge, vs
+    Each station quantity (a moment, a reaction) is ``Q = p u + c v + m a + d`` on the full FE (``p``, ``c``,
+    ``m`` rows over the free DOFs; ``d``: a reaction's direct share of the contact forces). On the full FE
+    (``Phi`` None) the probes are p, c, m themselves. In a modal basis (Phi, Lambda mass-normalised) the
+    quantity is recovered by the mode-acceleration method: u = K^-1 (f - M a - C v), so
+
+        Q = sum_c F_c IL(x_c) + (m Phi - p Phi Lambda^-1) q'' + (c Phi - p Phi (a0 Lambda^-1 + a1)) q'
+
+    with ``IL`` the quantity's static influence line on the full FE (exact static part: the dropped modes
+    answer quasi-statically), the kept modes adding only their inertia and damping: probes ``rA``
+    (read on q'') and ``rB`` (on q').
+    """
+
+    def __init__(self, setup, beam, vs, Phi=None, lam=None):
+        self.setup, self.bridge, self.vs, self.beam = setup, setup.bridge, vs, beam
         b = self.bridge
         a0, a1 = b.rayleigh()
-        rows, self.plan = [], []  # plan: (kind, station, first probe index)
+        self.modal = Phi is not None and Phi.size > 0
+        rows, self.plan = [], []  # plan: (channel, first probe, quantity (p, c, m, direct) or None)
         for st in setup.stations:
-            first = len(rows)
+            quantities = []
             if st.support < 0:
                 on, e, xi = locate(b, [st.x])
                 N, _ = hermite(xi, beam.h)
-                rows += [_row(beam, [(int(e[0]), N[0])]), _row(beam, stn.curvature_weights(b, st.x))]
-                self.plan.append(("span", st, first))
+                self.plan.append((st, len(rows), None))  # disp, vel, acc: the deflection row's three values
+                w = _row(beam, [(int(e[0]), N[0])])
+                rows.append(w @ Phi if self.modal else w)
             else:
                 parts = stn.support_rows(b, st)
                 K = _row(beam, [(e, kr) for e, kr, _, _ in parts])
                 M = _row(beam, [(e, mr) for e, _, mr, _ in parts])
-                rows += [K, a0 * M + a1 * K, M]
-                if stn.has_moment(st, b):
-                    rows.append(_row(beam, stn.curvature_weights(b, st.x)))
-                self.plan.append(("support", st, first))
-        self.physical = np.array(rows)
+                quantities.append(("R", K, a0 * M + a1 * K, M, st))
+            if stn.has_moment(st, b):
+                quantities.append(("M", _row(beam, stn.curvature_weights(b, st.x)), None, None, None))
+            for name, p, c, m, direct in quantities:
+                self.plan.append((st, len(rows), (name, p, c, m, direct)))
+                if not self.modal:
+                    rows += [p] + [r for r in (c, m) if r is not None]
+                    continue
+                pP = p @ Phi
+                rA = (m @ Phi if m is not None else 0.0) - pP / lam
+                rB = (c @ Phi if c is not None else 0.0) - pP * (a0 / lam + a1)
+                rows += [rA, rB]
+        self.probes = np.array(rows)  # in the engine's unknowns (free FE DOFs, or modal coordinates)
         self.n_probes = len(rows)
+        self._il = {}
 
-    def operator(self, mid, Phi, modal) -> np.ndarray:
-        """``mid`` with the probe rows appended, in the engine's unknowns (modal: times Phi)."""
-        P = self.physical @ Phi if modal else self.physical
-        return np.ascontiguousarray(np.vstack([mid, P]))
+    def operator(self, mid) -> np.ndarray:
+        """``mid`` with the probe rows appended (the compiled loop's ``mid``)."""
+        return np.ascontiguousarray(np.vstack([mid, self.probes]))
+
+    def static_part(self, q, st, x, F) -> np.ndarray:
+        """sum_c F_c IL(x_c) (rows): the quantity's full-FE static influence line at the contacts (F pressing
+        down), ``IL(x) = -N(x) K^-1 p`` plus a reaction's direct share."""
+        key = (st.name, q[0])
+        if key not in self._il:
+            import scipy.sparse.linalg as sla
+
+            self._il[key] = np.append(sla.spsolve(self.beam.K.tocsc(), q[1]), 0.0)
+        on, e, xi = locate(self.bridge, x)
+        N, _ = hermite(xi, self.beam.h)
+        il = -np.einsum("...k,...k->...", N, self._il[key][self.beam.elem_dofs[e]]) * on
+        out = np.sum(F * il, axis=-1)
+        return out + stn.load_share(self.bridge, st, x, F) if q[4] is not None else out
 
     def layout(self, n_mid: int, n_rest: int, car_x0, car_dof, cxdof) -> None:
         """Where things are in a wide row (without t): ``n_mid`` midspan values, the probes, ``n_rest``
@@ -88,21 +125,23 @@ class StationRows:
 
     def narrow(self, t, W) -> np.ndarray:
         """Output rows (without t) from wide rows W (rows, wide) at times t."""
-        n_mid, p0 = self.n_mid, self.n_mid
-        cols = [W[:, :n_mid]]
+        p0 = self.n_mid
+        cols = [W[:, :p0]]
         x = F = None
-        for kind, st, first in self.plan:
-            i = p0 + 3 * first
-            if kind == "span":
+        for st, first, q in self.plan:
+            i = p0 + 3 * first  # the probe's three values: on u, v, a
+            if q is None:
                 cols.append(W[:, i:i + 3])
-                cols.append(W[:, i + 3:i + 4])
                 continue
-            if x is None:
+            if x is None and (self.modal or q[4] is not None):
                 x, F = self.contact_x(t, W), W[:, self.force_cols]
-            R = W[:, i] + W[:, i + 4] + W[:, i + 8] + stn.load_share(self.bridge, st, x, F)
-            cols.append(R[:, None])
-            if stn.has_moment(st, self.bridge):
-                cols.append(W[:, i + 9:i + 10])
+            if self.modal:
+                value = W[:, i + 2] + W[:, i + 4] + self.static_part(q, st, x, F)
+            elif q[4] is not None:  # a reaction: K_s u + C_s v + M_s a + the contacts' direct share
+                value = W[:, i] + W[:, i + 4] + W[:, i + 8] + stn.load_share(self.bridge, st, x, F)
+            else:
+                value = W[:, i]
+            cols.append(value[:, None])
         cols.append(W[:, p0 + 3 * self.n_probes:])
         return np.hstack(cols)
 
@@ -120,13 +159,12 @@ class StationRows:
     @classmethod
     def attach(cls, eng):
         """Give the hand-coded engine ``eng`` its stations: the wide ``mid`` and sampling row."""
-        st = cls(eng.setup, eng.beam, eng.vs)
+        b = eng.basis
+        st = cls(eng.setup, eng.beam, eng.vs, b.Phi if b.modal else None, np.diag(b.K) if b.modal else None)
         n_mid = 3 * eng.setup.bridge.spans
-        eng._mid = st.operator(eng._mid, eng.basis.Phi, eng.basis.modal)
+        eng._mid = st.operator(eng._mid)
         n_rest = eng._body_dofs.size + eng._car_x0.size + 2 * len(eng.setup.vehicle.contacts)
         st.layout(n_mid, n_rest, eng._car_x0, eng._car_dof, eng._cxdof)
         eng._row = np.empty(st.wide)
-        b = eng.basis
-        eng.station_warnings = stn.mesh_warnings(eng.setup, b.Phi if b.modal else None,
-                                                 f", modes below {eng.cutoff_hz:g} Hz" if b.modal else "")
+        eng.station_warnings = stn.mesh_warnings(eng.setup)  # modal: the static part is the full FE's
         return st
