@@ -202,3 +202,17 @@ def test_modal_basis_recovers_moment_and_reaction():
     assert rmsd("span1@0.25.M") < 3e-3
     for n in ("support1.R", "support2.R"):  # the full FE's top modes ring at the arrival: compared at 30 Hz
         assert rmsd(n, lambda x: lowpass(x, s.dt)) < 3e-3
+
+
+def test_docs_example_runs(capsys, monkeypatch):
+    """docs/stations.md's example prints what the page says (Case 1, verified; run in this process)."""
+    import re
+
+    from conftest import ROOT
+
+    text = (ROOT / "docs/stations.md").read_text()
+    code = re.search(r"<!-- stations-example[^>]*-->\s*```python\n(.*?)```", text, re.S).group(1)
+    monkeypatch.chdir(ROOT)
+    exec(compile(code, "docs/stations.md", "exec"), {})
+    first, second = capsys.readouterr().out.splitlines()[:2]
+    assert f"prints `{first}` and `{second}`" in " ".join(text.split())

@@ -128,7 +128,7 @@ def second_derivative(xi, h) -> np.ndarray:
     """d^2 N / dx^2 (1/m^2 per DOF) of the cubic Hermite shape functions at local xi.
 
     >>> second_derivative(0.5, 2.0).tolist()
-    [0.0, -0.25, 0.0, 0.25]
+    [0.0, -0.5, 0.0, 0.5]
     """
     return np.array([-6 + 12 * xi, h * (-4 + 6 * xi), 6 - 12 * xi, h * (6 * xi - 2)]) / (h * h)
 
