@@ -8,6 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
+from hypothesis import given, settings
+from hypothesis import strategies as st_
 from engine_contract import EI, L, M, P, setup
 
 from vbcs_mb.analysis import lowpass
@@ -216,3 +218,27 @@ def test_docs_example_runs(capsys, monkeypatch):
     exec(compile(code, "docs/stations.md", "exec"), {})
     first, second = capsys.readouterr().out.splitlines()[:2]
     assert f"prints `{first}` and `{second}`" in " ".join(text.split())
+
+
+@settings(max_examples=40, deadline=None)
+@given(xi=st_.floats(0.01, 0.99), ne=st_.integers(4, 24), node=st_.integers(1, 23))
+def test_static_recovery_is_exact_wherever_the_load(xi, ne, node):
+    """Over the load's position and the mesh: on two equal continuous spans the reactions are the textbook
+    R_A = P (1 - xi) + M_B / L, R_C = M_B / L, R_B = P - R_A - R_C with M_B = -P L xi (1 - xi^2) / 4 (load at
+    xi L in span 1), for any load inside any element (Hermite FE: nodal values exact, the load's consistent
+    share); M_B over the support and the moment at an interior node of span 1 are exact while the load is not
+    in an element next to them (then the FE moment is linear where the beam's is)."""
+    b = BridgeSpec(2, L, M, EI, elements_per_span=ne, continuous=True)
+    h, a = L / ne, xi * L
+    node = 1 + node % (ne - 1)
+    MB = -P * L * xi * (1 - xi**2) / 4
+    RA, RC = P * (1 - xi) + MB / L, MB / L
+    r = static(b, ["support1", "support2", "support3", f"span1@{node * h}m"], [(a, P)])
+    assert [r["support1.R"], r["support2.R"], r["support3.R"]] == pytest.approx([RA, P - RA - RC, RC], rel=1e-7,
+                                                                                abs=1e-7 * P)
+    if a < L - h:
+        assert r["support2.M"] == pytest.approx(MB, rel=1e-7, abs=1e-7 * P * L)
+    x = node * h
+    if abs(a - x) > h:
+        exact = RA * x - P * max(x - a, 0.0)  # statics of span 1 from its left end
+        assert r[f"span1@{x}m.M"] == pytest.approx(exact, rel=1e-7, abs=1e-7 * P * L)
