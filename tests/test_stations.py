@@ -42,7 +42,10 @@ def static(bridge, names, loads):
     xs, F = np.array([[x for x, _ in loads]]), np.array([[p for _, p in loads]])
     for st, i, q in rows.plan:
         if q is not None:  # static: K_s u (+ the direct share), EI w''
-            out[f"{st.name}.{q[0]}"] = rows.probes[i] @ u + (stn.load_share(bridge, st, xs, F)[0] if q[0] == "R" else 0)
+            on, e, xi = locate(bridge, xs)
+            r, c = np.nonzero(on)
+            share = rows.share(q, (r, c, e[r, c], hermite(xi[r, c], beam.h)[0]), F)[0] if q[0] == "R" else 0.0
+            out[f"{st.name}.{q[0]}"] = rows.probes[i] @ u + share
     return out
 
 

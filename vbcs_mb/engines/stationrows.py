@@ -63,7 +63,7 @@ class StationRows:
                 parts = stn.support_rows(b, st)
                 K = _row(beam, [(e, kr) for e, kr, _, _ in parts])
                 M = _row(beam, [(e, mr) for e, _, mr, _ in parts])
-                quantities.append(("R", K, a0 * M + a1 * K, M, st))
+                quantities.append(("R", K, a0 * M + a1 * K, M, [(e, l) for e, _, _, l in parts]))
             if stn.has_moment(st, b):
                 quantities.append(("M", _row(beam, stn.curvature_weights(b, st.x)), None, None, None))
             for name, p, c, m, direct in quantities:
@@ -77,25 +77,37 @@ class StationRows:
                 rows += [rA, rB]
         self.probes = np.array(rows)  # in the engine's unknowns (free FE DOFs, or modal coordinates)
         self.n_probes = len(rows)
-        self._il = {}
+        self._il = {}  # modal: (station, quantity) -> its column of G
+        self._G = None  # modal: -K^-1 p of every quantity, gathered per element (n_elements, 4, quantities)
+        if self.modal:
+            import scipy.sparse.linalg as sla
+
+            qs = [(st.name, q) for st, _, q in self.plan if q is not None]
+            g = sla.spsolve(beam.K.tocsc(), np.array([q[1] for _, q in qs]).T).reshape(beam.n, len(qs))
+            self._G = -np.vstack([g, np.zeros((1, len(qs)))])[beam.elem_dofs]
+            self._il = {(name, q[0]): j for j, (name, q) in enumerate(qs)}
 
     def operator(self, mid) -> np.ndarray:
         """``mid`` with the probe rows appended (the compiled loop's ``mid``)."""
         return np.ascontiguousarray(np.vstack([mid, self.probes]))
 
-    def static_part(self, q, st, x, F) -> np.ndarray:
-        """sum_c F_c IL(x_c) (rows): the quantity's full-FE static influence line at the contacts (F pressing
-        down), ``IL(x) = -N(x) K^-1 p`` plus a reaction's direct share."""
-        key = (st.name, q[0])
-        if key not in self._il:
-            import scipy.sparse.linalg as sla
+    def static_parts(self, geo, F) -> np.ndarray:
+        """(rows, quantities): sum_c F_c IL(x_c), each quantity's full-FE static influence line
+        ``IL(x) = -N(x) K^-1 p`` at the contacts on the bridge (``geo`` = (row, contact, e, N) of those;
+        F pressing down)."""
+        r, c, e, N = geo
+        w = F[r, c][:, None] * np.einsum("ik,ikq->iq", N, self._G[e])
+        return np.stack([np.bincount(r, w[:, j], minlength=F.shape[0]) for j in range(w.shape[1])], axis=1)
 
-            self._il[key] = np.append(sla.spsolve(self.beam.K.tocsc(), q[1]), 0.0)
-        on, e, xi = locate(self.bridge, x)
-        N, _ = hermite(xi, self.beam.h)
-        il = -np.einsum("...k,...k->...", N, self._il[key][self.beam.elem_dofs[e]]) * on
-        out = np.sum(F * il, axis=-1)
-        return out + stn.load_share(self.bridge, st, x, F) if q[4] is not None else out
+    @staticmethod
+    def share(q, geo, F) -> np.ndarray:
+        """sum_c F_c N_s(x_c) (rows): the contact forces put on the support's DOF directly."""
+        r, c, e, N = geo
+        out = np.zeros(F.shape[0])
+        for el, l in q[4]:
+            hit = e == el
+            out += np.bincount(r[hit], F[r[hit], c[hit]] * N[hit, l], minlength=F.shape[0])
+        return out
 
     def layout(self, n_mid: int, n_rest: int, car_x0, car_dof, cxdof) -> None:
         """Where things are in a wide row (without t): ``n_mid`` midspan values, the probes, ``n_rest``
@@ -113,32 +125,37 @@ class StationRows:
             hit = np.flatnonzero(np.asarray(car_dof) == cxdof[c]) if cxdof[c] >= 0 else []
             if len(hit):
                 self.car_col[c], self.car_x0[c] = cars_at + hit[0], car_x0[hit[0]]
+        self._moves = np.flatnonzero(self.car_col >= 0)  # contacts whose carriage moves along on its own
 
     def contact_x(self, t, W) -> np.ndarray:
         """Track positions (rows, contacts) of the contacts at the rows' times (wide rows W, t apart)."""
-        s = np.asarray(self.setup.law.position(t), dtype=float)
-        x0 = self.vs.contact_x
-        x = x0[None, :] + s[:, None]
-        for c in np.flatnonzero(self.car_col >= 0):
-            x[:, c] = x0[c] + W[:, self.car_col[c]] - self.car_x0[c]
+        x = self.vs.contact_x[None, :] + np.asarray(self.setup.law.position(t), dtype=float)[:, None]
+        has = self._moves
+        x[:, has] = self.vs.contact_x[has] + W[:, self.car_col[has]] - self.car_x0[has]
         return x
 
     def narrow(self, t, W) -> np.ndarray:
         """Output rows (without t) from wide rows W (rows, wide) at times t."""
         p0 = self.n_mid
         cols = [W[:, :p0]]
-        x = F = None
+        geo = F = None
         for st, first, q in self.plan:
             i = p0 + 3 * first  # the probe's three values: on u, v, a
             if q is None:
                 cols.append(W[:, i:i + 3])
                 continue
-            if x is None and (self.modal or q[4] is not None):
-                x, F = self.contact_x(t, W), W[:, self.force_cols]
+            if geo is None and (self.modal or q[4] is not None):  # the contacts on the bridge, once per block
+                x = self.contact_x(t, W)
+                on, e, xi = locate(self.bridge, x)
+                r, c = np.nonzero(on)
+                geo, F = (r, c, e[r, c], hermite(xi[r, c], self.beam.h)[0]), W[:, self.force_cols]
+                static = self.static_parts(geo, F) if self.modal else None
             if self.modal:
-                value = W[:, i + 2] + W[:, i + 4] + self.static_part(q, st, x, F)
+                value = W[:, i + 2] + W[:, i + 4] + static[:, self._il[(st.name, q[0])]]
+                if q[4] is not None:
+                    value += self.share(q, geo, F)
             elif q[4] is not None:  # a reaction: K_s u + C_s v + M_s a + the contacts' direct share
-                value = W[:, i] + W[:, i + 4] + W[:, i + 8] + stn.load_share(self.bridge, st, x, F)
+                value = W[:, i] + W[:, i + 4] + W[:, i + 8] + self.share(q, geo, F)
             else:
                 value = W[:, i]
             cols.append(value[:, None])
