@@ -53,6 +53,8 @@ def cmd_run(args) -> int:
     if s["status"] == "interrupted":
         line += f"; INTERRUPTED by {s['reason']} (data kept)"
     print(line)
+    if s.get("stations"):
+        print(station_line(s["stations"]))
     for w in s.get("warnings") or []:  # one line each (the verification's notices, the contact's warnings)
         print(f"vbcs: warning: {w}", file=sys.stderr)
     v = s.get("verification") or {}
@@ -63,6 +65,27 @@ def cmd_run(args) -> int:
               f"{v['runs']} runs")
     print(f"results in {out}/ (timeseries.csv, summary.json)")
     return 0 if s["status"] == "complete" else 130
+
+
+def station_line(stations: dict) -> str:
+    """One line of the summary's ``stations`` block: per station its extremes in kN m, kN, mm.
+
+    >>> station_line({"span1@0.25": {"disp_min": -1.9e-3, "disp_max": 2e-4, "M_max": 2.687e5, "M_min": -4.5e4},
+    ...               "support1": {"R_30hz_max": 5.64e4, "R_30hz_min": -8e3, "R_dead_load": 2.824e5}})
+    'stations: span1@0.25 disp -1.900 mm, M 268.7 / -45.0 kN m; support1 R (30 Hz) 56.4 / -8.0 kN (+ 282.4 dead load)'
+    """
+    parts = []
+    for name, d in stations.items():
+        bits = []
+        if "disp_min" in d:
+            bits.append(f"disp {d['disp_min'] * 1e3:.3f} mm")
+        if "R_30hz_max" in d:
+            bits.append(f"R (30 Hz) {d['R_30hz_max'] / 1e3:.1f} / {d['R_30hz_min'] / 1e3:.1f} kN "
+                        f"(+ {d['R_dead_load'] / 1e3:.1f} dead load)")
+        if "M_max" in d:
+            bits.append(f"M {d['M_max'] / 1e3:.1f} / {d['M_min'] / 1e3:.1f} kN m")
+        parts.append(f"{name} {', '.join(bits)}")
+    return "stations: " + "; ".join(parts)
 
 
 def cmd_crosscheck(args) -> int:
