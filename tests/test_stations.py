@@ -245,3 +245,17 @@ def test_static_recovery_is_exact_wherever_the_load(xi, ne, node):
     if abs(a - x) > h:
         exact = RA * x - P * max(x - a, 0.0)  # statics of span 1 from its left end
         assert r[f"span1@{x}m.M"] == pytest.approx(exact, rel=1e-7, abs=1e-7 * P * L)
+
+
+def test_the_sweeps_fast_path_refuses_stations(tmp_path, capsys):
+    """The fast path computes the midspans' summary numbers only: stations asked of it are refused, not dropped."""
+    from conftest import ROOT
+
+    from vbcs_mb import cli
+
+    hslm = ROOT / "scenarios" / "hslm_a1.toml"
+    rc = cli.main(["sweep", str(hslm), "--param", "run.speed_kmh", "--values", "200,210", "--fast", "--out",
+                   str(tmp_path / "s"), "--quiet", "--set", 'output.stations=["span1@0.25"]'])
+    assert rc == 2 and not (tmp_path / "s").exists()
+    assert capsys.readouterr().err == (f"vbcs: error: {hslm}: output.stations: the fast path reports the midspans "
+                                       "only; use the general engine: vbcs sweep without --fast\n")

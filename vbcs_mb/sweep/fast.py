@@ -141,6 +141,9 @@ def run_fast(plan, progress=True, lock=True):
             res.failed += 1
     for st in setups.values():
         axle_forces(st)  # refuses the whole sweep at once, before anything is written
+        if st.stations:
+            raise SweepError(f"{st.source}: output.stations: the fast path reports the midspans only; use the "
+                             "general engine: vbcs sweep without --fast")
     held = sweep_folder(plan.out) if lock else None
     try:
         return _crossings(plan, res, setups, progress, t0)
