@@ -20,7 +20,21 @@ CASE1, CASE2 = ROOT / "scenarios/case1.toml", ROOT / "scenarios/case2.toml"
 @pytest.fixture(scope="module")
 def case1_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("case1")
-    return {c: (hybrid(CASE1, [], "handcoded", out / c, compensation=c), out / c) for c in ("none", "inverse")}
+    stations = ['output.stations=["support1", "span1@0.5"]']  # on one run: the default output is bit for bit the same
+    return {c: (hybrid(CASE1, stations if c == "none" else [], "handcoded", out / c, compensation=c), out / c)
+            for c in ("none", "inverse")}
+
+
+def test_the_numerical_side_reports_the_stations(case1_runs):
+    """The numerical substructure is the hand-coded engine: output.stations come with it, in the test and its
+    reference, the specimen's measured (fed back) forces in the reaction."""
+    s, out = case1_runs["none"]
+    assert set(s["stations"]) == {"support1", "span1@0.5"}
+    for folder in (out, out / "reference"):
+        header = (folder / "timeseries.csv").read_text().splitlines()[0].split(",")
+        assert header[4:9] == ["support1.R", "span1@0.5.disp", "span1@0.5.vel", "span1@0.5.acc", "span1@0.5.M"]
+    # the sprung mass's weight, measured by the specimen and fed back, stands on the entry support as it arrives
+    assert s["stations"]["support1"]["R_30hz_max"] == pytest.approx(5750 * 9.81, rel=0.05)
 
 
 def test_uncompensated_error_is_the_actuator_lag(case1_runs, tmp_path):

@@ -3,6 +3,7 @@ hand-coded engine against Exudyn, the measured mesh check, and the default outpu
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -223,7 +224,7 @@ def test_docs_example_runs(capsys, monkeypatch):
     assert f"prints `{first}` and `{second}`" in " ".join(text.split())
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=int(os.environ.get("VBCS_HYPOTHESIS_EXAMPLES", "40")), deadline=None)
 @given(xi=st_.floats(0.01, 0.99), ne=st_.integers(4, 24), node=st_.integers(1, 23))
 def test_static_recovery_is_exact_wherever_the_load(xi, ne, node):
     """Over the load's position and the mesh: on two equal continuous spans the reactions are the textbook
@@ -259,3 +260,4 @@ def test_the_sweeps_fast_path_refuses_stations(tmp_path, capsys):
     assert rc == 2 and not (tmp_path / "s").exists()
     assert capsys.readouterr().err == (f"vbcs: error: {hslm}: output.stations: the fast path reports the midspans "
                                        "only; use the general engine: vbcs sweep without --fast\n")
+

@@ -40,6 +40,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .bridge.stations import channels as station_channels
 from .errors import ResourceError
 
 F8 = 8.0  # bytes per float64
@@ -114,6 +115,7 @@ def estimate(setup, engine: str = "handcoded", runs: int = 1, extra_channels: in
     nv = sum(1 + bool(x.pitches) for x in v.bodies) + max(0, len({x.car for x in v.bodies}) - 1)
     cars = len({x.car for x in v.bodies})
     channels = 1 + 3 * b.spans + nv - max(0, cars - 1) + cars + 2 * len(v.contacts) + extra_channels
+    channels += len(station_channels(setup.stations, b))  # output.stations
     rows = (steps + 1) * channels
     skey = steps_key(setup)
     summary = (steps + 1) * (b.spans + len(v.contacts) + 8)  # contact forces, filtered accelerations, crawl
