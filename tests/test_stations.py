@@ -141,7 +141,7 @@ def test_moment_mesh_check_is_measured():
     s = replace(s, stations=stn.parse(["span1@0.25", "support1"], s.bridge))
     assert stn.mesh_warnings(s) == [
         f"output.stations: span1@0.25's moment is {err(10):.2g} % off its converged static influence line on this "
-        "bridge model (10 elements per span); measured: the full FE (every mode) on 20 elements per span reaches 2 %"]
+        "bridge model (10 elements per span); measured: 20 elements per span reach 2 %"]
     assert stn.mesh_warnings(replace(s, bridge=replace(s.bridge, elements_per_span=20))) == []
 
 
@@ -188,7 +188,7 @@ def test_scenario_run_reports_and_verifies_the_stations(tmp_path):
     assert set(r.summary["stations"]["support2"]) == {"R_30hz_max", "R_30hz_min", "R_dead_load"}
     assert [w for w in r.warnings if w.startswith("output.stations:")] == [  # 10 elements: the moment, measured
         "output.stations: span1@0.5's moment is 3 % off its converged static influence line on this bridge model "
-        "(10 elements per span); measured: the full FE (every mode) on 20 elements per span reaches 2 %"]
+        "(10 elements per span); measured: 20 elements per span reach 2 %"]
 
 
 def test_modal_basis_recovers_moment_and_reaction():

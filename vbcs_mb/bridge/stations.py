@@ -263,6 +263,6 @@ def mesh_warnings(setup, Phi=None, what="") -> list:
             ne *= 2
         q = "reaction" if st.support >= 0 else "moment"
         out.append(f"output.stations: {st.name}'s {q} is {err:.2g} % off its converged static influence line on "
-                   f"this bridge model ({b.elements_per_span} elements per span{what}); measured: the full FE "
-                   f"(every mode) on {ne} elements per span reaches {tol:g} %")
+                   f"this bridge model ({b.elements_per_span} elements per span{what}); measured: {ne} elements "
+                   f"per span reach {tol:g} %")
     return out
