@@ -1,4 +1,4 @@
-"""``vbcs hybrid``, ``vbcs lab`` and ``vbcs tables``."""
+"""``vbcs hybrid``, ``vbcs identify`` and ``vbcs tables``."""
 
 from __future__ import annotations
 
@@ -20,9 +20,8 @@ def register(sub) -> None:
     p.add_argument("--key", metavar="FILE", help="the lab link's key file (default: the scenario's hybrid.key_file)")
     from .common import resource_arguments
     from .live import add_arguments as live_arguments
-    from ..studies.perturb import add_arguments
 
-    add_arguments(p)
+    perturb_arguments(p)
     resource_arguments(p)
     live_arguments(p)
     p.set_defaults(func=cmd_hybrid)
@@ -35,22 +34,30 @@ def register(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the excitation to the wall clock at dt")
     p.set_defaults(func=cmd_identify)
 
-    p = sub.add_parser("lab", help="the lab-side emulator: actuator model + specimen behind a network site")
-    from ..hybrid.link.labcli import add_arguments as lab_arguments
-
-    lab_arguments(p)
-    p.set_defaults(func=cmd_lab)
-
     p = sub.add_parser("tables", help="the paper's Tables 5 and 6 for our hybrid tests, every compensator")
     p.add_argument("--scenarios", default="scenarios", help="folder with case1.toml and case2.toml")
     p.add_argument("--out", default="results/tables", help="where the runs go (default: results/tables)")
-    p.add_argument("--engine", default="handcoded")
+    p.add_argument("--engine", default="handcoded", help="handcoded (default) or exudyn: the engine of every test")
     p.add_argument("--csi", action="store_true", help="instead: every compensator under Eq. 15 and under the "
                    "servo-hydraulic actuator (CSI), nominal and perturbed")
     p.add_argument("--draws", type=int, default=20, help="--csi: perturbed draws per compensator (default 20, the "
                                                          "RTHS benchmark's least)")
     p.add_argument("--workers", type=int, default=None, help="--csi: worker processes (default: os.cpu_count())")
     p.set_defaults(func=cmd_tables)
+
+
+DEFAULT_DRAWS = 20  # vbcs_mb.studies.perturb.DEFAULT_DRAWS: the benchmark's least (tests/test_cli_table.py)
+
+
+def perturb_arguments(p) -> None:
+    """``--perturb N`` and its options."""
+    p.add_argument("--perturb", type=int, nargs="?", const=DEFAULT_DRAWS, default=None, metavar="N",
+                   help=f"robustness: repeat the test over N draws (default {DEFAULT_DRAWS}, the benchmark's least) of "
+                        "the scenario's [perturb] ranges (uniform or normal) and report each criterion's spread "
+                        "(OUT/sweep.csv, OUT/perturb.json)")
+    p.add_argument("--perturb-seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="--perturb: local worker processes (default: os.cpu_count(); 0 = this process)")
 
 
 def hybrid_out(args, scenario) -> Path:
@@ -65,10 +72,8 @@ def cmd_hybrid(args) -> int:
     scenario = api.load(args.scenario, args.overrides)
     out = hybrid_out(args, scenario)
     if args.perturb is not None:
-        from ..studies.perturb import run_cli
-
-        return run_cli(args, out.with_name(out.name + "-perturb"))
-    from ..hybrid.experiment import HybridStopped
+        return cmd_perturbed(args, perturb_out(args, out))
+    from ..errors import HybridStopped
     from .live import options_from_args
 
     live = options_from_args(args)
@@ -94,6 +99,34 @@ def cmd_hybrid(args) -> int:
     return 0
 
 
+def perturb_out(args, out: Path) -> Path:
+    """--out as given, else the hybrid test's default folder with ``-perturb``."""
+    return Path(args.out) if args.out else out.with_name(out.name + "-perturb")
+
+
+def cmd_perturbed(args, out) -> int:
+    """``vbcs hybrid SCENARIO --perturb N``: the runs (:func:`vbcs_mb.api.perturbed`), then the spread table."""
+    from .. import api
+    from ..errors import VbcsError
+    from ..studies.perturb import spread_table
+
+    for flag, given in (("--site", args.site not in (None, "local")), ("--realtime", args.realtime),
+                        ("--rerun", args.rerun), ("--no-reference", args.no_reference)):
+        if given:
+            raise VbcsError(f"--perturb runs the virtual lab with its reference; it does not take {flag}")
+    sets = list(args.overrides) + ([f'hybrid.compensation="{args.compensation}"'] if args.compensation else [])
+    r = api.perturbed(args.scenario, args.perturb, args.perturb_seed, sets, args.engine, out, args.workers,
+                      progress=True)
+    print(f"{r['completed']} of {r['draws']} perturbed runs completed (seed {r['seed']}); spread of the criteria "
+          f"(J in %, J1 in ms):")
+    print(spread_table(r))
+    print(f"results in {out}/ (sweep.csv, perturb.json, runs/)")
+    if r["failed"]:
+        f = r["failed"][0]
+        print(f"{len(r['failed'])} run(s) failed or stopped, e.g. draw {f['draw']}: {f['error']}", file=sys.stderr)
+    return 130 if r["interrupted"] else (1 if r["failed"] else 0)
+
+
 def cmd_identify(args) -> int:
     from .. import api
 
@@ -107,22 +140,9 @@ def cmd_identify(args) -> int:
     return 0
 
 
-def cmd_lab(args) -> int:
-    from ..hybrid.experiment import lab_site
-    from ..hybrid.link.labcli import run
-
-    return run(args, lab_site)
-
-
 def cmd_tables(args) -> int:
-
-    if args.csi:
-        from ..studies.csi_tables import run_csi_tables
-
-        print(run_csi_tables(Path(args.scenarios), Path(args.out), draws=args.draws, engine=args.engine,
-                             workers=args.workers, progress=True))
-        return 0
     from .. import api
 
-    print(api.tables(args.scenarios, args.out, engine=args.engine, log=say))
+    print(api.tables(args.scenarios, args.out, engine=args.engine, log=say, csi=args.csi, draws=args.draws,
+                     workers=args.workers))
     return 0
