@@ -1,11 +1,10 @@
 """The hand-coded engine: beam FE bridge + linear vehicle, coupled at the moving contacts.
 
-Unknowns ``x = [bridge, vehicle]``: the bridge's free FE DOFs (or, with a modal cut-off,
-the modal coordinates of its modes below it), then the vehicle DOFs of
-:mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving contacts
-enter as forces (:mod:`vbcs_mb.engines.coupling`), the contact springs by the contact law
-(:mod:`vbcs_mb.engines.contact`: a wheel may lift off; its flights are logged). Settings (scenario
-section ``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`).
+Unknowns ``x = [bridge, vehicle]``: the bridge's free FE DOFs (or, with a modal cut-off, the modal coordinates of its
+modes below it), then the vehicle DOFs of :mod:`vbcs_mb.vehicle.matrices`. M, C, K are constant and banded; the moving
+contacts enter as forces (:mod:`vbcs_mb.engines.coupling`), the contact springs by the contact law
+(:mod:`vbcs_mb.engines.contact`: a wheel may lift off; its flights are logged). Settings (scenario section
+``[handcoded]``): ``integrator`` and ``modal_cutoff_hz`` ("auto": :mod:`.modes`); ``output.stations``: :mod:`.stationrows`.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from . import banded as bd
 from . import jit
 from .warm import first_run_in_python
 from .base import channel_names
-from . import contact
+from . import contact, stationrows
 from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
@@ -43,10 +42,8 @@ _critical_omega = functools.lru_cache(maxsize=1024)(critical_omega)  # a bisecti
 class BridgeBasis:
     """The bridge's unknowns: every free FE DOF, or the FE modes up to a cut-off frequency.
 
-    Modes are computed per independent block (each separate span, or the whole
-    continuous beam), so ``Phi`` is block-diagonal and physical DOF d depends only on
-    the modes ``mlo[d]:mhi[d]`` of its own span.
-    """
+    Modes are computed per independent block (each separate span, or the whole continuous beam), so ``Phi`` is
+    block-diagonal and physical DOF d depends only on the modes ``mlo[d]:mhi[d]`` of its own span."""
 
     def __init__(self, beam, cutoff_hz: float):
         self.beam = beam
@@ -172,15 +169,12 @@ class HandcodedEngine:
     def _contact_stiffening(self) -> float:
         """A bound (1/s^2) on what the contact springs add to the highest w^2 of the system.
 
-        :meth:`_modes` holds the vehicle on rigid ground; on the bridge each contact spring
-        s (stiffness k) also couples the bridge's shape psi at its contact to its top point
-        B_s. With a^2 = max over the track of psi^T M_b^-1 psi and b^2 = B_s M_v^-1 B_s^T,
-        it raises the largest eigenvalue by at most k (a^2 + a b) (Weyl), summed over the
-        contacts one span (one block of the bridge) can hold at once. So a step that a light
-        bridge under stiff wheels would make unstable is refused instead of diverging before
-        the guard stops it. Case 2: 242 Hz against 234 Hz without the contacts (the coupled
-        modes sampled over the crossing reach 234.3 Hz).
-        """
+        :meth:`_modes` holds the vehicle on rigid ground; on the bridge each contact spring s (stiffness k) also couples
+        the bridge's shape psi at its contact to its top point B_s. With a^2 = max over the track of psi^T M_b^-1 psi
+        and b^2 = B_s M_v^-1 B_s^T, it raises the largest eigenvalue by at most k (a^2 + a b) (Weyl), summed over the
+        contacts one span (one block of the bridge) can hold at once. So a step that a light bridge under stiff wheels
+        would make unstable is refused instead of diverging before the guard stops it. Case 2: 242 Hz against 234 Hz
+        without the contacts (the coupled modes sampled over the crossing reach 234.3 Hz)."""
         vs, b = self.vs, self.setup.bridge
         x, width = vs.contact_x[vs.spring_contact], b.length if b.continuous else b.span_length
         return window_sum(x, vs.spring_k * self._contact_reach(), width)
@@ -240,16 +234,16 @@ class HandcodedEngine:
             self.integrator.step(self.state, self.t)
         else:
             self._advance(self.k - 1, 1, self.setup.dt, self._S, self.coupling, self._fx(), self._bands,
-                          self._smp, self._step_row, True, self._guard.limits, 0)
+                          self._smp, self._step_row, True, self._limits, 0)
             self._sampled = self.k  # the call sampled the step's row too: sample() returns it
         if self.k % GUARD_EVERY == 0:
             self._check()
 
     def advance(self, n: int, out) -> None:
-        """Take ``n`` steps, writing [t, sampled channels] after step i into ``out[i]`` ((n, 1 + channels),
-        the run's rows); the same results as ``n`` times ``step()`` and ``sample()`` (bit for bit), in
-        one compiled call for central differences and Chen-Ricles. A step that fails raises as ``step()``
-        does (the state is the failing step's), the error's ``steps`` saying how many rows are good."""
+        """Take ``n`` steps, writing [t, sampled channels] after step i into ``out[i]`` ((n, 1 + channels), the run's
+        rows); the same results as ``n`` times ``step()`` and ``sample()`` (bit for bit), in one compiled call for
+        central differences and Chen-Ricles. A step that fails raises as ``step()`` does (the state is the failing
+        step's), the error's ``steps`` saying how many rows are good."""
         if self._method is None or not out.flags.c_contiguous:
             for i in range(n):
                 try:
@@ -259,8 +253,11 @@ class HandcodedEngine:
                     raise
                 out[i, 0], out[i, 1:] = self.t, self.sample()
             return
+        rows = out if self._stations is None else np.empty((n, self._step_row.shape[1]))  # stations: wide rows
         done, bad = self._advance(self.k, n, self.setup.dt, self._S, self.coupling, self._fx(),
-                                  self._bands, self._smp, out, True, self._guard.limits, GUARD_EVERY)
+                                  self._bands, self._smp, rows, True, self._limits, GUARD_EVERY)
+        if self._stations is not None:  # the output rows from the wide ones
+            out[:done] = self._stations.rows(rows[:done])
         self.k += done
         self.t = self.k * self.setup.dt
         if bad >= 0:
@@ -290,13 +287,14 @@ class HandcodedEngine:
         bands = (sy.C, sy.K, sy.M, f1, f2)  # all of one bandwidth (the engine's kd)
         self._bands = tuple(np.ascontiguousarray(np.stack([getattr(b, f) for b in bands])) for f in ("ab", "lo", "hi"))
         self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof)
-        self._step_row = np.empty((1, 1 + self._row.size))  # step(): [t, channels] of its step
+        self._step_row = np.empty((1, 1 + self._row.size))  # step(): [t, channels] of its step (stations: wide)
+        self._limits = self._guard.limits if self._stations is None else self._stations.limits(self._guard.limits)
         self._row = self._step_row[0, 1:]
         self._fx_off = (self._FX, np.zeros(0, np.int64), np.zeros(0))  # no carriage forces
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
         self._advance = jit.impl(ADVANCE[self._method])
         self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
-                      self._step_row, False, self._guard.limits, 0)
+                      self._step_row, False, self._limits, 0)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -389,6 +387,7 @@ class HandcodedEngine:
         self._car_has_x = all_dofs >= 0
         self._car_xdof_ok = all_dofs[self._car_has_x]
         self._car_forces_on = False
+        self._stations = stationrows.StationRows.attach(self) if s.stations else None
 
     def sample(self) -> np.ndarray:
         """The channels now (a buffer the next call overwrites); after a compiled ``step()``, the row it sampled."""
@@ -397,4 +396,4 @@ class HandcodedEngine:
             self._fill_row(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof,
                            self._law.at(self.t), self.w, self.R)
             self._sampled = self.k
-        return self._row
+        return self._row if self._stations is None else self._stations.narrow(np.array([self.t]), self._row[None])[0]
