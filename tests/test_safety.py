@@ -278,11 +278,11 @@ def test_an_unexpected_error_still_ramps_through_the_gate(tmp_path, monkeypatch)
     real = LoopController.command
     calls = []
 
-    def broken(self, target, meas):
+    def broken(self, *args):
         calls.append(1)
         if len(calls) == 200:
             raise RuntimeError("a defect in the controller")
-        return real(self, target, meas)
+        return real(self, *args)
 
     monkeypatch.setattr(LoopController, "command", broken)
     with pytest.raises(RuntimeError, match="a defect in the controller"):

@@ -8,14 +8,11 @@ A run is repeated at dt/2 (and dt/4, ... where needed) with everything else the 
   (zero-phase 4th-order Butterworth at 30 Hz, from rest), and ``span{j}.mid.acc.peak``, the peak
   of the unfiltered midspan acceleration (what the summary reports of it: the history above
   30 Hz is the top kept modes ringing, dephased by any step's period error: Case 1 at 1 ms is
-<<<<<<< HEAD
   32 % RMSD off the converged history there, and converges to 2 % only at 0.125 ms), measured,
   stated and warned about but not judged (:data:`ADVISORY`);
-=======
-  32 % RMSD off the converged history there, and converges to 2 % only at 0.125 ms);
 - of every station of ``output.stations`` (docs/stations.md) its ``disp`` and ``M`` histories,
-  ``acc_30hz`` and ``acc.peak`` as the midspans', ``R_30hz`` as the contact forces' ``force_30hz``;
->>>>>>> stations
+  ``acc_30hz`` and ``acc.peak`` as the midspans' (``acc.peak`` advisory too), ``R_30hz`` as the
+  contact forces' ``force_30hz``;
 - ``{body}.disp`` of every vehicle body and ``{body}.acc_30hz``, its acceleration (the second
   difference of its displacement, low-passed at 30 Hz: the 30 Hz filter takes away the
   difference's noise, the band a ride-comfort or car-body check reads);
