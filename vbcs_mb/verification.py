@@ -147,13 +147,22 @@ def compared_run(setup, rows: dict, h: float, stride: int, n: int) -> dict:
 
     out = compared(setup, on_grid(rows, stride, n), stride * h)
     m = int(math.ceil(_settle() / h))
-    raw = {f"span{j}.mid.acc_30hz": f"span{j}.mid.acc" for j in range(1, setup.bridge.spans + 1)}
-    raw.update({f"{c.name}.force_30hz": f"{c.name}.force" for c in setup.vehicle.contacts})
-    for name, src in raw.items():
+    for name, src in filtered_rows(setup).items():
         if stride > 1 and name in out:  # from rest (a force from its first value), on the run's grid; then sampled
             x = rows[src]
             y = lowpass(np.concatenate([np.full(m, 0.0 if src.endswith(".acc") else x[0]), x]), h)[m:]
             out[name] = y[: stride * n + 1: stride][: out[name].size]
+    return out
+
+
+def filtered_rows(setup) -> dict:
+    """{30 Hz channel: the row it is low-passed from} of the channels :func:`compared_run` filters on a run's own
+    grid: the midspans' and the stations' accelerations, the stations' reactions and the contact forces (a body's
+    acceleration is the second difference of its sampled displacement: it has no finer row)."""
+    out = {f"span{j}.mid.acc_30hz": f"span{j}.mid.acc" for j in range(1, setup.bridge.spans + 1)}
+    for st in setup.stations:
+        out.update({f"{st.name}.acc_30hz": f"{st.name}.acc", f"{st.name}.R_30hz": f"{st.name}.R"})
+    out.update({f"{c.name}.force_30hz": f"{c.name}.force" for c in setup.vehicle.contacts})
     return out
 
 

@@ -338,8 +338,9 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
     if notices:
         summary["warnings"] = list(summary.get("warnings") or []) + notices
     n = len(channels["t"]) - 1
+    filtered = vf.filtered_rows(setup)
     deck = {k: v for k, v in vf.compared_run(setup, res.channels, h, stride, n).items()
-            if k.endswith(("mid.acc_30hz", ".force_30hz"))}  # as compared: low-passed, then sampled
+            if k in filtered}  # as compared: low-passed, then sampled
     return Result(channels, summary, parts={"deck_30hz": deck} if stride > 1 else {})
 
 
