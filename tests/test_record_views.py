@@ -16,6 +16,7 @@ from test_record_viz import COARSE, static_values
 from vbcs_mb.engines import make_engine
 from vbcs_mb.engines.base import channel_names
 from vbcs_mb.record import Layout, Recorder, RecordingError
+from vbcs_mb.record.sideview import LABEL_PX, OVERVIEW_PX
 from vbcs_mb.record.style import car_color
 from vbcs_mb.scenario.loader import load
 
@@ -208,7 +209,15 @@ def test_the_ruler_labels_hang_where_nothing_is_drawn_under_them(case):
     bar_and_arrow = np.concatenate(r["lines"][len(ticks) + 1:] + [np.array([r["arrow"][0]]),
                                                                  np.add(r["arrow"][0], r["arrow"][1])[None]])
     assert sy == 0.0 and bar_and_arrow[:, 1].min() == 0.0 and sx > setup.bridge.length
-    assert r["scale"][1] == [f"bar 1 m: deck {1e3 / v.Ed:.3g} mm, vehicle {1e3 / v.E:.3g} mm; "
-                             f"arrow {v.fscale / 1e3:g} kN"]
-    assert {"case1": "deck 2 mm, vehicle 20 mm; arrow 50 kN",
-            "case2": "deck 10 mm, vehicle 50 mm; arrow 100 kN"}[case] in r["scale"][1][0]
+    text, = r["scale"][1]
+    assert text == (f"bar 1 m: deck {1e3 / v.Ed:.3g} mm,\nvehicle {1e3 / v.E:.3g} mm;\n"
+                    f"arrow 1 m: {v.fscale / 1e3:g} kN")
+    assert {"case1": "deck 2 mm,\nvehicle 20 mm;\narrow 1 m: 50 kN",
+            "case2": "deck 10 mm,\nvehicle 50 mm;\narrow 1 m: 100 kN"}[case] in text
+    # the label, centred under its point, clears the last tick's label and the supports, and stays in the view,
+    # at the overview's narrowest (metres per pixel of the x range over OVERVIEW_PX)
+    (x0, x1), _ = v.bounds()
+    mpp = (x1 - x0) / OVERVIEW_PX
+    half = 0.5 * LABEL_PX * max(len(t) for t in text.split("\n")) * mpp
+    assert sx - half >= max(setup.bridge.length + 0.5, pts[-1, 0] + 0.5 * LABEL_PX * len(texts[-1]) * mpp) - 1e-9
+    assert sx + half < x1

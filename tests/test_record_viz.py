@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from conftest import ROOT, viz_script
+from test_record_axes import labelled_ticks
 
 from vbcs_mb.engines import make_engine
 from vbcs_mb.errors import VbcsError
@@ -17,6 +18,7 @@ from vbcs_mb.hybrid.site import ActuatorSpec
 from vbcs_mb.output import read_timeseries
 from vbcs_mb.provenance import Provenance
 from vbcs_mb.record import Recorder, default_exaggeration, nice, nice_floor
+from vbcs_mb.record.axes import PLOT_HEIGHT, TIME_PAD
 from vbcs_mb.run import simulate
 from vbcs_mb.scenario.loader import load
 
@@ -59,20 +61,32 @@ def static_values(path, name, column):
             for row in c.to_record_batch().column(column).to_pylist() for v in row]
 
 
-def view_names(path):
-    """Display names of the blueprint's views and containers."""
+def blueprint_fields(path, suffix):
+    """{field: values} of the file's final blueprint, for the fields ending in ``suffix``. A file carries two:
+    the one written before anything is logged (rerun's own value ranges, for a file cut short) and the one
+    sent at its close, the value axes fixed around the data (record/axes.py)."""
     from rerun.chunk import RrdReader
 
     reader = RrdReader(path)
     stores = reader.blueprints()
-    assert len(stores) == 1, "the recording carries one default blueprint"
-    names = []
-    for c in reader.stream(store=stores[0]).to_chunks():
-        b = c.to_record_batch()
-        for f in b.schema.names:
-            if f.endswith(":display_name"):
-                names += [n for row in b.column(f).to_pylist() for n in (row or [])]
-    return names
+    assert len(stores) == 2, "the recording carries its first and its final blueprint"
+    fields = []
+    for store in stores:
+        out = {}
+        for c in reader.stream(store=store).to_chunks():
+            b = c.to_record_batch()
+            for f in b.schema.names:
+                if f.endswith(suffix) or f.endswith(":range"):
+                    out.setdefault(f, []).extend(v for row in b.column(f).to_pylist() for v in (row or []))
+        fields.append(out)
+    final = [f for f in fields if "ScalarAxis:range" in f]
+    assert len(final) == 1, "one blueprint has value ranges"
+    return {k: v for k, v in final[0].items() if k.endswith(suffix)}
+
+
+def view_names(path):
+    """Display names of the final blueprint's views and containers."""
+    return [n for v in blueprint_fields(path, ":display_name").values() for n in v]
 
 
 def csv10(x):
@@ -129,7 +143,8 @@ def test_case1_deck_acceleration_30hz_is_the_summarys_with_the_en_limits(case1):
     assert np.max(np.abs(a30)) == pytest.approx(summary["max_deck_acceleration_30hz"], rel=1e-9)
     assert np.max(np.abs(a30)) < np.max(np.abs(csv["span1.mid.acc"]))  # the low-pass takes the wheel harmonics
     t, lim = entity(out / "case1.rrd", "/timeseries/midspan/en1990", "Scalars:scalars")
-    assert np.allclose(t, [0.0, 0.3], atol=1e-9) and lim[0] == [3.5, 5.0, -3.5, -5.0]  # EN 1990 A2.4.4.2.1, m/s^2
+    # EN 1990 A2.4.4.2.1, m/s^2; the lines run a little past the end (the linked time axes' range, TIME_PAD)
+    assert np.allclose(t, [0.0, 0.3 * (1 + TIME_PAD)], atol=1e-9) and lim[0] == [3.5, 5.0, -3.5, -5.0]
 
 
 def test_case1_geometry_rows_follow_the_geometry_rate(case1):
@@ -161,11 +176,19 @@ def test_case1_blueprint_and_exaggeration_are_in_the_recording(case1):
     assert rec.exaggeration == 50.0 == default_exaggeration(engine.setup)
     names = view_names(out / "case1.rrd")
     for n in ("Side view (deck x500, vehicle x50)", "car1 close-up (deck x500, vehicle x50)", "Midspan displacement (mm)",
-              "Midspan acceleration (m/s²): raw, 30 Hz bold, EN 1990 limits", "Car body displacement (mm)",
+              "Midspan acc. (m/s²): raw, 30 Hz bold, EN limits", "Car body displacement (mm)",
               "car1 contact forces (kN)", "About"):
         assert n in names
     text = static_values(out / "case1.rrd", "/info/readme", "TextDocument:text")[0]
     assert "Deck deflection drawn **x500**" in text and "**x50**" in text and "50 kN" in text
+    # the final blueprint fixes every plot's value axis around its data, with three labelled ticks or more
+    ranges = blueprint_fields(out / "case1.rrd", "ScalarAxis:range")["ScalarAxis:range"]
+    assert len(ranges) == 5  # midspan displacement, acceleration, velocity; car body; contact forces
+    csv = read_timeseries(out / "timeseries.csv")
+    for channel, scale in (("span1.mid.disp", 1e3), ("contact1.force", 1e-3)):
+        x = scale * csv[channel]
+        assert sum(lo < x.min() and x.max() < hi for lo, hi in ranges) >= 1, channel
+    assert all(labelled_ticks(lo, hi, PLOT_HEIGHT) >= 3 for lo, hi in ranges)
 
 
 def test_case2_background_recording(case2):

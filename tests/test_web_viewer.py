@@ -38,12 +38,13 @@ def hybrid_case1(t_end=0.4):
 
 def panels(live):
     """(name, rectangle as fractions of the page, what drawn data looks like) of the blueprint's views
-    (vbcs_mb/record/blueprint.py: top row 1.2 / 4.2 of the height, three columns below)."""
+    (vbcs_mb/record/blueprint.py: top row 1.2 / 4.2 of the height, three columns below: 0.4 s of Case 1
+    label their time axes in a third of the width; the live margins take OPS_SHARE = 27 %)."""
     top = 36 / SIZE[1], 1.2 / 4.2  # under the viewer's top bar; the top row's share of the rest
     y0, y1, y2 = top[0], top[0] + top[1] * (1 - 2 * top[0]), 1 - top[0]
     if live:  # the scene (tabs: side view, close-up, About), the test status, the interlock margins
-        out = [("side view", (0.0, y0 + 0.03, 0.5, y1), "colour"), ("test status", (0.5, y0, 0.75, y1), "text"),
-               ("margins", (0.75, y0, 1.0, y1), "colour")]
+        out = [("side view", (0.0, y0 + 0.03, 0.5, y1), "colour"), ("test status", (0.5, y0, 0.73, y1), "text"),
+               ("margins", (0.73, y0, 1.0, y1), "colour")]
     else:
         out = [("side view", (0.0, y0, 0.7, y1), "colour"), ("close-up", (0.7, y0 + 0.03, 1.0, y1), "colour")]
     edges = np.linspace(0, 1, 4)

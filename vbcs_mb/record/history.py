@@ -66,6 +66,7 @@ class History:
     def snapshot(self) -> bytes:
         """The history as .rrd bytes: the blueprint, the static data, then one send per entity."""
         from .blueprint import blueprint
+        from .channels import ACC30
         from .monitor import OperatorPanel
         from .writer import RrdWriter
 
@@ -77,6 +78,7 @@ class History:
         mem = rec.memory_recording()
         rec.send_blueprint(blueprint(L, live=True, limits=self.limits), make_active=False, make_default=True)
         writer = RrdWriter(None, L, rec=rec, live=True)
+        writer.seen(ACC30, np.concatenate([p[1] for p in series.get(ACC30, [])] or [np.zeros(0)]))
         if blocks:
             writer.log_block(np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks]))
         if frames:
@@ -89,6 +91,8 @@ class History:
             panel.send(entity, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
         if status is not None:
             panel.show(status)
+        if self.done:  # the whole test: the value axes fixed around it, as the live stream's last blueprint
+            writer.send_blueprint(self.limits)
         rec.flush()
         data = mem.drain_as_bytes()
         rec.disconnect()

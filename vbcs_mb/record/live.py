@@ -329,6 +329,7 @@ def _live_main(layout, options, limits, rows_name, rows_width, rows_cap, geo_nam
         history.tick()
         if finishing:
             writer.log_ideal()
+            writer.send_blueprint(limits)  # the value axes fixed around the whole test
             rec.flush()
             history.done = True
             state = "finished"

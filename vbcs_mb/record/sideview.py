@@ -18,6 +18,9 @@ from .channels import actuator_names
 from .scales import MAX_STRETCH, contact_groups, deck_exaggeration, is_smooth, track_grid
 from .style import nice, nice_floor
 
+LABEL_PX = 7.0  # px per character of a label in rerun's 2D views (measured: 6.2, with its padding)
+OVERVIEW_PX = 800.0  # px: the overview's width at its narrowest (a live view at 1600 x 1000: half of it)
+
 def _rect(half_l, half_h) -> tuple:
     """Local corners (..., 5) of closed rectangles, counter-clockwise from the rear bottom."""
     sx = np.array([-1.0, 1.0, 1.0, -1.0, -1.0])
@@ -136,10 +139,12 @@ class SideView:
     def ruler(self) -> dict:
         """What the side views are read by: a distance ruler under the bridge (ticks every nice(length / 8) m,
         labelled), and beyond the bridge's end a vertical bar of 1 m drawn (= 1 / E m of displacement) and a
-        force arrow of 1 m (= force_scale N), with one label for both. rerun hangs a point's label below the
-        point, a fixed number of pixels (whatever the metres per pixel), so every label's point is where
-        nothing is drawn below it: the tick labels on the ruler line (its ticks point up), the scales' label
-        on the ground under the bar and the arrow (both stand on it).
+        force arrow of 1 m (= force_scale N), with one label for both. rerun hangs a point's label centred
+        below the point, a fixed number of pixels (whatever the metres per pixel), so every label's point is
+        where nothing is drawn below it: the tick labels on the ruler line (its ticks point up), the scales'
+        label (three short lines) on the ground beyond the bridge, far enough past the last tick's label that
+        its own left half, :data:`LABEL_PX` per character at the overview's narrowest (:data:`OVERVIEW_PX`:
+        a live view's half of the width), clears the supports and the ruler.
         {"lines": strips, "labels": (points, texts), "scale": (point, text), "arrow": (origin, vector)}."""
         b = self.setup.bridge
         low = self.vertical_range()[0] + 0.15
@@ -151,8 +156,13 @@ class SideView:
         x0 = b.length + 2.0
         lines.append(np.array([[x0, 0.0], [x0, 1.0]]))
         lines += [np.array([[x0 - 0.3, y], [x0 + 0.3, y]]) for y in (0.0, 1.0)]
-        scale = (np.array([[x0 + 0.75, 0.0]]),
-                 [f"bar 1 m: deck {1e3 / self.Ed:.3g} mm, vehicle {1e3 / self.E:.3g} mm; arrow {self.fscale / 1e3:g} kN"])
+        text = (f"bar 1 m: deck {1e3 / self.Ed:.3g} mm,\nvehicle {1e3 / self.E:.3g} mm;\n"
+                f"arrow 1 m: {self.fscale / 1e3:g} kN")
+        (xa, xb), _ = self.bounds()
+        half = 0.5 * LABEL_PX * max(len(t) for t in text.split("\n")) * (xb - xa) / OVERVIEW_PX
+        last = 0.5 * LABEL_PX * len(texts[-1]) * (xb - xa) / OVERVIEW_PX  # the last tick label's half width
+        xs = max(b.length + 0.5, ticks[-1] + last) + half
+        scale = (np.array([[xs, 0.0]]), [text])
         return {"lines": lines, "labels": (np.array(pts), texts), "scale": scale,
                 "arrow": ([x0 + 1.5, 1.0], [0.0, -1.0])}
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .axes import TIME_PAD
 from .blueprint import LAB_LABELS, blueprint
 from .channels import ACC30, EN_LIMITS
 from .style import ACTUATOR, DECK, GROUND, LIMIT_5, LIMIT_35, SPRING, SURFACE, UNDEFORMED, car_color, shades, \
@@ -53,6 +54,7 @@ class RrdWriter:
         self.path = Path(path) if path else None
         self._amp = np.zeros(len(layout.monitors))
         self._acc_t, self._acc = [], []  # the raw deck acceleration, for the zero-phase low-pass at close
+        self.extent = {}  # entity: [min, max] of the values plotted, for the value axes' ranges
         self.rows_logged = self.frames_logged = 0
         self.closed = False
         if rec is None:
@@ -89,7 +91,10 @@ class RrdWriter:
             rec.log(EN_LIMITS, rr.SeriesLines(names=["EN 1990: 3.5 ballasted", "EN 1990: 5 direct fastening",
                                                      "-3.5", "-5"], colors=[LIMIT_35, LIMIT_5, LIMIT_35, LIMIT_5],
                                               widths=[1.5] * 4), static=True)
-            t_end = max(float(L.setup.t_end), float(L.setup.dt))
+            # to a little past the end: with linked time axes rerun shows the timeline's range, and so a label
+            # on a tick near the test's end is not cut off by the plot's edge (axes.TIME_PAD)
+            t_end = max(float(L.setup.t_end), float(L.setup.dt)) * (1 + TIME_PAD)
+            self.seen(EN_LIMITS, np.array([-5.0, 5.0]))
             rec.send_columns(EN_LIMITS, indexes=[rr.TimeColumn("sim_time", duration=[0.0, t_end])],
                              columns=_scalar_columns(np.tile([3.5, 5.0, -3.5, -5.0], (2, 1))))
         # y up: the 2D view draws y downwards, so the world frame is flipped (and heights stretched) once here
@@ -160,7 +165,9 @@ class RrdWriter:
             S = rows[:, s.cols]
             if s.minus:
                 S = S - rows[:, s.minus]
-            rec.send_columns(s.entity, indexes=index, columns=_scalar_columns(s.scale * S if s.scale != 1 else S))
+            S = s.scale * S if s.scale != 1 else S
+            self.seen(s.entity, S)
+            rec.send_columns(s.entity, indexes=index, columns=_scalar_columns(S))
         if L.acc is not None and not self.live:
             self._acc_t.append(t)
             self._acc.append(rows[:, L.acc.cols])
@@ -215,9 +222,28 @@ class RrdWriter:
             points(f"{LAB_LABELS[1:]}/specimen", f["specimen_label"])
         self.frames_logged += G
 
+    def seen(self, entity, S) -> None:
+        """Widen ``entity``'s extent to the finite values of ``S``."""
+        S = np.asarray(S, dtype=float)
+        S = S[np.isfinite(S)]
+        if S.size:
+            lo, hi = self.extent.get(entity, (np.inf, -np.inf))
+            self.extent[entity] = (min(lo, float(S.min())), max(hi, float(S.max())))
+
+    def send_blueprint(self, limits=None, active=True) -> None:
+        """The blueprint again, its value axes fixed around what was logged (:func:`~.axes.value_range`),
+        made the default (and the active one if ``active``): what the viewer opens with once the record is
+        complete (a file's first blueprint, rerun's own ranges, stays in a file cut short)."""
+        ranges = dict(self.extent)
+        if self.live and limits and limits.get("band"):  # the tracking-error band, drawn with the error (mm)
+            ranges.update({f"live/band/{a}": (-1e3 * limits["band"], 1e3 * limits["band"]) for a in limits["names"]})
+        self.rec.send_blueprint(blueprint(self.layout, live=self.live, limits=limits, ranges=ranges),
+                                make_active=active, make_default=True)
+
     def log_acc30(self, t, S) -> None:
         """Deck accelerations low-passed at 30 Hz (n, spans) at times t (n,) s."""
         if len(t):
+            self.seen(ACC30, S)
             self.rec.send_columns(ACC30, indexes=[self.rr.TimeColumn("sim_time", duration=np.asarray(t, float))],
                                   columns=_scalar_columns(np.asarray(S, dtype=float)))
 
@@ -247,6 +273,7 @@ class RrdWriter:
             return
         self._zero_phase_acc30()
         self.log_ideal()
+        self.send_blueprint()
         self.rec.flush()
         self.rec.disconnect()
         self.closed = True
