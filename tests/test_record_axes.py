@@ -99,3 +99,9 @@ def test_without_ranges_rerun_picks_its_own():
     L = hybrid_layout("case2")
     _, bottom = blueprint(L).root_container.contents
     assert all("ScalarAxis" not in p.properties for p in time_series(bottom))
+
+
+def test_a_live_view_without_actuators_has_the_status_beside_the_scene():
+    setup = load(ROOT / "scenarios/case1.toml", ["run.t_end=0.1"]).to_setup()
+    top, _ = blueprint(Layout(setup, channel_names(setup)), live=True, ranges={}).root_container.contents
+    assert [type(c).__name__ for c in top.contents] == ["Tabs", "TextDocumentView"]

@@ -112,7 +112,9 @@ def rerun_live(work, png):
                              settle=1200.0)
 
     sc = _scenario("case2.toml")
-    end["t"] = sc.to_setup().t_end
+    from vbcs_mb.record.axes import TIME_PAD
+
+    end["t"] = sc.to_setup().t_end * (1 + TIME_PAD)  # the time panel's end: the EN limit lines run to there
     api.hybrid(sc, compensation="inverse", realtime=True, reference=False, out=work / "case2-live", live=opts,
                log=log)
 

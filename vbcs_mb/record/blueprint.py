@@ -179,7 +179,9 @@ def blueprint(layout, live=False, limits=None, ranges=None):
                                             axis_x=_axis_x(L)))
         # the scene half the width, the plots OPS_SHARE, the status the rest (the plots are tabs beside the
         # status where that is too narrow for three time labels)
-        if plots and time_labels(_span(L), WIDTH * OPS_SHARE / len(plots)) < 3:
+        if not plots:
+            ops, shares = [status], [5, 5]
+        elif time_labels(_span(L), WIDTH * OPS_SHARE / len(plots)) < 3:
             ops, shares = [rrb.Tabs(status, *plots, name="Operator")], [5, 5]
         else:
             ops, shares = [status, *plots], [5, 5 - OPS_SHARE * 10] + [OPS_SHARE * 10 / len(plots)] * len(plots)
