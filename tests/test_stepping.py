@@ -88,6 +88,29 @@ def test_the_compiled_step_is_the_python_integrator():
     assert np.array_equal(e.sample(), py.sample())
 
 
+@pytest.mark.parametrize("integrator", ["central_difference", "cr"])
+def test_the_one_call_step_and_prediction_are_the_python_integrator_with_carriage_forces(integrator):
+    # step() and predict_contacts() are one compiled call of one packed argument (engines/stepcall.py); they repeat
+    # the integrator's step and predict and the engine's force function in their order: the same numbers to the last
+    # bit, with contact and carriage forces switched on and off between steps (a shared buffer and flag in the pack)
+    s = train_setup(integrator, make_profile("A", seed=4), t_end=0.06)
+    e, py = make_engine("handcoded", s), make_engine("handcoded", s)
+    py._method = None  # the Python integrator and force function
+    for k in range(s.n_steps):
+        w, wd = e.predict_contacts()
+        pw, pwd = py.predict_contacts()
+        assert np.array_equal(w, pw) and np.array_equal(wd, pwd), k
+        f = np.linspace(1.0, 2.0, e.w.size) * 100.0 * k
+        car = [0.0, 5e3 * (k % 3)] if k % 7 else [0.0, 0.0]  # the leader's own is ignored; off every 7th step
+        for eng in (e, py):
+            eng.set_contact_forces(f)
+            eng.set_car_forces(car)
+            eng.step()
+        assert e._ctl[0] == (k % 7 != 0 and k % 3 != 0)
+        assert np.array_equal(e.sample(), py.sample()), k
+    assert np.array_equal(e.state.u, py.state.u) and np.array_equal(e.state.v, py.state.v)
+
+
 def test_run_loop_block_path_equals_step_path():
     s = train_setup(t_end=1.0)
     fast = simulate(make_engine("handcoded", s))
@@ -171,8 +194,8 @@ def test_every_kernel_called_across_files_is_in_the_digest():
     from vbcs_mb.engines import jit
 
     sources = {(jit.PACKAGE / s).resolve() for s in jit.SOURCES}
-    for mod in ("vbcs_mb.engines.stepping", "vbcs_mb.engines.coupling", "vbcs_mb.engines.banded",
-                "vbcs_mb.engines.contact", "vbcs_mb.engines.exudyn_exchange", "vbcs_mb.filters", "vbcs_mb.csvtext"):
+    for mod in ("vbcs_mb.engines.stepping", "vbcs_mb.engines.stepcall", "vbcs_mb.engines.coupling",
+                "vbcs_mb.engines.banded", "vbcs_mb.engines.contact", "vbcs_mb.engines.exudyn_exchange", "vbcs_mb.filters", "vbcs_mb.csvtext"):
         m = importlib.import_module(mod)
         here = Path(m.__file__).resolve()
         for name, obj in vars(m).items():

@@ -232,11 +232,14 @@ class HandcodedEngine:
         self.t = self.k * self.setup.dt
         if self._method is None:
             self.integrator.step(self.state, self.t)
-        else:
-            self._advance(self.k - 1, 1, self.setup.dt, self._S, self.coupling, self._fx(), self._bands,
-                          self._smp, self._step_row, True, self._limits, 0)
-            self._sampled = self.k  # the call sampled the step's row too: sample() returns it
-        if self.k % GUARD_EVERY == 0:
+            if self.k % GUARD_EVERY == 0:
+                self._check()
+            return
+        if self._step1 is None:
+            self._attach()
+        bad = self._step1(self._pack, self.k - 1, GUARD_EVERY)[1]  # one compiled call, checked as advance checks
+        self._sampled = self.k  # the call sampled the step's row too: sample() returns it
+        if bad >= 0:
             self._check()
 
     def advance(self, n: int, out) -> None:
@@ -268,9 +271,7 @@ class HandcodedEngine:
                 raise
 
     def _fx(self):
-        if self._car_forces_on:
-            return self._FX, self._car_xdof_ok, self.car_f[self._car_has_x]
-        return self._fx_off
+        return self._fx_on if self._car_forces_on else self._fx_off
 
     def _prepare_compiled(self):
         """The compiled loop's arguments (:mod:`.stepping`), views of the engine's own arrays."""
@@ -291,10 +292,17 @@ class HandcodedEngine:
         self._limits = self._guard.limits if self._stations is None else self._stations.limits(self._guard.limits)
         self._row = self._step_row[0, 1:]
         self._fx_off = (self._FX, np.zeros(0, np.int64), np.zeros(0))  # no carriage forces
+        self._fx_on = (self._FX, self._car_xdof_ok, self._car_on)
+        self._pack = self._step1 = self._predict1 = None  # the step-by-step calls (.stepcall), at the first use
         # zero steps: loads the compiled loop (from numba's cache) now, as part of the build, not the stepping
         self._advance = jit.impl(ADVANCE[self._method])
         self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
                       self._step_row, False, self._limits, 0)
+
+    def _attach(self):
+        from . import stepcall  # numba's structref: only on the step-by-step path
+
+        return stepcall.attach(self)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -327,6 +335,9 @@ class HandcodedEngine:
 
     def predict_contacts(self):
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
+        if self._method is not None and (self._step1 or self._attach()) and self._predict1 is not None:
+            self._predict1(self._pack, self.t + self.setup.dt)  # into the pack's W: one compiled call
+            return self._pack_W[0].copy(), self._pack_W[1].copy()
         u1, v1 = self.integrator.predict(self.state)
         w, wd, R = np.empty_like(self.w), np.empty_like(self.w), np.empty_like(self.w)
         self._force(self.t + self.setup.dt, u1, v1, np.empty(self.n), w, wd, R)
@@ -358,7 +369,9 @@ class HandcodedEngine:
     def set_car_forces(self, f) -> None:
         """Longitudinal forces (N, forward) on the carriages from the next step on; the leader ignores its own."""
         self.car_f[:] = f
-        self._car_forces_on = bool(np.any(self.car_f[self._car_has_x]))
+        self._car_on[:] = self.car_f[self._car_has_x]  # the compiled step's buffer
+        self._car_forces_on = bool(np.any(self._car_on))
+        self._ctl[0] = self._car_forces_on
 
     def close(self) -> None:
         pass
@@ -387,6 +400,7 @@ class HandcodedEngine:
         self._car_has_x = all_dofs >= 0
         self._car_xdof_ok = all_dofs[self._car_has_x]
         self._car_forces_on = False
+        self._car_on, self._ctl = np.zeros(self._car_xdof_ok.size), np.zeros(1, np.int64)
         self._stations = stationrows.StationRows.attach(self) if s.stations else None
 
     def sample(self) -> np.ndarray:

@@ -38,8 +38,8 @@ from numba.core.dispatcher import Dispatcher
 
 PACKAGE = Path(__file__).resolve().parents[1]
 # the files whose code ends up in a compiled kernel (tests/test_stepping.py checks the list is complete)
-SOURCES = ("engines/banded.py", "engines/contact.py", "engines/coupling.py", "engines/stepping.py", "engines/jit.py",
-           "bridge/geometry.py")
+SOURCES = ("engines/banded.py", "engines/contact.py", "engines/coupling.py", "engines/stepping.py", "engines/stepcall.py",
+           "engines/jit.py", "bridge/geometry.py")
 
 
 @functools.lru_cache(maxsize=None)
