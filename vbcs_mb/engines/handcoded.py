@@ -20,17 +20,17 @@ from ..bridge.fe import assemble
 from ..errors import DivergedError, StabilityError, VbcsError
 from ..guard import Guard, roughness_bound, static_scale
 from ..setup import Setup
-from ..vehicle.matrices import spring_mobility, vehicle_system
+from ..vehicle.matrices import vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
 from . import jit
 from .warm import first_run_in_python
 from .base import channel_names
-from . import contact, stationrows
+from . import contact, stationrows, stepcall
 from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
-from .stability import critical_omega, modal_damping, window_sum
+from .stability import contact_stiffening, critical_omega, modal_damping
 from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
@@ -145,10 +145,10 @@ class HandcodedEngine:
 
     def _check_central_difference(self) -> float:
         """The critical step of the scheme as implemented, over every mode (what the wheel contacts add to
-        w^2 included: :meth:`_contact_stiffening`); refuse a larger dt."""
+        w^2 included: :func:`~.stability.contact_stiffening`); refuse a larger dt."""
         dt = self.setup.dt
         w, z = self._modes()
-        extra = self._contact_stiffening()
+        extra = contact_stiffening(self.vs, self.basis, self.beam, self.setup.bridge)
         wc = np.sqrt(w * w + extra)  # Weyl: each ordered eigenvalue rises by at most what the contacts add
         z = np.where(wc > 0, z * w / np.maximum(wc, 1e-300), z)  # the same damping coefficient 2 z w
         w = wc
@@ -165,33 +165,6 @@ class HandcodedEngine:
             err.advised = floor3(crit * (1 - 1e-9))
             raise err
         return crit
-
-    def _contact_stiffening(self) -> float:
-        """A bound (1/s^2) on what the contact springs add to the highest w^2 of the system.
-
-        :meth:`_modes` holds the vehicle on rigid ground; on the bridge each contact spring s (stiffness k) also couples
-        the bridge's shape psi at its contact to its top point B_s. With a^2 = max over the track of psi^T M_b^-1 psi
-        and b^2 = B_s M_v^-1 B_s^T, it raises the largest eigenvalue by at most k (a^2 + a b) (Weyl), summed over the
-        contacts one span (one block of the bridge) can hold at once. So a step that a light bridge under stiff wheels
-        would make unstable is refused instead of diverging before the guard stops it. Case 2: 242 Hz against 234 Hz
-        without the contacts (the coupled modes sampled over the crossing reach 234.3 Hz)."""
-        vs, b = self.vs, self.setup.bridge
-        x, width = vs.contact_x[vs.spring_contact], b.length if b.continuous else b.span_length
-        return window_sum(x, vs.spring_k * self._contact_reach(), width)
-
-    def _contact_reach(self) -> np.ndarray:
-        """a^2 + a b per contact spring: its stiffness times this bounds what it adds to the highest w^2."""
-        vs, basis, beam, b = self.vs, self.basis, self.beam, self.setup.bridge
-        if not len(vs.spring_k):
-            return np.zeros(0)
-        ne, spans = b.elements_per_span, (b.spans if b.continuous else 1)  # separate spans are alike
-        x = (beam.h * np.arange(spans * ne)[:, None] + np.linspace(0.0, beam.h, 9)[None, :]).ravel()
-        I = beam.interpolation(np.minimum(x, b.span_length * spans))
-        if basis.modal:
-            a2 = float(np.max(np.sum((I @ basis.Phi) ** 2, axis=1)))
-        else:
-            a2 = float(np.max(np.asarray(I.multiply(I @ np.linalg.inv(basis.M)).sum(axis=1))))
-        return a2 + np.sqrt(a2 * spring_mobility(vs))
 
     def _prepare_coupling(self):
         s, vs, b = self.setup, self.vs, self.beam
@@ -228,17 +201,17 @@ class HandcodedEngine:
 
     # --- stepping and the Engine interface ---------------------------------------
     def step(self) -> None:
-        self.k += 1
-        self.t = self.k * self.setup.dt
+        k = self.k = self.k + 1
+        self.t = k * self.setup.dt
         if self._method is None:
             self.integrator.step(self.state, self.t)
-            if self.k % GUARD_EVERY == 0:
+            if k % GUARD_EVERY == 0:
                 self._check()
             return
         if self._step1 is None:
-            self._attach()
-        bad = self._step1(self._pack, self.k - 1, GUARD_EVERY)[1]  # one compiled call, checked as advance checks
-        self._sampled = self.k  # the call sampled the step's row too: sample() returns it
+            stepcall.attach(self)
+        bad = self._step1(self._pack, k - 1, GUARD_EVERY)  # one compiled call (.stepcall), checked as advance checks
+        self._sampled = k  # the call sampled the step's row too: sample() returns it
         if bad >= 0:
             self._check()
 
@@ -298,11 +271,8 @@ class HandcodedEngine:
         self._advance = jit.impl(ADVANCE[self._method])
         self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
                       self._step_row, False, self._limits, 0)
-
-    def _attach(self):
-        from . import stepcall  # numba's structref: only on the step-by-step path
-
-        return stepcall.attach(self)
+        if jit._compiled_only and not self.python:  # a paced loop: its step-by-step calls now too, not at step 1
+            stepcall.attach(self)
 
     def _check(self) -> None:
         v = self._guard.first_violation(self.sample()[None, :])
@@ -335,7 +305,7 @@ class HandcodedEngine:
 
     def predict_contacts(self):
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
-        if self._method is not None and (self._step1 or self._attach()) and self._predict1 is not None:
+        if self._method is not None and (self._step1 or stepcall.attach(self)) and self._predict1 is not None:
             self._predict1(self._pack, self.t + self.setup.dt)  # into the pack's W: one compiled call
             return self._pack_W[0].copy(), self._pack_W[1].copy()
         u1, v1 = self.integrator.predict(self.state)
@@ -369,9 +339,8 @@ class HandcodedEngine:
     def set_car_forces(self, f) -> None:
         """Longitudinal forces (N, forward) on the carriages from the next step on; the leader ignores its own."""
         self.car_f[:] = f
-        self._car_on[:] = self.car_f[self._car_has_x]  # the compiled step's buffer
-        self._car_forces_on = bool(np.any(self._car_on))
-        self._ctl[0] = self._car_forces_on
+        self._car_on[:] = self.car_f[self._car_has_x]  # the compiled step's buffer, and its switch (ctl)
+        self._ctl[0] = self._car_forces_on = bool(np.any(self._car_on))
 
     def close(self) -> None:
         pass

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..vehicle.matrices import spring_mobility
+
 
 def amplification(Omega: float, z: float, predicted_damping: bool = False) -> np.ndarray:
     """A (3x3) of central differences on one mode, state (u, dt v, dt^2 a)."""
@@ -68,3 +70,31 @@ def window_sum(x, w, width) -> float:
     c = np.concatenate([[0.0], np.cumsum(ws)])
     ends = np.searchsorted(xs, xs + width, side="right")
     return float(np.max(c[ends] - c[:-1], initial=0.0))
+
+
+def contact_stiffening(vs, basis, beam, b) -> float:
+    """A bound (1/s^2) on what the contact springs add to the highest w^2 of a hand-coded engine's system
+    (``vs`` its vehicle system, ``basis`` its bridge basis, ``beam`` the FE beam, ``b`` the bridge spec).
+
+    The engine's modes hold the vehicle on rigid ground; on the bridge each contact spring s (stiffness k) also couples
+    the bridge's shape psi at its contact to its top point B_s. With a^2 = max over the track of psi^T M_b^-1 psi
+    and b^2 = B_s M_v^-1 B_s^T, it raises the largest eigenvalue by at most k (a^2 + a b) (Weyl), summed over the
+    contacts one span (one block of the bridge) can hold at once. So a step that a light bridge under stiff wheels
+    would make unstable is refused instead of diverging before the guard stops it. Case 2: 242 Hz against 234 Hz
+    without the contacts (the coupled modes sampled over the crossing reach 234.3 Hz)."""
+    x, width = vs.contact_x[vs.spring_contact], b.length if b.continuous else b.span_length
+    return window_sum(x, vs.spring_k * _contact_reach(vs, basis, beam, b), width)
+
+
+def _contact_reach(vs, basis, beam, b) -> np.ndarray:
+    """a^2 + a b per contact spring: its stiffness times this bounds what it adds to the highest w^2."""
+    if not len(vs.spring_k):
+        return np.zeros(0)
+    ne, spans = b.elements_per_span, (b.spans if b.continuous else 1)  # separate spans are alike
+    x = (beam.h * np.arange(spans * ne)[:, None] + np.linspace(0.0, beam.h, 9)[None, :]).ravel()
+    I = beam.interpolation(np.minimum(x, b.span_length * spans))
+    if basis.modal:
+        a2 = float(np.max(np.sum((I @ basis.Phi) ** 2, axis=1)))
+    else:
+        a2 = float(np.max(np.asarray(I.multiply(I @ np.linalg.inv(basis.M)).sum(axis=1))))
+    return a2 + np.sqrt(a2 * spring_mobility(vs))

@@ -10,8 +10,8 @@ with the signature resolved once (:func:`entry`): a call unboxes one pointer and
 
 - :data:`STEP` [method](p, k0, every): one step of :data:`~.stepping.ADVANCE` from step ``k0``,
   its row into ``p.rows[0]``, checked as the loop checks when ``every`` divides k0 + 1; returns
-  (1, failing channel or -1). The same compiled loop as ``advance`` (one step of it), so the same
-  numbers to the bit.
+  the failing channel or -1. The loop of ``advance`` (:func:`~.stepping._advance`, inlined), one
+  step of it: the same numbers to the bit.
 - :data:`PREDICT` [method](p, t1): the contacts' (w, w_dot) at the end of the next step into
   ``p.W[0]``, ``p.W[1]`` (``p.W[2]`` the forces), from the predicted (u, v) in ``p.P`` by
   :func:`~.coupling.contact_forces`: the arithmetic of the integrators' ``predict`` and of the
@@ -31,7 +31,9 @@ from numba.experimental import structref
 
 from .coupling import contact_forces
 from .jit import kernel
-from .stepping import CENTRAL_DIFFERENCE, CHEN_RICLES, advance_central_difference, advance_chen_ricles
+from .stepping import (CENTRAL_DIFFERENCE, CHEN_RICLES, _advance, step_central_difference as _cd,
+                       step_chen_ricles as _cr, touchdown_central_difference as _cd_touchdown,
+                       touchdown_chen_ricles as _cr_touchdown)
 
 FIELDS = ("S", "cpl", "fx_off", "fx_on", "bands", "smp", "rows", "limits", "dt", "ctl", "P", "W")
 
@@ -76,14 +78,14 @@ def pack(S, cpl, fx_off, fx_on, bands, smp, rows, limits, dt, ctl, P, W):
 def step_central_difference(p, k0, every):
     """One step of central differences from step ``k0`` (:data:`STEP`)."""
     fx = p.fx_on if p.ctl[0] else p.fx_off
-    return advance_central_difference(k0, 1, p.dt, p.S, p.cpl, fx, p.bands, p.smp, p.rows, True, p.limits, every)
+    return _advance(_cd, _cd_touchdown, k0, 1, p.dt, p.S, p.cpl, fx, p.bands, p.smp, p.rows, True, p.limits, every)[1]
 
 
 @kernel
 def step_chen_ricles(p, k0, every):
     """One step of Chen-Ricles from step ``k0`` (:data:`STEP`)."""
     fx = p.fx_on if p.ctl[0] else p.fx_off
-    return advance_chen_ricles(k0, 1, p.dt, p.S, p.cpl, fx, p.bands, p.smp, p.rows, True, p.limits, every)
+    return _advance(_cr, _cr_touchdown, k0, 1, p.dt, p.S, p.cpl, fx, p.bands, p.smp, p.rows, True, p.limits, every)[1]
 
 
 @kernel
@@ -125,13 +127,13 @@ def entry(d, *args):
 
 def attach(engine) -> bool:
     """Give a hand-coded engine with a compiled loop its step-by-step calls: ``_step1(pack, k0, every)``
-    (-> (1, failing channel or -1)) and ``_predict1(pack, t1)`` (``None`` where the kernels run as plain
+    (-> the failing channel or -1) and ``_predict1(pack, t1)`` (``None`` where the kernels run as plain
     Python: then ``_step1`` is the plain-Python loop, one step a call, and the engine predicts in Python)."""
     e = engine
     if e.python:
         dt = e.setup.dt
         e._step1 = lambda _, k0, every: e._advance(k0, 1, dt, e._S, e.coupling, e._fx(), e._bands, e._smp,
-                                                   e._step_row, True, e._limits, every)
+                                                   e._step_row, True, e._limits, every)[1]
         return True
     nc = e.w.size
     e._pack_W = W = np.zeros((3, nc))
