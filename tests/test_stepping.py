@@ -111,6 +111,27 @@ def test_the_one_call_step_and_prediction_are_the_python_integrator_with_carriag
     assert np.array_equal(e.state.u, py.state.u) and np.array_equal(e.state.v, py.state.v)
 
 
+def test_step_by_step_in_plain_python_is_the_compiled_step(monkeypatch):
+    # the first run after an install steps through the kernels as plain Python: step() then calls the plain
+    # loop one step at a time (no pack), predict_contacts the Python predictor; the same numbers to the bit
+    from vbcs_mb.engines import jit
+
+    s = train_setup(profile=make_profile("A", seed=5), t_end=0.02)
+    e = make_engine("handcoded", s)
+    monkeypatch.setenv("VBCS_KERNELS", "python")
+    try:
+        py = make_engine("handcoded", s)
+    finally:
+        jit.set_python_mode(False)
+    assert py.python and not e.python
+    for k in range(s.n_steps):
+        assert all(np.array_equal(a, b) for a, b in zip(e.predict_contacts(), py.predict_contacts())), k
+        e.step()
+        py.step()
+        assert np.array_equal(e.sample(), py.sample()), k
+    assert py._pack is None and e._pack is not None
+
+
 def test_run_loop_block_path_equals_step_path():
     s = train_setup(t_end=1.0)
     fast = simulate(make_engine("handcoded", s))

@@ -42,6 +42,9 @@ class HybridDriver:
         self.specimen_channels = tuple(specimen_channels)
         self.names = [f"{a.name}.{q}" for a in self.acts for q in ("target", "cmd", "meas", "force")]
         self.names += [name for name, _ in self.specimen_channels]
+        self._out = np.empty(len(self.names))  # sample()'s row: the actuators' (n, 4) block, then the specimen's
+        self._acts = self._out[:4 * self.n].reshape(self.n, 4)
+        self._coupled = any(link is not None for link in setup.couplers)
         self.n_contacts, self.n_cars = len(engine.setup.vehicle.contacts), engine.setup.vehicle.n_cars
         daq = site.get_daq()
         self.meas, self.force = np.array(daq.disp, dtype=float), np.array(daq.force, dtype=float)
@@ -82,7 +85,7 @@ class HybridDriver:
         return self.start_ramp
 
     def _cars(self, engine):
-        return engine.car_state() if any(link is not None for link in self.setup.couplers) else (None, None)
+        return engine.car_state() if self._coupled else (None, None)
 
     def targets(self, engine) -> np.ndarray:
         w, _ = engine.predict_contacts()
@@ -133,6 +136,10 @@ class HybridDriver:
             engine.set_car_forces(f)
 
     def sample(self, engine) -> np.ndarray:
-        acts = np.column_stack([self.target, self.cmd, self.meas, self.force]).ravel()
-        spec = [get() for _, get in self.specimen_channels]
-        return np.concatenate([acts, spec])
+        """[target, cmd, meas, force] of each actuator, then the specimen's channels (``names``): a buffer the
+        next call overwrites."""
+        acts = self._acts
+        acts[:, 0], acts[:, 1], acts[:, 2], acts[:, 3] = self.target, self.cmd, self.meas, self.force
+        for i, (_, get) in enumerate(self.specimen_channels, 4 * self.n):
+            self._out[i] = get()
+        return self._out
