@@ -186,6 +186,8 @@ def test_scenario_run_reports_and_verifies_the_stations(tmp_path):
                                                        "M_min"}
     assert {"span1@0.5.M", "span1@0.5.acc_30hz", "support2.R_30hz"} <= set(r.verification["channels"])
     assert set(r.summary["stations"]["support2"]) == {"R_30hz_max", "R_30hz_min", "R_dead_load"}
+    assert len(r.verification["steps"]) > 1  # reported from a finer run: its 30 Hz bands filtered on its own grid
+    assert r.summary["stations"]["span1@0.5"]["acc_30hz_peak"] == r.summary["deck_acceleration_30hz"]["span1"]
     assert [w for w in r.warnings if w.startswith("output.stations:")] == [  # 10 elements: the moment, measured
         "output.stations: span1@0.5's moment is 3 % off its converged static influence line on this bridge model "
         "(10 elements per span); measured: 20 elements per span reach 2 %"]

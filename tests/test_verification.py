@@ -314,3 +314,28 @@ def test_the_deck_acceleration_is_low_passed_before_it_is_sampled():
     assert np.abs(got - clean).max() < 1e-4 and np.abs(sampled[:got.size] - clean).max() > 1.0
     assert abs(deck_acceleration_peak(rows["span1.mid.acc"], h, stride=stride)[0] - 1.0) < 1e-3
     assert deck_acceleration_peak(rows["span1.mid.acc"][::stride], 1e-3)[0] > 2.0
+
+
+def test_the_stations_30hz_bands_are_low_passed_before_they_are_sampled():
+    # as the deck's: a station's acceleration and reaction ring at 1005 Hz on a finer run's grid; the verification's
+    # compared channels and the summary's station extremes low-pass them there first, then sample
+    from vbcs_mb.analysis import station_fields
+
+    setup = vb.load(CASE1, run={"t_end": 1.0}, output={"stations": ["span1@0.25", "support1"]}).to_setup()
+    h, stride, n = 1.25e-4, 8, 1000
+    t = np.arange(8001) * h
+    slow = np.sin(2 * np.pi * 2 * t)
+    ring = 3 * np.sin(np.pi / 2 * np.minimum(t / 0.2, 1.0)) ** 2 * np.sin(2 * np.pi * 1005 * t)
+    clean = {"t": t, "span1.mid.disp": slow, "span1.mid.acc": slow, "car1.body.disp": slow,
+             "contact1.force": 5e4 + slow, "span1@0.25.disp": slow, "span1@0.25.acc": slow,
+             "support1.R": 1e5 * (1 + slow)}
+    rows = {**clean, "span1@0.25.acc": slow + ring, "support1.R": 1e5 * (1 + slow + ring)}
+    got, ref = (vf.compared_run(setup, r, h, stride, n) for r in (rows, clean))
+    for name, scale in (("span1@0.25.acc_30hz", 1.0), ("support1.R_30hz", 1e5)):
+        assert np.abs(got[name] - ref[name]).max() < 1e-4 * scale
+    coarse = {k: v[::stride] for k, v in rows.items()}
+    fine = station_fields(setup, coarse, (rows, h, stride))
+    assert abs(fine["span1@0.25"]["acc_30hz_peak"] - 1.0) < 1e-3
+    assert abs(fine["support1"]["R_30hz_max"] - 2e5) < 1e2 and abs(fine["support1"]["R_30hz_min"]) < 1e2
+    sampled = station_fields(replace(setup, dt=h * stride), coarse)  # sampled first: the 1005 Hz reads as 5 Hz
+    assert sampled["span1@0.25"]["acc_30hz_peak"] > 2.0 and sampled["support1"]["R_30hz_max"] > 3e5

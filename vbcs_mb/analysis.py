@@ -126,12 +126,13 @@ def free_vibration_tail(bridge, fc=30.0) -> float:
     return 1.0 / bridge.frequency(1) + settle_time(fc)
 
 
-def summarize(setup, data: dict, flights=None, deck=None) -> dict:
+def summarize(setup, data: dict, flights=None, deck=None, fine=None) -> dict:
     """Peaks, DAF, filtered deck acceleration, contact-force extremes and the wheels' contact
     (:func:`vbcs_mb.wheels.wheel_fields`, with the engine's flight log ``flights``) of a run; a
     ``"warnings"`` list when the wheels' contact makes the result unphysical. ``deck``: {span: the 30 Hz deck
     acceleration's peak} when computed on a finer grid than ``data``'s (:func:`deck_acceleration_peak`'s
-    ``stride``)."""
+    ``stride``); ``fine``: (rows, step, stride) of that finer run, whose stations' 30 Hz bands are low-passed on
+    its own grid (:func:`station_fields`)."""
     from .wheels import wheel_fields
 
     t = data["t"]
@@ -152,28 +153,33 @@ def summarize(setup, data: dict, flights=None, deck=None) -> dict:
     out = {**engineering(peaks, {f"span{j + 1}": float(np.max(np.abs(qs[:, j]))) for j in range(spans)}, daf, acc,
                          float(forces.min()), float(forces.max()), ratio), **wheels}
     if setup.stations:
-        out["stations"] = station_fields(setup, data)
+        out["stations"] = station_fields(setup, data, fine)
     return {**out, "warnings": warnings} if warnings else out
 
 
-def station_fields(setup, data: dict) -> dict:
+def station_fields(setup, data: dict, fine=None) -> dict:
     """{station: extremes} of ``output.stations`` (docs/stations.md): displacement (m, up), the unfiltered and
     the 30 Hz (EN 1990, edge-free) acceleration peaks (m/s^2), the moment's sagging maximum and hogging
     minimum (N m), the extremes of the reaction low-passed at 30 Hz (N, up, the traffic's share; from its
-    first value, as the contact forces' in the verification) and its dead-load share (N)."""
+    first value, as the contact forces' in the verification) and its dead-load share (N).
+
+    ``fine``: (rows, h, stride) of a run on a finer grid than ``data``'s (a verified run's finest): the 30 Hz
+    bands are low-passed on that grid and then sampled every stride-th value, as the verification compares
+    them (sampled first, a finer run's top modes alias into the band); the raw extremes are ``data``'s."""
     from .bridge.stations import dead_load_reactions
 
+    rows, h, stride = fine if fine is not None else (data, setup.dt, 1)
     out = {}
     for st in setup.stations:
         n, d = st.name, {}
         if f"{n}.disp" in data:
             w, a = data[f"{n}.disp"], data[f"{n}.acc"]
             d.update(disp_min=float(w.min()), disp_max=float(w.max()), acc_peak=float(np.max(np.abs(a))),
-                     acc_30hz_peak=deck_acceleration_peak(a, setup.dt)[0])
+                     acc_30hz_peak=deck_acceleration_peak(rows[f"{n}.acc"], h, stride=stride)[0])
         if f"{n}.M" in data:
             d.update(M_max=float(data[f"{n}.M"].max()), M_min=float(data[f"{n}.M"].min()))
         if f"{n}.R" in data:  # 30 Hz: the raw reaction reads the shear, where a full FE's top modes ring
-            r = lowpass_from_start(data[f"{n}.R"], setup.dt)
+            r = lowpass_from_start(rows[f"{n}.R"], h)[::stride]
             d.update(R_30hz_max=float(r.max()), R_30hz_min=float(r.min()),
                      R_dead_load=float(dead_load_reactions(setup.bridge)[st.support]))
         out[n] = d

@@ -331,7 +331,8 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
 
         deck = {f"span{j}": deck_acceleration_peak(res.channels[f"span{j}.mid.acc"], h, stride=stride)[0]
                 for j in range(1, setup.bridge.spans + 1)}  # low-passed on the run's own grid, then sampled
-        fields = summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights"), deck)
+        fields = summarize(replace(setup, dt=out_dt), channels, res.parts.get("flights"), deck,
+                           fine=(res.channels, h, stride))
         fields["warnings"] = list(summary.get("warnings") or []) + fields.get("warnings", [])  # the run's, kept
         summary.update(fields if fields["warnings"] else {k: v for k, v in fields.items() if k != "warnings"})
     summary["verification"] = block
