@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..bridge.geometry import m_e
+from .exudyn_solver import matrices_only
 
 AXIAL_STIFFNESS = 1.0e11  # N; first axial mode ~66 Hz for a 25 m span (docs/exudyn.md), far above the bending modes
 
@@ -97,7 +98,8 @@ def add_bridge(mbs, spec, ground_coordinate: int) -> BridgeModel:
     kwargs = {}
     if a0 > 0:
         kwargs["dampingMatrix"] = _mass_damping(spec, le, a0, len(nodes))
-    generic = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=nodes, forceVector=np.zeros(4 * len(nodes)), **kwargs))
+    generic = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=nodes, forceVector=np.zeros(4 * len(nodes)),
+                                                 jacobianUserFunction=matrices_only(), **kwargs))
     return BridgeModel(spec, nodes, generic, le, elements, bearings=bearings)
 
 

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .exudyn_exchange import worst_miss
+
 EXCHANGE_ERROR = 0.1  # largest miss of a contact spring's predicted force, in static loads (check_exchange)
 MISSES = 3  # steps in a row
 
@@ -46,13 +48,13 @@ def check_exchange(engine, sF) -> None:
 
     if not engine.k or not len(sF):
         return
-    miss = np.abs(sF - engine._sF_next) / engine._sF_scale
-    engine._misses = engine._misses + 1 if not np.max(miss) <= EXCHANGE_ERROR else 0
+    worst, i = worst_miss(sF, engine._sF_next, engine._sF_scale)
+    engine._misses = engine._misses + 1 if not worst <= EXCHANGE_ERROR else 0
     if engine._misses >= MISSES:
-        i = int(np.argmax(np.where(np.isfinite(miss), miss, np.inf)))
+        miss = abs(sF[i] - engine._sF_next[i]) / engine._sF_scale[i]
         raise ExudynDiverged(
             f"Exudyn engine: the solution diverged at t = {engine.t:.4f} s (the force of the spring on "
-            f"contact{engine.vm.cs_contact[i] + 1} missed its prediction by {miss[i]:.3g} x its static load): "
+            f"contact{engine.vm.cs_contact[i] + 1} missed its prediction by {miss:.3g} x its static load): "
             f"dt = {engine.dt:g} s is too large for the staggered wheel-bridge exchange with these suspension "
             "stiffnesses - reduce dt")
 

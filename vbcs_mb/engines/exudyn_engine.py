@@ -165,22 +165,19 @@ class ExudynEngine:
         sd = self.mbs.systemData
         q, qd, qdd = self.q, self.qd, self.qdd = (sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(),
                                                    sd.GetODE2Coordinates_tt())
-        n, b = self.n_contacts, self._buf
-        xc.positions(q, qd, qdd, self.t, self._mot, self.dt, self._h, self._carx, self.x0, b["x"], b["Xd"])
+        b = self._buf
+        xc.positions(q, qd, qdd, self.t, *self._pos_args)
         if self._rough:
-            b["r"][:], b["rx"][:] = self._table.evaluate(b["x"])
-        big = xc.contacts(q, qd, qdd, self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs,
-                          self._cs, self._body_y, self.load, self._extra, self._law,
-                          b["w"], b["wd"], b["on"], b["e"], b["S"], b["F"], b["Ft"], b["sg"], b["sF"], b["dlt"])
-        x, Xd, w, wd, on, e, S, F = (b[k].copy() for k in ("x", "Xd", "w", "wd", "on", "e", "S", "F"))
-        self._now = (x[:n], w[:n], wd[:n], F[:n])
-        self._next = (x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], F[n:] - self.load)
-        ns = len(b["dlt"])
-        sg = b["sg"][:ns]
-        check_exchange(self, b["sF"][:ns])
-        self._sF_next = b["sF"][ns:].copy()
+            tab = self._table
+            xc.roughness(b["x"], tab.x0, tab.dx, tab.r, tab.rx, b["r"], b["rx"])
+        big = xc.contacts(q, qd, qdd, *self._con_args, self._extra, *self._con_out)
+        # views of the buffers, made once (_plan_exchange): the buffers change only here
+        np.subtract(b["F"][self.n_contacts:], self.load, out=self._Fs)
+        self._now, self._next = self._views
+        check_exchange(self, self._sF_now)
+        self._sF_next[:] = self._sF_pred
         cs = self.contacts
-        contact.observe(cs.law, cs.sc, cs.buf, sg, b["sF"][:ns], x[:n])
+        contact.observe(cs.law, cs.sc, cs.buf, self._sg_now, self._sF_now, self._views[0][0])
         (contact.commit if self.k else contact.init)(cs.law, cs.sc, cs.buf, self.t)
         self._sizes = (self._sizes + [big])[-3:]
         if not big < self._bound:
@@ -218,30 +215,41 @@ class ExudynEngine:
         C0 = np.abs(np.asarray(self.cs_C0, dtype=float))
         self._sF_scale = np.maximum(C0, 1e-3 * (C0.max() if len(C0) else 0.0) + 1e-30)
         self._fb = np.zeros(self.bridge.n_coords)
+        self._F, self._Fs = np.zeros(n), np.zeros(n)
+        b = self._buf
+        self._pos_args = (self._mot, self.dt, self._h, self._carx, self.x0, b["x"], b["Xd"])
+        self._con_args = (self._h, b["x"], b["Xd"], b["r"], b["rx"], self._geo, self.bridge.dofs, self._cs,
+                          self._body_y, self.load)
+        self._con_out = (self._law, b["w"], b["wd"], b["on"], b["e"], b["S"], b["F"], b["Ft"], b["sg"], b["sF"],
+                         b["dlt"])
+        x, Xd, w, wd, on, e, S, F = (b[k] for k in ("x", "Xd", "w", "wd", "on", "e", "S", "F"))
+        self._views = ((x[:n], w[:n], wd[:n], F[:n]), (x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], self._Fs))
+        self._sg_now, self._sF_now, self._sF_pred = b["sg"][:ns], b["sF"][:ns], b["sF"][ns:]
+        self._tie_k = np.array([K_TIE_X, K_TIE, TAU_TIE])
+        # Fs: the springs' predicted compression per contact (the law's); Fw: the connectors' predicted push
+        # (the linear ones' when staggered, the law's when monolithic), which the wheel ties carry
+        Fs, Fw = self._Fs, (self._Fs if self.mode == "monolithic" else b["Ft"])
+        self._in_args = (Fs, Fw, x[n:], Xd[n:], w[n:], wd[n:], on[n:], e[n:], S[n:], self.bridge.local_dofs,
+                         self._wheels, self.x0, self._tie_k, self._F, self._fb, self._tie_f)
+        self._sF_next = np.zeros(ns)
+        if self._rough and not (np.any(self._table.r != 0.0) or np.any(self._table.rx != 0.0)):
+            self._rough = False  # smooth track: r = r' = 0 exactly, as the table would give
         self._mid = np.zeros(3 * len(self._mid_dofs))
+        self._row_size = (self._mid.size + (self._stations.size if self._stations is not None else 0)
+                          + self._body_out.size + self._car_xidx.size + 2 * n)
 
     # ---------------------------------------------------------------- stepping
     def step(self) -> None:
-        x, Xd, w, wd, on, e, S, Fs = self._next  # Fs: predicted spring compression per contact (the law's)
-        F = self.load + self._extra + Fs
-        if not (np.isfinite(w).all() and np.isfinite(F).all()):
-            bad = int(np.flatnonzero(~(np.isfinite(w) & np.isfinite(F)))[0])
+        mbs = self.mbs
+        bad = xc.inputs(self.load, self._extra, *self._in_args)  # into self._F, self._fb, self._tie_f
+        if bad >= 0:
             raise ExudynDiverged(
                 f"Exudyn engine: non-finite input at t = {self.t + self.dt:.4f} s at contact{bad + 1} "
                 f"(likely cause: the roughness profile or an injected contact force returned NaN/inf)")
-        # bridge: -F (down) at each contact on a span, distributed with the Hermite shape functions
-        br, mbs = self.bridge, self.mbs
-        xc.bridge_forces(F, on, e, S, br.local_dofs, self._fb)
-        mbs.SetObjectParameter(br.generic, "forceVector", self._fb)
+        # the bridge: -F (down) at each contact on a span, distributed with the Hermite shape functions
+        mbs.SetObjectParameter(self.bridge.generic, "forceVector", self._fb)
         if self.vm.tie is not None:
-            wi, f = self._wheels, self._tie_f
-            f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
-            # the tie carries the predicted wheel load itself, so its stiffness only absorbs the prediction
-            # error: the wheel point sits on the track to ~(error / K_TIE), not (load / K_TIE)
-            f[0::2] = K_TIE_X * (x[wi] - self.x0[wi] + TAU_TIE * Xd[wi])
-            # the connectors' predicted push: the linear ones' (staggered), the law's (monolithic)
-            f[1::2] = K_TIE * (w[wi] + TAU_TIE * wd[wi]) + (Fs if self.mode == "monolithic" else self._buf["Ft"])[wi]
-            mbs.SetObjectParameter(self.vm.tie, "forceVector", f)
+            mbs.SetObjectParameter(self.vm.tie, "forceVector", self._tie_f)
         if self._top is not None:
             self._law_forces()
         self._advance()
@@ -290,14 +298,19 @@ class ExudynEngine:
 
     # ---------------------------------------------------------------- outputs
     def sample(self) -> np.ndarray:
-        q = self.q
-        xc.midspans(q, self.qd, self.qdd, self._mid_dofs, self._mid_S, self._mid)
-        mid = self._mid
+        q, row = self.q, np.empty(self._row_size)
         x, w, wd, F = self._now
-        contacts = np.stack([w, F], axis=1).ravel()
-        at = [] if self._stations is None else [self._stations.values(q, self.qd, self.qdd, *((x, F) if self.k == 0
-                                                                                              else ()))]
-        return np.concatenate([mid, *at, q[self._body_out], self._car_centre + q[self._car_xidx], contacts])
+        a = self._mid.size
+        xc.midspans(q, self.qd, self.qdd, self._mid_dofs, self._mid_S, row[:a])
+        if self._stations is not None:
+            v = self._stations.values(q, self.qd, self.qdd, *((x, F) if self.k == 0 else ()))
+            row[a:a + v.size], a = v, a + v.size
+        nb, nc = self._body_out.size, self._car_xidx.size
+        row[a:a + nb] = q[self._body_out]
+        np.add(self._car_centre, q[self._car_xidx], out=row[a + nb:a + nb + nc])
+        a += nb + nc
+        row[a::2], row[a + 1::2] = w, F  # per contact: displacement, force
+        return row
 
     def contact_state(self) -> tuple:
         x, w, wd, F = self._now

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .contact import LINEAR
-from .coupling import element_at, hermite_terms, travel
+from .coupling import element_at, hermite_terms, table_at, travel
 from .jit import kernel
 
 
@@ -113,6 +113,48 @@ def contacts(q, qd, qdd, h, x, Xd, r, rx, geo, dofs, cs, body_y, load, extra, la
     for i in range(body_y.size):
         big = max(big, abs(q[body_y[i]]))
     return big
+
+
+@kernel
+def roughness(x, x0, dx, r, rx, out_r, out_rx):
+    """(r, r') of the roughness table (start x0, spacing dx, values r, r') at the positions x
+    (:class:`.coupling.RoughnessTable`, compiled: its numpy ``evaluate`` cost ~50 us a Case 2 step)."""
+    for k in range(x.size):
+        out_r[k], out_rx[k] = table_at(x[k], x0, dx, r, rx)
+
+
+@kernel
+def worst_miss(sF, prev, scale):
+    """(max over the springs of |sF - prev| / scale, its index); a non-finite miss counts as inf."""
+    worst, at = 0.0, 0
+    for s in range(sF.size):
+        m = abs(sF[s] - prev[s]) / scale[s]
+        if not np.isfinite(m):
+            m = np.inf
+        if m > worst:
+            worst, at = m, s
+    return worst, at
+
+
+@kernel
+def inputs(load, extra, Fs, Fw, x, Xd, w, wd, on, el, S, local_dofs, wheels, x0, tie, F, fb, tie_f):
+    """A step's inputs from the predicted contacts: the contact forces F = load + extra + Fs (Fs: the
+    springs' predicted compression per contact), the bridge's generalised forces fb
+    (:func:`bridge_forces`) and the wheel ties' force vector ``tie_f`` (x, y per wheel point in
+    ``wheels``; ``tie`` = (k_x, k_y, tau)): k_x (x - x0 + tau X') and k_y (w + tau w') + Fw, so the
+    tie carries the predicted push Fw itself and its stiffness absorbs only the prediction error.
+    Returns the first contact whose height or force is not finite (nothing is written then), else -1."""
+    for c in range(load.size):
+        F[c] = load[c] + extra[c] + Fs[c]
+        if not (np.isfinite(w[c]) and np.isfinite(F[c])):
+            return c
+    bridge_forces(F, on, el, S, local_dofs, fb)
+    kx, ky, tau = tie[0], tie[1], tie[2]
+    for j in range(wheels.size):
+        c = wheels[j]
+        tie_f[2 * j] = kx * (x[c] - x0[c] + tau * Xd[c])
+        tie_f[2 * j + 1] = ky * (w[c] + tau * wd[c]) + Fw[c]
+    return -1
 
 
 @kernel

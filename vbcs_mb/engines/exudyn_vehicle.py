@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..constants import G
+from .exudyn_solver import matrices_only
 
 K_TIE = 1.0e12  # N/m: wheel-point tie; 1 kN of load-prediction error moves the point 1e-9 m off the track
 TAU_TIE = 1.0e-4  # s: tie damping / stiffness, makes the point follow the prescribed velocity too
@@ -180,7 +181,8 @@ def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, stat
         nodes = [vm.body_nodes[vm.main_body[car]] for car in free]
         sizes = [3 if v.bodies[vm.main_body[car]].pitches else 2 for car in free]
         vm.car_load_x = {car: int(sum(sizes[:i])) for i, car in enumerate(free)}
-        vm.car_load = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=nodes, forceVector=np.zeros(sum(sizes))))
+        vm.car_load = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=nodes, forceVector=np.zeros(sum(sizes)),
+                                                         jacobianUserFunction=matrices_only()))
     if law_forces:
         _add_top_load(mbs, v, vm, names, contact_no)
     if vm.wheel_nodes:
@@ -188,7 +190,8 @@ def add_vehicle(mbs, v, speed: float, ground_coordinate: int, preload=None, stat
         k = np.tile([K_TIE_X, K_TIE], n)
         vm.tie = mbs.AddObject(ei.ObjectGenericODE2(
             nodeNumbers=[vm.wheel_nodes[c] for c in sorted(vm.wheel_nodes)],
-            stiffnessMatrix=_diagonal(k), dampingMatrix=_diagonal(k * TAU_TIE), forceVector=np.zeros(2 * n)))
+            stiffnessMatrix=_diagonal(k), dampingMatrix=_diagonal(k * TAU_TIE), forceVector=np.zeros(2 * n),
+            jacobianUserFunction=matrices_only()))
     return vm
 
 
@@ -207,7 +210,7 @@ def _add_top_load(mbs, v, vm, names, contact_no) -> None:
     vm.top_index = np.array([[start[names[s.top]] + 1, start[names[s.top]] + 2 if v.bodies[names[s.top]].pitches
                               else -1] for s in cs], dtype=np.int64)
     vm.top_load = mbs.AddObject(ei.ObjectGenericODE2(nodeNumbers=[vm.body_nodes[i] for i in tops],
-                                                     forceVector=np.zeros(at)))
+                                                     forceVector=np.zeros(at), jacobianUserFunction=matrices_only()))
 
 
 def _diagonal(values):
