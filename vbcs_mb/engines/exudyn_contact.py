@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from .exudyn_exchange import worst_miss
+from .exudyn_solver import ExudynDiverged
 
 EXCHANGE_ERROR = 0.1  # largest miss of a contact spring's predicted force, in static loads (check_exchange)
 MISSES = 3  # steps in a row
@@ -44,8 +45,6 @@ def check_exchange(engine, sF) -> None:
     300 km/h: 2.7e-3), more at a single step where Exudyn's own contact (monolithic) lands a wheel
     within it; an unstable one grows past 1 within steps (a 1e10 N/m suspension at 1 ms: 0.1 after
     18 steps, 18 at 20)."""
-    from .exudyn_solver import ExudynDiverged
-
     if not engine.k or not len(sF):
         return
     worst, i = worst_miss(sF, engine._sF_next, engine._sF_scale)
@@ -65,7 +64,7 @@ def law_forces(engine, top) -> bool:
     vm, q = engine.vm, engine.q
     d = engine._buf["dlt"]
     top[:] = 0.0
-    if not np.any(d):
+    if not d.any():
         return False
     idx = vm.top_index
     np.add.at(top, idx[:, 0], d)

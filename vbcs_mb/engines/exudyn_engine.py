@@ -162,7 +162,7 @@ class ExudynEngine:
     # ---------------------------------------------------------------- exchange
     def _read(self):
         """Read the state at ``self.t``; evaluate the contacts now (outputs) and at t + dt (next inputs)."""
-        sd = self.mbs.systemData
+        sd = self._sd
         q, qd, qdd = self.q, self.qd, self.qdd = (sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(),
                                                    sd.GetODE2Coordinates_tt())
         b = self._buf
@@ -215,6 +215,7 @@ class ExudynEngine:
         C0 = np.abs(np.asarray(self.cs_C0, dtype=float))
         self._sF_scale = np.maximum(C0, 1e-3 * (C0.max() if len(C0) else 0.0) + 1e-30)
         self._fb = np.zeros(self.bridge.n_coords)
+        self._sd = self.mbs.systemData
         self._F, self._Fs = np.zeros(n), np.zeros(n)
         b = self._buf
         self._pos_args = (self._mot, self.dt, self._h, self._carx, self.x0, b["x"], b["Xd"])
