@@ -419,3 +419,34 @@ def test_car_forces_drive_the_longitudinal_coupler_mode():
     w_next, wd_next = e.predict_contacts()
     assert w_next.shape == (len(veh.contacts),)
     e.close()
+
+
+def test_newton_refreshes_a_stale_jacobian_and_gives_full_newtons_answer(monkeypatch):
+    # The spans' Jacobian goes stale as they deflect (the cable's bending-axial coupling): kept from t = 0
+    # this crossing takes 1.12 iterations a step and its midspan acceleration is 2.8e-4 of the peak off the
+    # fully converged answer; refreshed when a step needs a second iteration, 1.004 and 3.4e-5.
+    s = setup(vehicle("train", cars=1), ne=20, speed=160 / 3.6, t_end=0.8)
+
+    def crossing():
+        e = ExudynEngine(s)
+        rows = np.array([(e.step(), e.sample())[1] for _ in range(s.n_steps)])
+        return e, rows
+
+    e, rows = crossing()
+    its = e.solver.it.newtonStepsCount / s.n_steps
+    assert its < 1.05 and e.solver.it.newtonJacobiCount > 1
+    # every generic object has an analytic Jacobian (else Exudyn differentiates it per coordinate: ~30x a Jacobian)
+    generic = [e.mbs.GetObject(i) for i in range(e.mbs.systemData.NumberOfObjects())]
+    assert all(o["jacobianUserFunction"] != 0 for o in generic if o["objectType"] == "GenericODE2")
+    import vbcs_mb.engines.exudyn_engine as ee
+
+    def full_newton(*a, **k):  # one Jacobian per iteration, converged far below the engine's tolerance
+        ss = _settings(*a, **k)
+        ss.timeIntegration.newton.useModifiedNewton = False
+        ss.timeIntegration.newton.relativeTolerance, ss.timeIntegration.newton.absoluteTolerance = 1e-10, 0.3
+        return ss
+
+    monkeypatch.setattr(ee, "_settings", full_newton)
+    _, ref = crossing()
+    j = e.channel_names.index("span1.mid.acc")
+    assert np.max(np.abs(rows[:, j] - ref[:, j])) < 1e-4 * np.max(np.abs(ref[:, j]))

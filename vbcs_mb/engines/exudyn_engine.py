@@ -33,9 +33,11 @@ displacement of its carriage's main body (``v t`` exactly for carriage 1, plus t
 coupler-driven deviation for the others). Outputs follow
 :func:`~vbcs_mb.engines.base.channel_names`: displacements up, from static
 equilibrium on rigid smooth ground; contact forces pressing down, weight included.
-The exchange between steps is compiled (:mod:`.exudyn_exchange`). Measured (2-core Xeon, one
-thread, dt = 1 ms, CPU time under load): Case 2 (80 wheels, 250 elements) ~415 us per step, of
-which ~370 us is Exudyn's Newton iteration (docs/performance.md), i.e. 2-2.4x real time.
+The exchange between steps is compiled (:mod:`.exudyn_exchange`). Newton: one iteration a step
+nearly always (the Jacobian refreshed when a step needs a second, :mod:`.exudyn_solver`). Measured
+(Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load 10-13, CPU time): ~700-850 us a
+step, of which ~100 us Python and exchange; the rest is Exudyn's two residual evaluations and one
+solve a step (docs/performance.md).
 """
 
 from __future__ import annotations
