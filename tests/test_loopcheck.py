@@ -38,10 +38,10 @@ def case2(tmp_path_factory):
     return path, plant, setup, xs
 
 
-def prepared(case2, *sets):
+def prepared(case2, *sets, times=4):
     from vbcs_mb.hybrid import prepare as prepare_module
 
-    prepare_module.TIMES = 4  # a shortened check for the tests (the specimen over span 1 among them)
+    prepare_module.TIMES = times  # 4: a shortened check for the tests (the specimen over span 1 among them)
     path, _, _, _ = case2
     sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"', f'hybrid.plant_file="{path}"', *sets])
     setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
@@ -113,3 +113,29 @@ def test_the_default_identifies_designs_checks_and_lands_case1_within_1_percent(
     # J2 measured 11.5 % (35.5 % uncompensated, 37.9 % predicted for none)
     assert s["criteria"]["actuators"]["act1"]["J2"] < 0.5 * h["design"]["predicted_J2_none"]
     assert (tmp_path / "t/identify/plant.json").is_file() and (tmp_path / "t/identify/commands.csv").is_file()
+
+
+DRAW7 = ("hybrid.servo_leakage=8.86467246995929e-13", "hybrid.servo_valve_time=0.0016124631749261352",
+         "vehicle.k_p=11740039.225720424")  # Case 2's --perturb draw 7 (seed 0): near the [perturb] box's worst corner
+
+
+def test_the_limit_refuses_the_band_that_lifted_a_wheel_and_keeps_the_one_that_ran(tmp_path):
+    """Draw 7's own lab (its exact model), checked nominally as every --perturb draw is: the 6 Hz band
+    amplifies 1.24e3 over the crossing (the test grew a 26.6 Hz oscillation to 33 kN and lifted a wheel at
+    4.009 s), the 4 Hz band 278 and none 155 (both ran, 12 and 8 kN): the limit sits between them."""
+    from vbcs_mb.scenario.schema import SECTIONS
+
+    sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"', *DRAW7])
+    setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
+    xs = experimental_setup(setup, cfg, sc.path)
+    plant = servo_model(virtual_lab(setup, cfg, xs).plant)
+    plant.excitation["f_max_hz"] = 100.0
+    plant.save(tmp_path / "plant.json")
+    limit = SECTIONS["hybrid"]["loop_limit"].default
+    assert 362 < limit < 1241  # above every draw that ran (362 the liveliest), below the one that stopped
+    # at the check's own 10 positions (the amplifications measured in docs/actuator-csi.md)
+    p = prepared((tmp_path / "plant.json", plant, setup, xs), *DRAW7, 'hybrid.loop_check="nominal"', times=10)
+    rows = {r["band_hz"]: r for r in p.design.table}
+    assert np.exp(rows[6.0]["loop_amplification"]) == pytest.approx(1231, rel=0.02)
+    assert not rows[6.0]["accepted"] and p.design.band < 6.0
+    assert p.check["worst"]["amplification"] <= limit and p.check["worst"]["hz"] == pytest.approx(26.8, abs=0.3)

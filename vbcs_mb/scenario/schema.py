@@ -107,11 +107,13 @@ SECTIONS = {
         "plant_file": Param("auto", "-", "the loaded plant the design and the loop check use: \"auto\" = identify "
                                          "it on the site before the test, a path = a file of vbcs identify "
                                          "(relative to the scenario), \"\" = none (Eq. 15, no loop check)", "str"),
-        "loop_check": Param("perturb", "-", "before the first command: the compensated loop's growth along the "
-                                            "crossing, \"perturb\" = nominal and the [perturb] box's corners, "
-                                            "\"nominal\", \"off\"", "choice", "perturb|nominal|off"),
-        "loop_limit": Param(1.0e4, "-", "the loop check refuses a loop that would amplify a disturbance more "
-                                         "than this over the crossing", "float", "positive"),
+        "loop_check": Param("nominal", "-", "before the first command: the compensated loop's growth along the "
+                                            "crossing, \"nominal\" = on the lab's identified plant, \"perturb\" = "
+                                            "and at the [perturb] box's corners (a plant identified before the lab "
+                                            "changed), \"off\"", "choice", "perturb|nominal|off"),
+        "loop_limit": Param(400.0, "-", "the loop check refuses a loop that would amplify a disturbance more "
+                                         "than this over the crossing (measured: Case 2's draws ran up to 362, "
+                                         "lifted a wheel at 1241)", "float", "positive"),
         "identify_period": Param(1.0, "s", "identification: the multisine's period (its line spacing 1 / period)",
                                  "float", "positive<=60"),
         "identify_band_hz": Param(100.0, "Hz", "identification: its highest line", "float", "positive"),
