@@ -2,6 +2,7 @@
 hybrid/loopcheck.py, hybrid/prepare.py, hybrid/substructure.py)."""
 
 import doctest
+import os
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from vbcs_mb.hybrid.experiment import experimental_setup, limits, virtual_lab
 from vbcs_mb.hybrid.ident.model import servo_model
 from vbcs_mb.hybrid.loopcheck import LoopRefused, closed_loop, compensator_tf, growth
 from vbcs_mb.hybrid.prepare import prepare
-from vbcs_mb.hybrid.substructure import FrozenSubstructure
+from vbcs_mb.hybrid.substructure import FrozenSubstructure, crossing_times
 from vbcs_mb.scenario.loader import load
 
 CASE1, CASE2 = ROOT / "scenarios/case1.toml", ROOT / "scenarios/case2.toml"
@@ -83,7 +84,7 @@ def test_the_frozen_loop_grows_where_the_test_stopped(case2):
 def test_the_loop_check_refuses_the_6_hz_band_without_notch(case2):
     with pytest.raises(LoopRefused, match=(
             r"^loop check: the compensated loop grows at [0-9.]+ 1/s at 2[67][.0-9]* Hz \(vehicle at t = [0-9.]+ s\), "
-            r"amplifying a disturbance [0-9.e+]+ times over the crossing, more than hybrid.loop_limit = 10000: "
+            r"amplifying a disturbance [0-9.e+]+ times over the crossing, more than hybrid.loop_limit = 400: "
             r"nothing was sent; let the design choose band and notches \(hybrid.compensation_design = \"plant\"\), "
             r"or lower hybrid.compensation_band_hz$")):
         prepared(case2, 'hybrid.compensation_design="eq15"', 'hybrid.loop_check="nominal"')
@@ -115,27 +116,65 @@ def test_the_default_identifies_designs_checks_and_lands_case1_within_1_percent(
     assert (tmp_path / "t/identify/plant.json").is_file() and (tmp_path / "t/identify/commands.csv").is_file()
 
 
+
 DRAW7 = ("hybrid.servo_leakage=8.86467246995929e-13", "hybrid.servo_valve_time=0.0016124631749261352",
          "vehicle.k_p=11740039.225720424")  # Case 2's --perturb draw 7 (seed 0): near the [perturb] box's worst corner
 
 
-def test_the_limit_refuses_the_band_that_lifted_a_wheel_and_keeps_the_one_that_ran(tmp_path):
-    """Draw 7's own lab (its exact model), checked nominally as every --perturb draw is: the 6 Hz band
-    amplifies 1.24e3 over the crossing (the test grew a 26.6 Hz oscillation to 33 kN and lifted a wheel at
-    4.009 s), the 4 Hz band 278 and none 155 (both ran, 12 and 8 kN): the limit sits between them."""
-    from vbcs_mb.scenario.schema import SECTIONS
-
+@pytest.fixture(scope="module")
+def draw7(tmp_path_factory):
+    """Draw 7's servo-hydraulic lab and its exact model, as a plant file (what the draw identified: 0.33 % off)."""
     sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"', *DRAW7])
     setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
     xs = experimental_setup(setup, cfg, sc.path)
     plant = servo_model(virtual_lab(setup, cfg, xs).plant)
     plant.excitation["f_max_hz"] = 100.0
-    plant.save(tmp_path / "plant.json")
-    limit = SECTIONS["hybrid"]["loop_limit"].default
-    assert 362 < limit < 1241  # above every draw that ran (362 the liveliest), below the one that stopped
-    # at the check's own 10 positions (the amplifications measured in docs/actuator-csi.md)
-    p = prepared((tmp_path / "plant.json", plant, setup, xs), *DRAW7, 'hybrid.loop_check="nominal"', times=10)
+    path = tmp_path_factory.mktemp("draw7") / "plant.json"
+    plant.save(path)
+    return path, plant, setup, xs
+
+
+def designed_band(plant, setup, band):
+    """The design's compensator of ``band`` Hz on ``plant`` (design.py steps 1-2)."""
+    from vbcs_mb.hybrid.bandlimit import TAPS, band_lowpass, fit_taps
+
+    notches = design_module.notches_for(plant, band, setup.dt)
+    q = fit_taps(lambda x: 1.0 / plant.own(x), band, setup.dt, band_lowpass(band, setup.dt, notches=notches).sos, TAPS)
+    return BandLimited(None, setup.dt, band, notches=notches, weights=q)
+
+
+def test_the_band_that_lifted_a_wheel_grows_fastest_at_the_mode_that_lifted_it(draw7):
+    """Draw 7 at 6 Hz grew a 26.6 Hz oscillation of the actuators' forces to 33 kN and lifted a wheel at
+    4.009 s; at 4 Hz (12 kN) and uncompensated (8 kN) it ran. Frozen with the specimen where the loop is
+    liveliest (t = 3.79 s, the 10-position check's), the loop grows at 3.86, 2.96 and 2.63 1/s, at 26.8 Hz."""
+    from vbcs_mb.scenario.schema import SECTIONS
+
+    _, plant, setup, xs = draw7
+    sub = FrozenSubstructure(setup, xs)
+    t = crossing_times(sub, 10)[8]
+    assert t == pytest.approx(3.795, abs=0.01)
+    rates = {}
+    for band in (0.0, 4.0, 6.0):
+        b, a = compensator_tf(designed_band(plant, setup, band)) if band else (np.ones(1), np.ones(1))
+        rates[band], hz = growth(closed_loop(sub, t, plant, b, a), setup.dt)
+        assert hz == pytest.approx(26.8, abs=0.3)
+    assert rates[0.0] == pytest.approx(2.63, abs=0.05) and rates[4.0] == pytest.approx(2.96, abs=0.05)
+    assert rates[6.0] == pytest.approx(3.86, abs=0.05)
+    # the limit (measured, docs/actuator-csi.md): above every draw's loop that ran (the liveliest 362, draw 2 at
+    # 6 Hz; draw 7 at 4 Hz 278), below the one that lifted a wheel (1241)
+    assert 362 < SECTIONS["hybrid"]["loop_limit"].default < 1241
+
+
+@pytest.mark.skipif(not os.environ.get("VBCS_LOOP_FULL"), reason="the 10-position check of draw 7 takes ~1 min of "
+                    "CPU: VBCS_LOOP_FULL=1")
+def test_the_limit_refuses_the_band_that_lifted_a_wheel_and_keeps_the_one_that_ran(draw7):
+    """Draw 7's own lab, checked nominally as every --perturb draw is, at the check's own 10 positions: the
+    6 Hz band amplifies 1.24e3 over the crossing and is refused; the design runs a narrower band within the
+    limit (4 Hz: 278)."""
+    from vbcs_mb.scenario.schema import SECTIONS
+
+    p = prepared(draw7, *DRAW7, 'hybrid.loop_check="nominal"', times=10)
     rows = {r["band_hz"]: r for r in p.design.table}
     assert np.exp(rows[6.0]["loop_amplification"]) == pytest.approx(1231, rel=0.02)
-    assert not rows[6.0]["accepted"] and p.design.band < 6.0
-    assert p.check["worst"]["amplification"] <= limit and p.check["worst"]["hz"] == pytest.approx(26.8, abs=0.3)
+    assert not rows[6.0]["accepted"] and p.design.band == 4.0
+    assert p.check["worst"]["amplification"] <= SECTIONS["hybrid"]["loop_limit"].default

@@ -9,12 +9,15 @@
    Eq. 15 and there is no loop check (the former behaviour);
 2. **the design** (``hybrid.compensation = "inverse"`` and ``compensation_design = "plant"``, a
    band > 0): :func:`~.design.design` picks band, taps and notches from the plant;
-3. **the loop check** (``hybrid.loop_check``: ``"perturb"``, ``"nominal"`` or ``"off"``): the
+3. **the loop check** (``hybrid.loop_check``: ``"nominal"``, ``"perturb"`` or ``"off"``): the
    frozen loop's growth along the crossing (:mod:`.loopcheck`), integrated: a loop that would
    amplify a disturbance more than ``hybrid.loop_limit`` times over the crossing is refused
-   (:class:`~.loopcheck.LoopRefused`, one line). ``"perturb"`` checks the corners of the
-   ``[perturb]`` box too: the numerical side's keys change the substructure, the lab's keys (on the
-   virtual servo-hydraulic lab) its model (:func:`~.ident.model.servo_model`).
+   (:class:`~.loopcheck.LoopRefused`, one line). The limit (400) is measured on Case 2's
+   ``--perturb`` draws: their loops ran up to 362; draw 7's, 1241, grew its 26.6 Hz mode until a
+   wheel lifted (docs/actuator-csi.md). ``"nominal"`` checks the plant just identified, the lab the
+   test runs; ``"perturb"`` checks the corners of the ``[perturb]`` box too (a plant file identified
+   before the lab may have drifted): the numerical side's keys change the substructure, the lab's
+   keys (on the virtual servo-hydraulic lab) its model (:func:`~.ident.model.servo_model`).
 """
 
 from __future__ import annotations
