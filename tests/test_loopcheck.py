@@ -26,17 +26,22 @@ def test_doctests_pass():
     assert doctest.testmod(design_module).failed == 0
 
 
-@pytest.fixture(scope="module")
-def case2(tmp_path_factory):
-    """Case 2's servo-hydraulic virtual lab and its exact model, written as a plant file."""
-    sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"'])
+def lab_model(folder, *sets):
+    """Case 2's servo-hydraulic virtual lab (with ``sets``) and its exact model, written as a plant file in
+    ``folder``: (path, plant, setup, experimental setup)."""
+    sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"', *sets])
     setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
     xs = experimental_setup(setup, cfg, sc.path)
     plant = servo_model(virtual_lab(setup, cfg, xs).plant)
     plant.excitation["f_max_hz"] = 100.0
-    path = tmp_path_factory.mktemp("plant") / "plant.json"
-    plant.save(path)
-    return path, plant, setup, xs
+    plant.save(folder / "plant.json")
+    return folder / "plant.json", plant, setup, xs
+
+
+@pytest.fixture(scope="module")
+def case2(tmp_path_factory):
+    """Case 2's servo-hydraulic virtual lab and its exact model, written as a plant file."""
+    return lab_model(tmp_path_factory.mktemp("plant"))
 
 
 def prepared(case2, *sets, times=4):
@@ -124,14 +129,7 @@ DRAW7 = ("hybrid.servo_leakage=8.86467246995929e-13", "hybrid.servo_valve_time=0
 @pytest.fixture(scope="module")
 def draw7(tmp_path_factory):
     """Draw 7's servo-hydraulic lab and its exact model, as a plant file (what the draw identified: 0.33 % off)."""
-    sc = load(CASE2, ['hybrid.actuator="servo_hydraulic"', *DRAW7])
-    setup, cfg = sc.to_setup(), HybridConfig.from_scenario(sc)
-    xs = experimental_setup(setup, cfg, sc.path)
-    plant = servo_model(virtual_lab(setup, cfg, xs).plant)
-    plant.excitation["f_max_hz"] = 100.0
-    path = tmp_path_factory.mktemp("draw7") / "plant.json"
-    plant.save(path)
-    return path, plant, setup, xs
+    return lab_model(tmp_path_factory.mktemp("draw7"), *DRAW7)
 
 
 def designed_band(plant, setup, band):
