@@ -163,8 +163,8 @@ def test_the_band_that_lifted_a_wheel_grows_fastest_at_the_mode_that_lifted_it(d
     assert 362 < SECTIONS["hybrid"]["loop_limit"].default < 1241
 
 
-@pytest.mark.skipif(not os.environ.get("VBCS_LOOP_FULL"), reason="the 10-position check of draw 7 takes ~1 min of "
-                    "CPU: VBCS_LOOP_FULL=1")
+@pytest.mark.skipif(not os.environ.get("VBCS_LOOP_FULL"), reason="the 10-position design and check of draw 7: "
+                    "460 s wall at load 12, VBCS_LOOP_FULL=1")
 def test_the_limit_refuses_the_band_that_lifted_a_wheel_and_keeps_the_one_that_ran(draw7):
     """Draw 7's own lab, checked nominally as every --perturb draw is, at the check's own 10 positions: the
     6 Hz band amplifies 1.24e3 over the crossing and is refused; the design runs a narrower band within the
