@@ -108,7 +108,7 @@ def rerun_live(work, png):
 
     def log(line):  # called once the test is over and its results are written, before the view closes
         if line.startswith("live view: the test is over"):
-            shots.screenshot(opts.url(), png, wait=30.0, size=SIZE, at=2.5, t_end=end["t"], timeout=300.0,
+            shots.screenshot(opts.url(), png, wait=90.0, size=SIZE, at=2.5, t_end=end["t"], timeout=300.0,
                              settle=1200.0)
 
     sc = _scenario("case2.toml")

@@ -72,11 +72,10 @@ def _bridge(L, have, R):
     if "timeseries/midspan/disp" in have:
         plots.append(_plot(L, ["timeseries/midspan/disp"], "Midspan displacement (mm)", ranges=R))
     if L.acc is not None:
-        n = len(L.acc.cols)
         # no legend: its six lines (raw, 30 Hz, four limits) hid a third of a narrow plot's record; the title says
+        # (short: beside the velocity's tab in a third of 1600 px; hovering names a span's lines)
         plots.append(_plot(L, ["timeseries/midspan/acc", ACC30, EN_LIMITS],
-                           "Midspan acc. (m/s²): raw, 30 Hz bold, EN limits" + (" (hover)" if n > 1 else ""),
-                           legend=False, ranges=R))
+                           "Midspan acc. (m/s²): raw, 30 Hz bold, EN limits", legend=False, ranges=R))
     if "timeseries/midspan/vel" in have:
         plots.append(_plot(L, ["timeseries/midspan/vel"], "Velocity (mm/s)", ranges=R))
     return plots
