@@ -113,3 +113,107 @@ def _solve(cb, lo, hi, b, out):
         for d in range(1, hi[i] + 1):
             s -= cb[d, i] * out[i + d]
         out[i] = s * (1.0 / cb[0, i])
+
+
+def diagonal_blocks(*bands: Band) -> list:
+    """(start, size) of the contiguous diagonal blocks of the bands' common pattern: no entry of any band
+    couples two of them (the separate spans' modes, the cars without couplers).
+
+    >>> B = band(np.array([[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 3.0]]))
+    >>> diagonal_blocks(B)
+    [(0, 2), (2, 1)]
+    """
+    n = bands[0].n
+    reach = np.maximum.accumulate(np.arange(n) + np.max([b.hi for b in bands], axis=0))  # the last row each column reaches
+    ends = np.nonzero(reach <= np.arange(n))[0]
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    return [(int(s), int(e - s + 1)) for s, e in zip(starts, ends)]
+
+
+INVERSE_FILL = 3  # a block's explicit inverse is used if it has at most this many times its factor's entries
+
+
+def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
+    """The central-difference step's products in compressed rows, where the band's chains are slow:
+    r = f - C v - K u row by row over the nonzeros, and a = A^-1 r (A = M + dt/2 C, ``L`` its factor) by
+    the explicit inverse on each diagonal block (:func:`diagonal_blocks`) whose inverse is sparse (at
+    most :data:`INVERSE_FILL` times its factor's entries: a modal bridge's diagonal, the cars), the
+    rows independent sums instead of the substitutions' chain of dependent rows; the same results up to
+    rounding (tests/test_blocks.py). The others are solved by ``L`` as before.
+
+    Returns (SPI, SPX, L'): SPI (uint64: unsigned indices compile without numba's negative-index
+    wrap-around, twice as fast here) = [start of the columns, the [C K] rows' pointers (2n + 1),
+    the inverse rows' pointers (n + 1; an empty row: solved by L'), the columns], SPX their values;
+    L' is L with the inverted blocks' rows cleared (their diagonal 1), for :func:`_solve`."""
+    n = M.n
+    A = dense(combine((1.0, M), (0.5 * dt, C)))
+    Ai, inv = np.zeros((n, n)), np.zeros(n, bool)
+    Ld = np.tril(dense(L))
+    for s, b in diagonal_blocks(M, C, K):
+        r = slice(s, s + b)
+        Bi = sl.solve(A[r, r], np.eye(b), assume_a="pos")  # structural zeros stay exact zeros (Cholesky)
+        if np.count_nonzero(Bi) <= INVERSE_FILL * np.count_nonzero(Ld[r, r]):
+            Ai[r, r], inv[r] = Bi, True
+    Cd, Kd = dense(C), dense(K)
+    ptr, cols, vals = [0], [], []
+    for rows in [(Cd[i], Kd[i]) for i in range(n)] + [(Ai[i],) for i in range(n)]:
+        for row in rows:
+            j = np.nonzero(row)[0]
+            cols += j.tolist()
+            vals += row[j].tolist()
+            ptr.append(len(cols))
+    SPI = np.array([1 + len(ptr)] + ptr + cols, dtype=np.uint64)
+    return SPI, np.array(vals, dtype=float), _without(L, inv, True)
+
+
+def dense(B: Band) -> np.ndarray:
+    """The full symmetric matrix of a band."""
+    kd, n = B.ab.shape[0] - 1, B.n
+    A = np.zeros((n, n))
+    for d in range(kd + 1):
+        i = np.arange(n - d)
+        A[i + d, i] = A[i, i + d] = B.ab[d, : n - d]
+    return A
+
+
+def _without(B: Band, rows, one: bool) -> Band:
+    """B with the rows and columns ``rows`` (a mask; whole diagonal blocks) cleared, their diagonal 1 with ``one``."""
+    ab = B.ab.copy()
+    ab[:, rows] = 0.0
+    if one:
+        ab[0, rows] = 1.0
+    return Band(ab, np.where(rows, 0, B.lo), np.where(rows, 0, B.hi))
+
+
+@kernel(inline="always")
+def _sparse_residual(SPI, SPX, v, u, r):
+    """r = r - C v - K u over the compressed rows of :func:`sparse_step` (r holds f)."""
+    base = SPI[0]
+    for i in range(r.size):
+        sc, sk = 0.0, 0.0
+        for q in range(SPI[1 + 2 * i], SPI[2 + 2 * i]):
+            sc += SPX[q] * v[SPI[base + q]]
+        for q in range(SPI[2 + 2 * i], SPI[3 + 2 * i]):
+            sk += SPX[q] * u[SPI[base + q]]
+        r[i] = r[i] - sc - sk
+
+
+@kernel(inline="always")
+def _sparse_solve(SPI, SPX, L, LO, HI, b, out):
+    """out = A^-1 b: the inverse's rows of :func:`sparse_step`, the factor ``L`` (L') on the other rows (out is not b)."""
+    n = b.size
+    if SPI.size == 0:  # no compressed rows (Chen-Ricles): the factor alone
+        _solve(L, LO, HI, b, out)
+        return
+    base, o = SPI[0], 2 * n + 1
+    banded = False
+    for i in range(n):
+        banded = banded or SPI[o + i] == SPI[o + i + 1]
+    if banded:
+        _solve(L, LO, HI, b, out)
+    for i in range(n):
+        s = 0.0
+        if SPI[o + i] < SPI[o + i + 1]:
+            for q in range(SPI[o + i], SPI[o + i + 1]):
+                s += SPX[q] * b[SPI[base + q]]
+            out[i] = s

@@ -106,8 +106,9 @@ class Coupling(NamedTuple):
       start and spacing; ``rr`` = (r, r') (2, points) the table (``rough``: not all zero, else the
       table is skipped: r = r' = 0 exactly as the table would give);
     - ``E`` (n_elem, 6) per element: its four DOFs (-1 for a removed one), ``elo``, ``ew``: with modes
-      (``modal``), element e's four DOFs are ``PE[e] @ x[elo:elo + ew]`` (its span's modes:
-      ``PE[e, i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF);
+      (``modal``), element e's four DOFs are ``Phi_e @ x[elo:elo + ew]`` (its span's modes:
+      ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 7): mode m's
+      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`mode_polynomials`);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
       ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step scratch,
@@ -165,14 +166,15 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
         d0 = np.where(elem_dofs[:, 0] >= 0, elem_dofs[:, 0], elem_dofs[:, 1])
         elo, ew = mlo[d0], mhi[d0] - mlo[d0]
         W = max(1, int(ew.max()))
-        PE = np.zeros((ne_all, 4, W))
+        PE = np.zeros((ne_all, W, 4))  # element e's mode shapes at its DOFs: Phi_e[:, m] = PE[e, m]
         for e in range(ne_all):
             for i in range(4):
                 d = elem_dofs[e, i]
                 if d >= 0:
-                    PE[e, i, : ew[e]] = Phi[d, elo[e]: elo[e] + ew[e]]
+                    PE[e, : ew[e], i] = Phi[d, elo[e]: elo[e] + ew[e]]
+        PE = mode_polynomials(PE, float(geo[4]))
     else:
-        elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 4, 1))
+        elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 7))
     c = np.ascontiguousarray
     E = c(np.column_stack([elem_dofs, elo, ew]), np.int64)
     ci = np.zeros((2, nc), np.int64)
@@ -183,6 +185,23 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
                     np.zeros((nc, 4 + W)),
                     *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
+
+
+def mode_polynomials(Pe, h):
+    """The mode weights of elements (..., 4) of DOF values [w_i, w'_i, w_j, w'_j] as polynomials in the local
+    xi: psi = N(xi) Pe = c0 + c1 xi + c2 xi^2 + c3 xi^3 and its slope along the track psi' = d0 + d1 xi +
+    d2 xi^2 (1/m), as (..., 7) = [c0, c1, c2, c3, d0, d1, d2] (the Hermite N of
+    :func:`~vbcs_mb.bridge.geometry.hermite_terms` multiplied out once, evaluated by Horner's rule:
+    the same values up to rounding, tests/test_blocks.py).
+
+    >>> mode_polynomials(np.array([1.0, 0.0, 0.0, 0.0]), 2.0).tolist()  # N1 = 1 - 3 xi^2 + 2 xi^3
+    [1.0, 0.0, -3.0, 2.0, 0.0, -3.0, 3.0]
+    """
+    P0, P1, P2, P3 = np.moveaxis(np.asarray(Pe, dtype=float), -1, 0)
+    c1 = h * P1
+    c2 = -3.0 * P0 - 2.0 * c1 + 3.0 * P2 - h * P3
+    c3 = 2.0 * P0 + c1 - 2.0 * P2 + h * P3
+    return np.ascontiguousarray(np.stack([P0, c1, c2, c3, P1, 2.0 * c2 / h, 3.0 * c3 / h], -1))
 
 
 def _flat(cs):
@@ -227,24 +246,28 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         el[k] = e
         wk, wdk = r0, V * r1
         R[k] = P[k] + fext[k]
-        if e >= 0:
+        if e >= 0 and not modal:
             N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(xi, h)
             NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
-            if not modal:
-                Nx = (X0, X1, X2, X3)
-                for i in range(4):
-                    d = E[e, i]
-                    if d >= 0:
-                        wk += NP[k, i] * x[d]
-                        wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
-            else:
-                lo = E[e, 4]
-                for m in range(E[e, 5]):  # the contact's mode weights psi_m = N Phi_e[:, m]
-                    p = N0 * PE[e, 0, m] + N1 * PE[e, 1, m] + N2 * PE[e, 2, m] + N3 * PE[e, 3, m]
-                    px = X0 * PE[e, 0, m] + X1 * PE[e, 1, m] + X2 * PE[e, 2, m] + X3 * PE[e, 3, m]
-                    NP[k, 4 + m] = p
-                    wk += p * x[lo + m]
-                    wdk += p * v[lo + m] + V * px * x[lo + m]
+            Nx = (X0, X1, X2, X3)
+            for i in range(4):
+                d = E[e, i]
+                if d >= 0:
+                    wk += NP[k, i] * x[d]
+                    wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
+        NP[k, 0] = xi if modal else NP[k, 0]
+        w[k], wd[k] = wk, wdk
+    for k in range(nc if modal else 0):  # a second pass: the lookups above are independent, and so are these
+        e = el[k]
+        if e < 0:
+            continue
+        xi, lo, wk, wdk = NP[k, 0], E[e, 4], w[k], wd[k]
+        for m in range(E[e, 5]):  # the contact's mode weights psi_m = N Phi_e[:, m], by Horner
+            p = ((PE[e, m, 3] * xi + PE[e, m, 2]) * xi + PE[e, m, 1]) * xi + PE[e, m, 0]
+            px = (PE[e, m, 6] * xi + PE[e, m, 5]) * xi + PE[e, m, 4]
+            NP[k, 4 + m] = p
+            wk += p * x[lo + m]
+            wdk += p * v[lo + m] + V * px * x[lo + m]
         w[k], wd[k] = wk, wdk
     Bi, Bv = c.Bi, c.Bv
     for s in range(c.sc.size):

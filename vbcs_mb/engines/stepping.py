@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from .jit import kernel
 
-from .banded import _matvec, _solve
+from .banded import _matvec, _solve, _sparse_residual, _sparse_solve
 from .contact import commit
 from .coupling import contact_forces, touchdown_correction, travel
 
@@ -71,7 +71,7 @@ def _force(cpl, t, u, v, fx, out):
 @kernel(inline="always")
 def _residual(cpl, t, u, vf, v, fx, bands, r, tmp):
     """r = f(t, u, vf) - C v - K u (as BandedSystem.residual; vf: the velocity the contacts see)."""
-    AB, LO, HI = bands
+    AB, HI = bands[0], bands[2]
     _force(cpl, t, u, vf, fx, r)
     _matvec(AB[0], HI[0], v, tmp)
     for i in range(r.size):
@@ -83,9 +83,10 @@ def _residual(cpl, t, u, vf, v, fx, bands, r, tmp):
 
 @kernel
 def step_central_difference(t1, dt, S, cpl, fx, bands):
-    """One step of :class:`~vbcs_mb.engines.integrators.CentralDifference`."""
+    """One step of :class:`~vbcs_mb.engines.integrators.CentralDifference`, its products in compressed
+    rows (``bands[3:]``, :func:`~.banded.sparse_step`)."""
     u, v, a, r, tmp, vp = S[0], S[1], S[2], S[4], S[5], S[6]
-    AB, LO, HI = bands
+    AB, LO, HI, SPI, SPX = bands
     h = 0.5 * dt * dt
     hd = 0.5 * dt
     for i in range(u.size):
@@ -94,8 +95,9 @@ def step_central_difference(t1, dt, S, cpl, fx, bands):
         vp[i] = v[i] + dt * a[i]
     for i in range(u.size):
         v[i] += hd * a[i]
-    _residual(cpl, t1, u, vp, v, fx, bands, r, tmp)  # contacts at the predicted velocity, damping at v
-    _solve(AB[3], LO[3], HI[3], r, a)  # M + dt/2 C
+    _force(cpl, t1, u, vp, fx, r)  # contacts at the predicted velocity, damping at v
+    _sparse_residual(SPI, SPX, v, u, r)
+    _sparse_solve(SPI, SPX, AB[3], LO[3], HI[3], r, a)  # M + dt/2 C
     for i in range(u.size):
         v[i] += hd * a[i]
 
@@ -104,7 +106,7 @@ def step_central_difference(t1, dt, S, cpl, fx, bands):
 def step_chen_ricles(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.ChenRicles` (z = alpha a)."""
     u, v, a, z, r, tmp = S[0], S[1], S[2], S[3], S[4], S[5]
-    AB, LO, HI = bands
+    AB, LO, HI = bands[0], bands[1], bands[2]
     dt2 = dt * dt
     for i in range(u.size):
         u[i] += dt * v[i] + dt2 * z[i]
@@ -124,9 +126,9 @@ def _touchdown(cpl, S, bands):
     from the point forces, as :meth:`~vbcs_mb.engines.integrators.CentralDifference.step` corrects it
     (the same arithmetic)."""
     a, r, tmp = S[2], S[4], S[5]
-    AB, LO, HI = bands
+    AB, LO, HI = bands[0], bands[1], bands[2]
     touchdown_correction(cpl, r)
-    _solve(AB[3], LO[3], HI[3], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
+    _sparse_solve(bands[3], bands[4], AB[3], LO[3], HI[3], r, tmp)  # central differences: M + dt/2 C; Chen-Ricles: M
     for i in range(a.size):
         a[i] += tmp[i]
 
@@ -142,7 +144,7 @@ def touchdown_chen_ricles(cpl, S, bands):
     """:func:`_touchdown`, then Chen-Ricles' z = alpha a from the corrected a, as
     :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` does."""
     a, z, tmp = S[2], S[3], S[5]
-    AB, LO, HI = bands
+    AB, LO, HI = bands[0], bands[1], bands[2]
     _touchdown(cpl, S, bands)
     _matvec(AB[2], HI[2], a, z)
     for i in range(z.size):
