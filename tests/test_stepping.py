@@ -75,7 +75,8 @@ def test_the_row_a_step_samples_is_its_sample_and_a_force_set_after_it_shows_at_
 
 
 def test_the_compiled_step_is_the_python_integrator():
-    # the kernel repeats CentralDifference.step's arithmetic in its order: the same numbers to the last bit
+    # the kernel repeats CentralDifference.step's arithmetic, its products reordered (compressed rows, the small
+    # blocks' inverse: tests/test_blocks.py): the same numbers up to rounding
     s = train_setup(profile=make_profile("B", seed=1), t_end=0.3)
     e = make_engine("handcoded", s)
     py = make_engine("handcoded", s)
@@ -83,9 +84,8 @@ def test_the_compiled_step_is_the_python_integrator():
     for _ in range(s.n_steps):
         e.step()
         py.step()
-    assert np.array_equal(e.state.u, py.state.u)
-    assert np.array_equal(e.state.a, py.state.a)
-    assert np.array_equal(e.sample(), py.sample())
+    for x, y in ((e.state.u, py.state.u), (e.state.a, py.state.a), (e.sample(), py.sample())):
+        assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(y))
 
 
 def test_run_loop_block_path_equals_step_path():

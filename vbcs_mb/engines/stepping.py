@@ -1,9 +1,10 @@
 """The hand-coded engine's time loop in compiled code: a block of steps in one call.
 
-:data:`ADVANCE` (one kernel per integrator) takes ``m`` steps of central differences or Chen-Ricles (the same
-arithmetic, in the same order, as :class:`~vbcs_mb.engines.integrators.CentralDifference`
-and :class:`~vbcs_mb.engines.integrators.ChenRicles` with the engine's force function:
-bit-identical results, tests/test_stepping.py), samples the output channels after each
+:data:`ADVANCE` (one kernel per integrator) takes ``m`` steps of central differences or Chen-Ricles (the
+arithmetic of :class:`~vbcs_mb.engines.integrators.CentralDifference` and
+:class:`~vbcs_mb.engines.integrators.ChenRicles` with the engine's force function: Chen-Ricles' in the same
+order, bit-identical; central differences' products reordered for speed, :func:`~.banded.sparse_step`,
+within 1e-12 of every channel's peak, tests/test_blocks.py), samples the output channels after each
 step (:func:`fill_row`), accepts the contact law's state (:func:`~.contact.commit`: the flight log,
 and the point forces after a step with a touchdown, :func:`touchdown_central_difference` /
 :func:`touchdown_chen_ricles`) and checks every ``every``-th row as the engine's divergence guard does (``|x| <= limit`` per channel, NaN failing). It returns how many steps it took
@@ -17,9 +18,10 @@ costs the call ~0.5 us to unbox, which the step-by-step path pays every step):
 - ``fx`` = (FX, car_idx, car_f): FX (4, contacts) = rows fext, w, wd, R, the injected contact forces,
   the contact kinematics and forces written by the step; the longitudinal carriage forces
   (``car_f[i]`` at unknown ``car_idx[i]``; both empty when none are applied);
-- ``bands`` = (AB, LO, HI): the (ab, lo, hi) of C, K, M and the factors of the step's matrices stacked,
-  in that order (central differences: M + dt/2 C twice; Chen-Ricles: the factor of M, then of
-  4M + 2dt C + dt^2 K; all of one bandwidth);
+- ``bands`` = (AB, LO, HI, SPI, SPX): the (ab, lo, hi) of C, K, M and the factors of the step's matrices
+  stacked, in that order (central differences: M + dt/2 C twice, on the rows its explicit inverse leaves;
+  Chen-Ricles: the factor of M, then of 4M + 2dt C + dt^2 K; all of one bandwidth), then central
+  differences' compressed rows (:func:`~.banded.sparse_step`; empty for Chen-Ricles);
 - ``smp`` = (mid, body_dofs, car_x0, car_dof): what :func:`fill_row` needs (the motion table ``cpl.mot``
   gives, by :func:`~vbcs_mb.engines.coupling.travel`, the front's travel s(t) the carriages follow).
 

@@ -1,0 +1,121 @@
+"""The compiled blocks' arithmetic, reordered for speed, against the straightforward forms it replaced.
+
+The central-difference kernel forms r = f - C v - K u over the nonzeros in compressed rows and
+a = A^-1 r by the explicit inverse of the small diagonal blocks (``banded.sparse_step``), and the
+contact kernel evaluates a contact's mode weights as per-element polynomials
+(``coupling.mode_polynomials``). Neither is the old arithmetic's order, so the results differ in
+the last bits: here each part is checked against its independent dense form, and whole runs
+(Case 1, Case 2 and property draws of a train) against the un-optimised path the engine keeps,
+``integrators.CentralDifference`` (banded products, the Cholesky solve) with the engine's force
+function, to 1e-12 of every output channel's peak.
+"""
+
+import numpy as np
+from conftest import defaults
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vbcs_mb.bridge.geometry import hermite
+from vbcs_mb.bridge.spec import BridgeSpec
+from vbcs_mb.engines import banded as bd
+from vbcs_mb.engines import jit, make_engine
+from vbcs_mb.engines.coupling import mode_polynomials
+from vbcs_mb.roughness import make_profile
+from vbcs_mb.scenario.loader import load
+from vbcs_mb.setup import Setup
+
+TOL = 1e-12  # of each channel's peak
+
+
+def _spd_blocks(sizes, bandwidth, rng):
+    """A block-diagonal SPD matrix, each block banded (``bandwidth``), and M, C of the same pattern."""
+    n = sum(sizes)
+    K, M, C = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n))
+    s = 0
+    for b in sizes:
+        r = slice(s, s + b)
+        for A, scale in ((K, 1e6), (M, 1e3), (C, 1e2)):
+            X = rng.standard_normal((b, b)) * np.tri(b, b, 0) * (np.subtract.outer(range(b), range(b)) <= bandwidth)
+            A[r, r] = scale * (X @ X.T + b * np.eye(b))
+        s += b
+    kd = bandwidth
+    return [bd.band(A, kd) for A in (M, C, K)], (M, C, K)
+
+
+@settings(max_examples=25, deadline=None)
+@given(sizes=st.lists(st.integers(1, 12), min_size=1, max_size=6), long=st.integers(0, 60),
+       bandwidth=st.integers(0, 3), seed=st.integers(0, 2**31 - 1))
+def test_the_compressed_rows_give_the_residual_and_the_solve_of_the_dense_matrices(sizes, long, bandwidth, seed):
+    # a long banded block (its inverse dense) is solved by the factor; the small ones by their inverse
+    rng = np.random.default_rng(seed)
+    sizes = sizes + ([long] if long else [])
+    (Mb, Cb, Kb), (M, C, K) = _spd_blocks(sizes, bandwidth, rng)
+    dt = 1e-3
+    A = M + 0.5 * dt * C
+    L = bd.factor(bd.combine((1.0, Mb), (0.5 * dt, Cb)))
+    SPI, SPX, Lr = bd.sparse_step(Mb, Cb, Kb, L, dt)
+    n = A.shape[0]
+    f, v, u = (rng.standard_normal(n) * s for s in (1e3, 1.0, 1e-3))
+    r = f.copy()
+    jit.python(bd._sparse_residual)(SPI, SPX, v, u, r)
+    exact = f - C @ v - K @ u
+    assert np.max(np.abs(r - exact)) <= 1e-13 * (np.abs(f) + np.abs(C) @ np.abs(v) + np.abs(K) @ np.abs(u)).max()
+    a = np.empty(n)
+    jit.python(bd._sparse_solve)(SPI, SPX, Lr.ab, Lr.lo, Lr.hi, r, a)
+    assert np.allclose(a, np.linalg.solve(A, r), rtol=1e-11, atol=1e-13 * np.abs(np.linalg.solve(A, r)).max())
+    inverted = np.diff(SPI[1 + 2 * n: 2 + 3 * n].astype(np.int64)) > 0
+    if bandwidth > 0 and long > 3 * (bandwidth + 1):  # its inverse has more than 3x its factor's entries: left to the factor
+        assert not inverted[-long:].any()
+    assert inverted[: n - long].all() or bandwidth > 0  # a diagonal block is always inverted
+
+
+@settings(max_examples=40, deadline=None)
+@given(xi=st.floats(0.0, 1.0), h=st.floats(0.05, 5.0),
+       pe=st.lists(st.floats(-1e3, 1e3), min_size=4, max_size=4))
+def test_mode_polynomials_are_the_hermite_weights(xi, h, pe):
+    c = mode_polynomials(np.array(pe), h)
+    N, Nx = hermite(np.array([xi]), h)
+    p = ((c[3] * xi + c[2]) * xi + c[1]) * xi + c[0]
+    px = (c[6] * xi + c[5]) * xi + c[4]
+    scale = np.abs(pe) @ np.array([1.0, h, 1.0, h]) + 1e-300
+    assert abs(p - N[0] @ pe) <= 1e-14 * scale
+    assert abs(px - Nx[0] @ pe) <= 1e-13 * scale / h
+
+
+def _compare(setup):
+    """Rows of the compiled blocks against the un-optimised Python integrator, per channel relative to its peak."""
+    fast = make_engine("handcoded", setup)
+    slow = make_engine("handcoded", setup)
+    slow._method = None  # integrators.CentralDifference: banded products, the Cholesky solve
+    n = setup.n_steps
+    rows = [np.empty((n, 1 + len(fast.channel_names))) for _ in range(2)]
+    fast.advance(n, rows[0])
+    slow.advance(n, rows[1])
+    peak = np.max(np.abs(rows[1]), axis=0)
+    err = np.max(np.abs(rows[0] - rows[1]), axis=0) / np.where(peak > 0, peak, 1.0)
+    return dict(zip(["t"] + list(fast.channel_names), err)), fast
+
+
+def test_case1_and_case2_within_1e12_of_the_unoptimised_path():
+    for case in ("case1", "case2"):
+        err, e = _compare(load(f"scenarios/{case}.toml").to_setup())
+        worst = max(err, key=err.get)
+        assert err[worst] <= TOL, (case, worst, err[worst])
+        assert err[worst] > 0.0  # reordered: not the old bits
+    blocks = bd.diagonal_blocks(e.system.M, e.system.C, e.system.K)  # Case 2's: the modes, then the cars
+    assert blocks[:e.nb] == [(m, 1) for m in range(e.nb)]  # a modal bridge: one mode a block
+    assert [b for _, b in blocks[e.nb:]] == [10, 10, 34]  # two cars, then three joined by their couplers' x
+
+
+@settings(max_examples=3, deadline=None)
+@given(cars=st.integers(1, 3), kmh=st.floats(80.0, 200.0), seed=st.integers(0, 1000))
+def test_train_draws_within_1e12_of_the_unoptimised_path(cars, kmh, seed):
+    p, build = defaults("train")
+    p["cars"] = cars
+    v = build(p)
+    b = BridgeSpec(2, 25.0, 2303.0, 8.323e9, damping_ratio=0.02, elements_per_span=20)
+    s = Setup(v, b, kmh / 3.6, 1e-3, 0.6, make_profile("A", seed=seed),
+              {"handcoded": {"integrator": "central_difference", "modal_cutoff_hz": "auto"}})
+    err, _ = _compare(s)
+    worst = max(err, key=err.get)
+    assert err[worst] <= TOL, (worst, err[worst])
