@@ -130,6 +130,7 @@ def diagonal_blocks(*bands: Band) -> list:
     return [(int(s), int(e - s + 1)) for s, e in zip(starts, ends)]
 
 
+NO_ROWS = (np.zeros(0, np.uint64), np.zeros(0))  # no compressed rows (Chen-Ricles: its bands alone)
 INVERSE_FILL = 3  # a block's explicit inverse is used if it has at most this many times its factor's entries
 
 

@@ -23,10 +23,9 @@ from ..setup import Setup
 from ..vehicle.matrices import spring_mobility, vehicle_system
 from ..vehicle.statics import static_start
 from . import banded as bd
-from . import jit
+from . import contact, jit, stationrows
 from .warm import first_run_in_python
 from .base import channel_names
-from . import contact, stationrows
 from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
@@ -283,14 +282,11 @@ class HandcodedEngine:
         st.u, st.v, st.a = S[:3]
         if self._method == CHEN_RICLES:
             S[3], st.extra["alpha_a"] = st.extra["alpha_a"], S[3]
-        if self._method == CENTRAL_DIFFERENCE:  # its products in compressed rows (f1: the factor's other rows)
-            *sparse, f1 = bd.sparse_step(sy.M, sy.C, sy.K, it.Ef, self.setup.dt)
-            f2 = f1
-        else:
-            f1, f2, sparse = it.Mf, it.Df, (np.zeros(0, np.uint64), np.zeros(0))
-        bands = (sy.C, sy.K, sy.M, f1, f2)  # all of one bandwidth (the engine's kd)
+        cd = self._method == CENTRAL_DIFFERENCE  # its products in compressed rows (f1: the factor's other rows)
+        SPI, SPX, f1 = bd.sparse_step(sy.M, sy.C, sy.K, it.Ef, self.setup.dt) if cd else (*bd.NO_ROWS, it.Mf)
+        bands = (sy.C, sy.K, sy.M, f1, f1 if cd else it.Df)  # all of one bandwidth (the engine's kd)
         self._bands = tuple(np.ascontiguousarray(np.stack([getattr(b, f) for b in bands])) for f in ("ab", "lo", "hi"))
-        self._bands += tuple(sparse)
+        self._bands += (SPI, SPX)
         self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof)
         self._step_row = np.empty((1, 1 + self._row.size))  # step(): [t, channels] of its step (stations: wide)
         self._limits = self._guard.limits if self._stations is None else self._stations.limits(self._guard.limits)
