@@ -132,6 +132,7 @@ def diagonal_blocks(*bands: Band) -> list:
 
 NO_ROWS = (np.zeros(0, np.uint64), np.zeros(0))  # no compressed rows (Chen-Ricles: its bands alone)
 INVERSE_FILL = 3  # a block's explicit inverse is used if it has at most this many times its factor's entries
+INVERSE_MAX = 64  # unknowns: larger blocks (a full FE span: a dense inverse) are not inverted at all
 
 
 def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
@@ -151,6 +152,8 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
     Ai, inv = np.zeros((n, n)), np.zeros(n, bool)
     Ld = np.tril(dense(L))
     for s, b in diagonal_blocks(M, C, K):
+        if b > INVERSE_MAX:
+            continue
         r = slice(s, s + b)
         Bi = sl.solve(A[r, r], np.eye(b), assume_a="pos")  # structural zeros stay exact zeros (Cholesky)
         if np.count_nonzero(Bi) <= INVERSE_FILL * np.count_nonzero(Ld[r, r]):
