@@ -87,7 +87,7 @@ def _residual(cpl, t, u, vf, v, fx, bands, r, tmp):
 def step_central_difference(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.CentralDifference`, its products in compressed
     rows (``bands[3:]``, :func:`~.banded.sparse_step`)."""
-    u, v, a, r, tmp, vp = S[0], S[1], S[2], S[4], S[5], S[6]
+    u, v, a, r, vp = S[0], S[1], S[2], S[4], S[6]
     AB, LO, HI, SPI, SPX = bands
     h = 0.5 * dt * dt
     hd = 0.5 * dt
