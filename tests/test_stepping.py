@@ -92,14 +92,20 @@ def test_the_compiled_step_is_the_python_integrator():
 def test_the_one_call_step_and_prediction_are_the_python_integrator_with_carriage_forces(integrator):
     # step() and predict_contacts() are one compiled call of one packed argument (engines/stepcall.py); they repeat
     # the integrator's step and predict and the engine's force function in their order: the same numbers to the last
-    # bit, with contact and carriage forces switched on and off between steps (a shared buffer and flag in the pack)
+    # bit (central differences: up to rounding, its products reordered, tests/test_blocks.py), with contact and
+    # carriage forces switched on and off between steps (a shared buffer and flag in the pack)
+    def same(x, y):
+        if integrator == "cr":
+            return np.array_equal(x, y)
+        return np.max(np.abs(x - y), initial=0.0) <= 1e-12 * np.max(np.abs(y), initial=0.0)
+
     s = train_setup(integrator, make_profile("A", seed=4), t_end=0.06)
     e, py = make_engine("handcoded", s), make_engine("handcoded", s)
     py._method = None  # the Python integrator and force function
     for k in range(s.n_steps):
         w, wd = e.predict_contacts()
         pw, pwd = py.predict_contacts()
-        assert np.array_equal(w, pw) and np.array_equal(wd, pwd), k
+        assert same(w, pw) and same(wd, pwd), k
         f = np.linspace(1.0, 2.0, e.w.size) * 100.0 * k
         car = [0.0, 5e3 * (k % 3)] if k % 7 else [0.0, 0.0]  # the leader's own is ignored; off every 7th step
         for eng in (e, py):
@@ -107,8 +113,8 @@ def test_the_one_call_step_and_prediction_are_the_python_integrator_with_carriag
             eng.set_car_forces(car)
             eng.step()
         assert e._ctl[0] == (k % 7 != 0 and k % 3 != 0)
-        assert np.array_equal(e.sample(), py.sample()), k
-    assert np.array_equal(e.state.u, py.state.u) and np.array_equal(e.state.v, py.state.v)
+        assert same(e.sample(), py.sample()), k
+    assert same(e.state.u, py.state.u) and same(e.state.v, py.state.v)
 
 
 def test_step_by_step_in_plain_python_is_the_compiled_step(monkeypatch):
