@@ -92,8 +92,10 @@ class TimeseriesWriter:
                 raise OutputError(self.failed) from None
             self.rows += len(block)
 
-    def close(self) -> None:
-        self._f.close(sync=True)
+    def close(self, sync: bool = True) -> None:
+        """Close the file, flushed to the disk (``sync``; a stream its caller writes over needs no fsync: a process
+        that dies leaves what it wrote with the kernel)."""
+        self._f.close(sync=sync)
 
 
 def read_timeseries(path) -> dict:

@@ -163,7 +163,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                     status, reason = "failed", lost
                 else:  # stopped for its own reason: that stays the reason, this is added
                     reason = f"{reason}; {lost}" if reason else lost
-            writer.close()
+            writer.close(sync=summary_file)  # a verified run's first run: its caller writes the result over it
     rows = data[: good + 1]
     steps = max(good, 0)  # good = -1: the start itself was not physical (no row is kept)
     t_last = float(rows[-1, 0]) if len(rows) else 0.0
@@ -186,7 +186,9 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     }
     if pacer:  # paced: the pacing says how fast it went; compute time alone is no real-time factor
         summary["timing"] = {"wall_time_total": summary["timing"]["wall_time_total"], "realtime": pacer.report(steps)}
-    channels = {name: rows[:, i].copy() for i, name in enumerate(names)}
+    # one transposed copy, each channel a contiguous row of it (231 strided column copies of Case 2's rows
+    # at a quarter step took ~60 ms of a verified run; the values are the same)
+    channels = dict(zip(names, np.ascontiguousarray(rows.T)))
     for line in getattr(engine, "station_warnings", ()):  # output.stations on a mesh too coarse (measured)
         from .wheels import add_warning
 

@@ -71,39 +71,40 @@ FS_TWO, FS_THREE = 3.0, 1.25  # Roache's safety factors (two grids with the form
 ROUNDOFF = 1e-7  # percent: relative differences below this are round-off
 
 
-def channels(setup, data: dict, dt: float) -> dict:
-    """{name: array on the run's own grid} of every channel the verification compares."""
+def channels(setup, data: dict, dt: float, skip=()) -> dict:
+    """{name: array on the run's own grid} of every channel the verification compares; a 30 Hz channel named in
+    ``skip`` is None, in its place (its caller low-passes it on a finer grid: :func:`compared_run`)."""
     from .analysis import lowpass
 
     out = {}
     m = int(math.ceil(_settle() / dt))
-    pad = np.zeros(m)
 
-    def from_rest(x):
-        return lowpass(np.concatenate([pad, x]), dt)[m:]
+    def band(name, x, start=0.0):
+        """x low-passed at 30 Hz, held at ``start`` before it (from rest: 0)."""
+        out[name] = None if name in skip else lowpass(np.concatenate([np.full(m, start), x]), dt)[m:]
 
     for j in range(1, setup.bridge.spans + 1):
         out[f"span{j}.mid.disp"] = data[f"span{j}.mid.disp"]
         out[f"span{j}.mid.acc.peak"] = np.array([np.max(np.abs(data[f"span{j}.mid.acc"]))])
-        out[f"span{j}.mid.acc_30hz"] = from_rest(data[f"span{j}.mid.acc"])
+        band(f"span{j}.mid.acc_30hz", data[f"span{j}.mid.acc"])
     for st in setup.stations:  # output.stations: what the summary reports of them
         for q in ("disp", "M"):
             if f"{st.name}.{q}" in data:
                 out[f"{st.name}.{q}"] = data[f"{st.name}.{q}"]
         if f"{st.name}.R" in data:
             r = data[f"{st.name}.R"]
-            out[f"{st.name}.R_30hz"] = lowpass(np.concatenate([np.full(m, r[0]), r]), dt)[m:]
+            band(f"{st.name}.R_30hz", r, r[0])
         if f"{st.name}.acc" in data:
             out[f"{st.name}.acc.peak"] = np.array([np.max(np.abs(data[f"{st.name}.acc"]))])
-            out[f"{st.name}.acc_30hz"] = from_rest(data[f"{st.name}.acc"])
+            band(f"{st.name}.acc_30hz", data[f"{st.name}.acc"])
     for b in setup.vehicle.bodies:
         y = data[f"{b.name}.disp"]
         out[f"{b.name}.disp"] = y
-        out[f"{b.name}.acc_30hz"] = from_rest(second_difference(y, dt))
+        band(f"{b.name}.acc_30hz", second_difference(y, dt))
     for c in setup.vehicle.contacts:
         f = data[f"{c.name}.force"]
         out[f"{c.name}.force.peak"] = np.array([np.min(f), np.max(f)])
-        out[f"{c.name}.force_30hz"] = lowpass(np.concatenate([np.full(m, f[0]), f]), dt)[m:]
+        band(f"{c.name}.force_30hz", f, f[0])
     return out
 
 
@@ -128,13 +129,17 @@ def on_grid(rows: dict, stride: int, n: int) -> dict:
     return {k: v[: stride * n + 1: stride] for k, v in rows.items()}
 
 
-def compared(setup, rows: dict, dt: float) -> dict:
+def compared(setup, rows: dict, dt: float, skip=()) -> dict:
     """:func:`channels` of rows on the common grid (step dt), the 30 Hz channels without their last settle time
-    (where the zero-phase filter's backward pass starts from the record's cut)."""
-    n = len(rows["t"])
-    cut = n - int(math.ceil(_settle() / dt))  # a record shorter than that has no 30 Hz channels (as the summary)
-    return {k: (v[:cut] if k.endswith("_30hz") else v) for k, v in channels(setup, rows, dt).items()
-            if cut > 0 or not k.endswith("_30hz")}
+    (where the zero-phase filter's backward pass starts from the record's cut); ``skip``: as :func:`channels`."""
+    cut = _cut(len(rows["t"]), dt)  # a record shorter than that has no 30 Hz channels (as the summary)
+    return {k: (v[:cut] if k.endswith("_30hz") and v is not None else v)
+            for k, v in channels(setup, rows, dt, skip).items() if cut > 0 or not k.endswith("_30hz")}
+
+
+def _cut(n: int, dt: float) -> int:
+    """How many of n samples (step dt) a 30 Hz channel keeps: all but the last settle time."""
+    return n - int(math.ceil(_settle() / dt))
 
 
 def compared_run(setup, rows: dict, h: float, stride: int, n: int) -> dict:
@@ -145,13 +150,14 @@ def compared_run(setup, rows: dict, h: float, stride: int, n: int) -> dict:
     low-passed first, 0.14, 0.033, 0.008 %: second order). The stride-1 run is :func:`compared` itself."""
     from .analysis import lowpass
 
-    out = compared(setup, on_grid(rows, stride, n), stride * h)
-    m = int(math.ceil(_settle() / h))
-    for name, src in filtered_rows(setup).items():
-        if stride > 1 and name in out:  # from rest (a force from its first value), on the run's grid; then sampled
+    filtered = filtered_rows(setup) if stride > 1 else {}  # not also low-passed on the common grid: replaced here
+    out = compared(setup, on_grid(rows, stride, n), stride * h, skip=filtered)
+    m, cut = int(math.ceil(_settle() / h)), _cut(n + 1, stride * h)
+    for name, src in filtered.items():
+        if name in out:  # from rest (a force from its first value), on the run's grid; then sampled
             x = rows[src]
             y = lowpass(np.concatenate([np.full(m, 0.0 if src.endswith(".acc") else x[0]), x]), h)[m:]
-            out[name] = y[: stride * n + 1: stride][: out[name].size]
+            out[name] = y[: stride * n + 1: stride][:cut]
     return out
 
 

@@ -339,8 +339,8 @@ def _report(setup, finest, levels, out_dt, block, notices) -> Result:
         summary["warnings"] = list(summary.get("warnings") or []) + notices
     n = len(channels["t"]) - 1
     filtered = vf.filtered_rows(setup)
-    deck = {k: v for k, v in vf.compared_run(setup, res.channels, h, stride, n).items()
-            if k in filtered}  # as compared: low-passed, then sampled
+    deck = {k: v for k, v in _compared(setup, res, h, stride, n).items()
+            if k in filtered}  # as compared (the same arrays, remembered by _grids): low-passed, then sampled
     return Result(channels, summary, parts={"deck_30hz": deck} if stride > 1 else {})
 
 

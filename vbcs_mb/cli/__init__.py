@@ -41,11 +41,23 @@ def version() -> str:
         return "unknown (not installed)"
 
 
+class _Version(argparse.Action):
+    """``--version``: prints ``vbcs VERSION`` and exits; the metadata lookup (importlib.metadata, ~50 ms of a
+    run's start) only when asked, not for every parser built."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0,
+                         help=help or "show program's version number and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser._print_message(f"vbcs {version()}\n", sys.stdout)  # where argparse's own version action prints
+        parser.exit()
+
+
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The argument parser: every command, or only ``command``'s module's."""
     ap = argparse.ArgumentParser(prog="vbcs", description="Real-time hybrid testing of vehicle-bridge coupling systems")
-    installed = version()  # one metadata lookup for the parser and every command
-    ap.add_argument("--version", action="version", version=f"%(prog)s {installed}")
+    ap.add_argument("--version", action=_Version)
     sub = ap.add_subparsers(dest="command", required=True)
     for name in [COMMANDS[command]] if command in COMMANDS else PLUGINS:
         importlib.import_module(name).register(sub)
@@ -53,7 +65,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
         options = {o for a in p._actions for o in a.option_strings}
         if "--quiet" not in options:
             p.add_argument("--quiet", action="store_true", help="no progress lines: only the result and errors")
-        p.add_argument("--version", action="version", version=f"vbcs {installed}")
+        p.add_argument("--version", action=_Version)
     return ap
 
 
