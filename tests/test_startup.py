@@ -103,6 +103,17 @@ def test_warm_compiles_what_a_run_loads(tmp_path):
     assert stepping.advance_central_difference.signatures
 
 
+def test_warmup_writes_the_packages_bytecode_where_python_reads_it(tmp_path):
+    # what pip does at install: then a fresh process reads the package's .pyc, also under PYTHONDONTWRITEBYTECODE
+    import os
+
+    env = {**os.environ, "PYTHONPYCACHEPREFIX": str(tmp_path / "pyc"), "PYTHONDONTWRITEBYTECODE": "1"}
+    code = "from vbcs_mb import warmup; print(warmup.bytecode_cached(), warmup.bytecode(), warmup.bytecode_cached())"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, cwd=ROOT)
+    assert p.stdout.split() == ["False", "True", "True"]
+    assert list((tmp_path / "pyc").rglob("run.cpython-*.pyc"))
+
+
 # ---------------------------------------------------------------- what a run's build and verification repeat
 def test_the_contact_rules_drift_is_the_largest_over_every_position_and_contact():
     # the definition, formed for each mode n as (positions x contacts), against modes._drift's max over
@@ -124,6 +135,56 @@ def test_the_contact_rules_drift_is_the_largest_over_every_position_and_contact(
         direct = np.array([np.max(w[None, :] * memory[None, :] * k[None, :] * tail[:, n, None]
                                   / (2 * (1 + k[None, :] * total[:, None]) ** 1.5)) for n in range(n_modes)])
         np.testing.assert_allclose(_drift(w * memory * k, k, tail, total), direct, rtol=1e-15, atol=0)
+
+    check()
+
+
+def test_the_cut_off_rules_read_the_same_shapes_as_their_dense_definition():
+    # modes._shapes keeps, per block, only the positions on it and forms the shapes as sparse products; the
+    # definition: every position, the dense interpolation times each block's modes. The same cut-offs, on
+    # bridges drawn over spans, mesh, continuity, gap and a stiff or soft wheel
+    import math
+
+    import numpy as np
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from vbcs_mb.bridge.fe import assemble
+    from vbcs_mb.bridge.spec import BridgeSpec
+    from vbcs_mb.engines import modes
+
+    def dense(bridge):
+        beam = assemble(bridge)
+        M, K = beam.M.toarray(), beam.K.toarray()
+        xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
+                             for a in bridge.span_starts()])
+        I, Imid = beam.interpolation(xs).toarray(), beam.interpolation(bridge.midspans()).toarray()
+        for d in modes.blocks(beam):
+            Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
+            lam, phi = modes._span_modes(Kd.tobytes(), Md.tobytes(), len(d))
+            yield lam, I[:, d] @ phi, (Imid[:, d] @ phi)[np.abs(Imid[:, d]).sum(axis=1) > 0]
+
+    @settings(max_examples=12, deadline=None)
+    @given(st.integers(1, 4), st.integers(4, 24), st.booleans(), st.sampled_from([0.01, 0.5]),
+           st.sampled_from([1e-2, 2e-3, 5e-4]), st.sampled_from([1e6, 1e8]))
+    def check(spans, ne, continuous, gap, share, k):
+        bridge = BridgeSpec(spans, 25.0, 2303.0, 8.323e9, elements_per_span=ne, gap=gap, continuous=continuous)
+        a = np.array([20.0 * k, 3.0 * k])  # w T k of two contacts
+        for (lam, psi, pm), (lam0, psi0, pm0) in zip(modes._shapes(bridge), dense(bridge)):
+            assert np.array_equal(lam, lam0)
+            lam = np.maximum(lam, 1e-300)
+            c, c0 = (np.abs(p).max(axis=0) * np.abs(q).max(axis=0) / lam for p, q in ((pm, psi), (pm0, psi0)))
+            G, G0 = (np.abs((p / lam) @ q.T).max() for p, q in ((pm, psi), (pm0, psi0)))
+            # each mode's share to round-off of the largest deflection (an even mode at midspan is round-off itself)
+            np.testing.assert_allclose(G, G0, rtol=1e-12, atol=0)
+            np.testing.assert_allclose(c, c0, rtol=1e-12, atol=1e-12 * G0)
+            assert np.array_equal(np.flatnonzero(c > share * G), np.flatnonzero(c0 > share * G0))
+            drifts = []
+            for q in (psi, psi0):
+                tail = np.cumsum((q**2 / lam)[:, ::-1], axis=1)[:, ::-1]
+                drifts.append(modes._drift(a, np.array([k, k]), tail, tail[:, 0]))
+            np.testing.assert_allclose(drifts[0], drifts[1], rtol=1e-12, atol=1e-12 * drifts[1].max())
+            assert math.isfinite(G) and G > 0
 
     check()
 

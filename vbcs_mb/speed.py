@@ -224,6 +224,12 @@ def bench(args: BenchOptions) -> dict:
     folder = Path(args.scenarios) if args.scenarios else Path("scenarios")
     engines = args.engine or list(ENGINES)
     print(f"machine: {machine()}\n")
+    from .warmup import bytecode_cached
+
+    if not bytecode_cached():  # every fresh process compiles the package from source: part of each whole command
+        print("note: this package's bytecode is not cached (an editable install under PYTHONDONTWRITEBYTECODE, or a "
+              "read-only one): each whole command below compiles its modules from source (~0.15 s); "
+              "`python -m vbcs_mb.warmup` writes it, as pip does for an installed package\n")
     print("| case | engine | integrator | steps | dt (ms) | build (s) | us/step | real-time factor |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     step = {}

@@ -88,7 +88,6 @@ def contact_hz(setup, phase: float = PHASE) -> float:
 
 @by_identity
 def _contact_hz(vehicle, bridge, t_end, phase) -> float:
-    from ..bridge.fe import assemble
     from ..vehicle.matrices import contact_frequencies, spring_mobility, vehicle_system
 
     vs = vehicle_system(vehicle)
@@ -100,16 +99,9 @@ def _contact_hz(vehicle, bridge, t_end, phase) -> float:
     z = np.bincount(vs.spring_contact, vs.spring_c * spring_mobility(vs), minlength=nc) / (2 * np.maximum(w, 1e-300))
     k, w, z = k[k > 0], w[k > 0], z[k > 0]
     memory = np.minimum(t_end, 1.0 / np.maximum(z * w, 1e-300))  # s: how long a bounce remembers its phase
-    beam = assemble(bridge)
-    M, K = beam.M.toarray(), beam.K.toarray()
-    xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
-                         for a in bridge.span_starts()])
-    I = beam.interpolation(xs).toarray()[:, :beam.n]
     top = 0.0
-    for d in blocks(beam):
-        Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
-        lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
-        flex = (I[:, d] @ phi) ** 2 / np.maximum(lam, 1e-300)  # (positions, modes): each mode's point flexibility
+    for lam, psi, _ in _shapes(bridge):
+        flex = psi**2 / np.maximum(lam, 1e-300)  # (positions, modes): each mode's point flexibility
         tail = np.cumsum(flex[:, ::-1], axis=1)[:, ::-1]  # tail[:, n]: the modes from n on
         total = tail[:, 0]
         drift = _drift(w * memory * k, k, tail, total)
@@ -132,20 +124,8 @@ def _drift(a, k, tail, total):
 @by_identity
 def static_hz(bridge, tail: float) -> float:
     """Frequency (Hz) of the highest mode that carries more than ``tail`` of the static midspan deflection."""
-    from ..bridge.fe import assemble
-
-    beam = assemble(bridge)
-    M, K = beam.M.toarray(), beam.K.toarray()
-    xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
-                         for a in bridge.span_starts()])
-    I, Imid = beam.interpolation(xs).toarray()[:, :beam.n], beam.interpolation(bridge.midspans()).toarray()[:, :beam.n]
     top = 0.0
-    for d in blocks(beam):
-        Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
-        lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
-        psi, pm = I[:, d] @ phi, Imid[:, d] @ phi  # (positions, modes), (midspans, modes)
-        on = np.abs(Imid[:, d]).sum(axis=1) > 0  # the midspans in this block
-        pm = pm[on]
+    for lam, psi, pm in _shapes(bridge):
         lam = np.maximum(lam, 1e-300)
         c = np.abs(pm).max(axis=0) * np.abs(psi).max(axis=0) / lam  # each mode's largest contribution
         G = np.abs((pm / lam) @ psi.T).max()  # the largest static midspan deflection under a unit load
@@ -153,6 +133,33 @@ def static_hz(bridge, tail: float) -> float:
         n = int(big[-1]) if big.size else 0  # the highest mode that carries more than the share
         top = max(top, math.sqrt(lam[n]) / (2 * np.pi))
     return top
+
+
+@by_identity
+def _shapes(bridge) -> list:
+    """Per independent block of the bridge (:func:`blocks`): its modes' eigenvalues lam (1/s^2) and their shapes
+    (mass-normalised) at the track positions on it (4 per element, the supports included: psi, (positions,
+    modes)) and at the midspans on it (pm, (midspans, modes)): what the static and the contact rule read.
+    A position off the block has no shape of its modes (a separate span): its rows, all zero, are left out
+    (the rules take maxima of non-negative terms over positions), and the products are sparse (4 shape
+    functions a position), not dense over every DOF (Case 2: 1005 x 500, 5 times)."""
+    from ..bridge.fe import assemble
+
+    beam = assemble(bridge)
+    M, K = beam.M.toarray(), beam.K.toarray()
+    xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
+                         for a in bridge.span_starts()])
+    I, Imid = beam.interpolation(xs).tocsc(), beam.interpolation(bridge.midspans()).tocsc()
+    out = []
+    for d in blocks(beam):
+        Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
+        lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
+        shapes = []
+        for J in (I[:, d].tocsr(), Imid[:, d].tocsr()):
+            on = np.flatnonzero(np.diff(J.indptr))  # the positions on this block
+            shapes.append(np.asarray(J[on] @ phi))
+        out.append((lam, *shapes))
+    return out
 
 
 def blocks(beam) -> list:
