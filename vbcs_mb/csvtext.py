@@ -28,103 +28,108 @@ POW10 = 10.0 ** np.arange(23)  # exact: every power of ten up to 1e22 is a doubl
 PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8)  # "00" "01" ... "99"
 
 
-@kernel(inline="always")
-def _put(v, text, p, pow10, pairs, d):
-    """Write ``"%.10g" % v`` at text[p:]; return the new position, or -1 where Python must format it
-    (a near-tie at the 10th digit, or |v| outside [1e-12, 1e30] where the scaling is inexact)."""
-    if v != v:
-        text[p], text[p + 1], text[p + 2] = 110, 97, 110  # nan
-        return p + 3
-    neg = v < 0 or (v == 0 and np.copysign(1.0, v) < 0)
-    a = -v if neg else v
-    if neg:
-        text[p] = 45
-        p += 1
-    if a == np.inf:
-        text[p], text[p + 1], text[p + 2] = 105, 110, 102  # inf
-        return p + 3
-    if a == 0:
-        text[p] = 48
-        return p + 1
-    if a < 1e-12 or a > 1e30:
-        return -1
-    X = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))  # floor(log10 a), or one less
-    s = 0.0
-    for _ in range(3):  # settle X so that s = a 10^(9 - X) lies in [1e9, 1e10)
-        e = 9 - X
-        s = a * pow10[e] if e >= 0 else a / pow10[-e]
-        if s >= 1e10:
-            X += 1
-        elif s < 1e9:
-            X -= 1
-        else:
-            break
-    f = s - np.floor(s)
-    if abs(f - 0.5) < 4e-6:  # too close to a tie to decide in floating point
-        return -1
-    D = np.int64(np.floor(s + 0.5))
-    if D >= 10000000000:
-        D //= 10
-        X += 1
-    U = np.uint64(D)
-    for j in range(8, -1, -2):  # the ten digits, two at a time (unsigned: a division by a constant is a multiply)
-        q = U // np.uint64(100)
-        r = np.intp(U - np.uint64(100) * q) * 2
-        d[j], d[j + 1] = pairs[r], pairs[r + 1]
-        U = q
-    last = 9
-    while last > 0 and d[last] == 48:
-        last -= 1
-    if -4 <= X < 10:
-        if X >= 0:
-            for j in range(X + 1):
-                text[p + j] = d[j]
-            p += X + 1
-            if last > X:
-                text[p] = 46
-                p += 1
-                for j in range(X + 1, last + 1):
-                    text[p] = d[j]
-                    p += 1
-        else:
-            text[p], text[p + 1] = 48, 46
-            p += 2
-            for _ in range(-X - 1):
-                text[p] = 48
-                p += 1
-            for j in range(last + 1):
-                text[p + j] = d[j]
-            p += last + 1
-    else:
-        text[p] = d[0]
-        p += 1
-        if last > 0:
-            text[p] = 46
-            p += 1
-            for j in range(1, last + 1):
-                text[p] = d[j]
-                p += 1
-        text[p] = 101
-        text[p + 1] = 45 if X < 0 else 43
-        p += 2
-        ax = -X if X < 0 else X
-        if ax >= 100:
-            text[p] = 48 + ax // 100
-            p += 1
-        text[p], text[p + 1] = 48 + (ax // 10) % 10, 48 + ax % 10
-        p += 2
-    return p
-
-
 @kernel
 def _format(x, ncol, text, pow10, pairs, d, holes):
     """The CSV text of the values x (row-major, ``ncol`` a line) into ``text`` (at least WIDTH + 1 bytes a
-    value), in one pass; a value Python must format leaves a hole: ``holes[h] = (its index, its place
-    in the text)``. Returns (bytes used, holes). ``d``: scratch for 10 digits (the kernel allocates
-    nothing, so its cached code loads without numba's array module)."""
+    value), in one pass: each value ``"%.10g" % v``, or, where Python must format it (a near-tie at the 10th
+    digit, or |v| outside [1e-12, 1e30] where the scaling is inexact), a hole: ``holes[h] = (its index, its
+    place in the text)``. Returns (bytes used, holes). ``d``: scratch for 10 digits (the kernel allocates
+    nothing, so its cached code loads without numba's array module). One function, the value's formatting
+    written into the loop (a ``while`` of one pass, left by ``break`` with the new position q, or -1): a
+    function called per value, even inlined, took a reference on each array it was given, 8 atomic counts
+    a value (~70 ns of its ~90)."""
     p, h = 0, 0
     for i in range(x.size):
-        q = _put(x[i], text, p, pow10, pairs, d)
+        v, w, q = x[i], p, -1  # w: where this value's text goes
+        while True:
+            if v != v:
+                text[w], text[w + 1], text[w + 2] = 110, 97, 110  # nan
+                q = w + 3
+                break
+            neg = v < 0 or (v == 0 and np.copysign(1.0, v) < 0)
+            a = -v if neg else v
+            if neg:
+                text[w] = 45
+                w += 1
+            if a == np.inf:
+                text[w], text[w + 1], text[w + 2] = 105, 110, 102  # inf
+                q = w + 3
+                break
+            if a == 0:
+                text[w] = 48
+                q = w + 1
+                break
+            if a < 1e-12 or a > 1e30:
+                q = -1
+                break
+            X = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))  # floor(log10 a), or one less
+            s = 0.0
+            for _ in range(3):  # settle X so that s = a 10^(9 - X) lies in [1e9, 1e10)
+                e = 9 - X
+                s = a * pow10[e] if e >= 0 else a / pow10[-e]
+                if s >= 1e10:
+                    X += 1
+                elif s < 1e9:
+                    X -= 1
+                else:
+                    break
+            f = s - np.floor(s)
+            if abs(f - 0.5) < 4e-6:  # too close to a tie to decide in floating point
+                q = -1
+                break
+            D = np.int64(np.floor(s + 0.5))
+            if D >= 10000000000:
+                D //= 10
+                X += 1
+            U = np.uint64(D)
+            for j in range(8, -1, -2):  # the ten digits, two at a time (unsigned: a division by a constant is a multiply)
+                hi = U // np.uint64(100)
+                r = np.intp(U - np.uint64(100) * hi) * 2
+                d[j], d[j + 1] = pairs[r], pairs[r + 1]
+                U = hi
+            last = 9
+            while last > 0 and d[last] == 48:
+                last -= 1
+            if -4 <= X < 10:
+                if X >= 0:
+                    for j in range(X + 1):
+                        text[w + j] = d[j]
+                    w += X + 1
+                    if last > X:
+                        text[w] = 46
+                        w += 1
+                        for j in range(X + 1, last + 1):
+                            text[w] = d[j]
+                            w += 1
+                else:
+                    text[w], text[w + 1] = 48, 46
+                    w += 2
+                    for _ in range(-X - 1):
+                        text[w] = 48
+                        w += 1
+                    for j in range(last + 1):
+                        text[w + j] = d[j]
+                    w += last + 1
+            else:
+                text[w] = d[0]
+                w += 1
+                if last > 0:
+                    text[w] = 46
+                    w += 1
+                    for j in range(1, last + 1):
+                        text[w] = d[j]
+                        w += 1
+                text[w] = 101
+                text[w + 1] = 45 if X < 0 else 43
+                w += 2
+                ax = -X if X < 0 else X
+                if ax >= 100:
+                    text[w] = 48 + ax // 100
+                    w += 1
+                text[w], text[w + 1] = 48 + (ax // 10) % 10, 48 + ax % 10
+                w += 2
+            q = w
+            break
         if q < 0:
             holes[h, 0], holes[h, 1] = i, p
             h += 1
