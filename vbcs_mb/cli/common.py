@@ -7,6 +7,7 @@ import argparse
 import sys
 import unicodedata
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import VbcsError
@@ -50,6 +51,27 @@ def common(p: argparse.ArgumentParser, kind: str, engine: bool = True) -> None:
 
 
 QUIET = False  # --quiet: no progress lines (cli.main sets it)
+
+#: the cyclic garbage collector's thresholds for a one-shot simulation command (``vbcs run``, ``crosscheck``,
+#: ``check``): it imports the numerical stack (about a million objects, alive to the end) and allocates few
+#: cycles; at Python's default (700, 10, 10) the collector walked those objects 165 times in a Case 2 run
+#: (0.15-0.25 s of wall time at load 10, its one full collection 60-80 ms). Not for the paced hybrid loop: a
+#: young generation of 20000 objects is a pause of its own.
+GC_THRESHOLDS = (20_000, 20, 100)
+
+
+@contextmanager
+def fewer_collections():
+    """:data:`GC_THRESHOLDS` while the command runs (the caller's own thresholds after it: a test calling
+    :func:`vbcs_mb.cli.main` in its process keeps its own)."""
+    import gc
+
+    before = gc.get_threshold()
+    gc.set_threshold(*GC_THRESHOLDS)
+    try:
+        yield
+    finally:
+        gc.set_threshold(*before)
 
 
 def say(line: str) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import common, out_dir, say, set_argument, timing_line
+from .common import common, fewer_collections, out_dir, say, set_argument, timing_line
 
 
 def register(sub) -> None:
@@ -34,6 +34,11 @@ def register(sub) -> None:
 
 
 def cmd_run(args) -> int:
+    with fewer_collections():  # a one-shot command: the collector need not walk the numerical stack's objects
+        return _run(args)
+
+
+def _run(args) -> int:
     from .. import api
     from ..wheels import lift_off_line
     from .live import options_from_args
@@ -90,6 +95,11 @@ def station_line(stations: dict) -> str:
 
 
 def cmd_crosscheck(args) -> int:
+    with fewer_collections():  # a one-shot command: the collector need not walk the numerical stack's objects
+        return _crosscheck(args)
+
+
+def _crosscheck(args) -> int:
     from .. import api
 
     out = out_dir(args, "crosscheck")
@@ -109,6 +119,11 @@ def cmd_crosscheck(args) -> int:
 
 
 def cmd_check(args) -> int:
+    with fewer_collections():  # a one-shot command: the collector need not walk the numerical stack's objects
+        return _check(args)
+
+
+def _check(args) -> int:
     from .. import api
     from ..estimate import size
 
