@@ -19,6 +19,8 @@ True
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .engines import jit
@@ -56,6 +58,12 @@ def steady_state(sos) -> np.ndarray:
     return zi
 
 
+@functools.lru_cache(maxsize=16)
+def _steady_state(sos: bytes, n: int) -> np.ndarray:
+    """:func:`steady_state` of a design by its bytes (shared: not to be changed)."""
+    return steady_state(np.frombuffer(sos).reshape(n, 6))
+
+
 @kernel
 def sosfilt(sos, x, zi, y):
     """y = the cascade of sections applied to x from states zi (updated), direct form II transposed."""
@@ -77,7 +85,7 @@ def sosfiltfilt(sos, x) -> np.ndarray:
         raise ValueError(f"sosfiltfilt: the signal needs more than {edge} samples, got {x.size}")
     ext = np.concatenate([2 * x[0] - x[edge:0:-1], x, 2 * x[-1] - x[-2:-edge - 2:-1]])
     sos = np.ascontiguousarray(sos, dtype=float)
-    zi = steady_state(sos)
+    zi = _steady_state(sos.tobytes(), len(sos))  # once per design: a verification filters ~700 channels a run
     y = np.empty_like(ext)
     jit.impl(sosfilt)(sos, ext, zi * ext[0], y)
     back = np.ascontiguousarray(y[::-1])
