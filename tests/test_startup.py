@@ -108,7 +108,7 @@ def test_warmup_writes_the_packages_bytecode_where_python_reads_it(tmp_path):
     import os
 
     env = {**os.environ, "PYTHONPYCACHEPREFIX": str(tmp_path / "pyc"), "PYTHONDONTWRITEBYTECODE": "1"}
-    code = "from vbcs_mb import warmup; print(warmup.bytecode_cached(), warmup.bytecode(), warmup.bytecode_cached())"
+    code = "from vbcs_mb import bytecode as b; print(b.bytecode_cached(), b.bytecode(), b.bytecode_cached())"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, cwd=ROOT)
     assert p.stdout.split() == ["False", "True", "True"]
     assert list((tmp_path / "pyc").rglob("run.cpython-*.pyc"))

@@ -224,7 +224,7 @@ def bench(args: BenchOptions) -> dict:
     folder = Path(args.scenarios) if args.scenarios else Path("scenarios")
     engines = args.engine or list(ENGINES)
     print(f"machine: {machine()}\n")
-    from .warmup import bytecode_cached
+    from .bytecode import bytecode_cached
 
     if not bytecode_cached():  # every fresh process compiles the package from source: part of each whole command
         print("note: this package's bytecode is not cached (an editable install under PYTHONDONTWRITEBYTECODE, or a "

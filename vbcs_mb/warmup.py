@@ -3,7 +3,7 @@
 Runs a tiny crossing (one coarse span, a sprung mass, rough track, 0.2 s) with each integrator's
 compiled loop (default: central differences) into a temporary folder: every kernel a run calls,
 with the argument types every run has, compiles and is cached, so later runs load them
-(docs/performance.md). First it writes the package's own bytecode (:func:`bytecode`), as ``pip
+(docs/performance.md). First it writes the package's own bytecode (:func:`vbcs_mb.bytecode.bytecode`), as ``pip
 install`` does for an installed package: an editable install under ``PYTHONDONTWRITEBYTECODE``
 never has it, and every run then compiles its ~70 modules from source (~0.15 s of a run's CPU). The first small run on a machine starts it in the background
 (:func:`vbcs_mb.engines.warm.in_background`) while it steps in plain Python itself; it can also
@@ -35,32 +35,10 @@ integrator = "{integrator}"
 """
 
 
-def bytecode() -> bool:
-    """Write the ``.pyc`` of every module of this package that has none or an outdated one (``compileall``, as
-    pip does at install; where Python looks for it, ``sys.pycache_prefix`` included); False if some could not
-    be written (a read-only install: its runs compile from source, nothing else changes)."""
-    import compileall
-
-    try:
-        return bool(compileall.compile_dir(str(Path(__file__).parent), quiet=2, workers=1))
-    except OSError:
-        return False
-
-
-def bytecode_cached() -> bool:
-    """Whether every module of this package has its ``.pyc`` where Python looks for it (what
-    :func:`bytecode` writes; ``vbcs bench`` says when not)."""
-    import importlib.util
-
-    try:
-        return all(Path(importlib.util.cache_from_source(str(f))).exists()
-                   for f in Path(__file__).parent.rglob("*.py"))
-    except (NotImplementedError, ValueError):  # no bytecode cache in this interpreter
-        return False
-
-
 def warm(integrators=("central_difference",)) -> None:
     """The package's bytecode, then the tiny crossing with each integrator, compiled, into a temporary folder."""
+    from .bytecode import bytecode
+
     os.environ["VBCS_KERNELS"] = "compiled"
     bytecode()
     from . import api
