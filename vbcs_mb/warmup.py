@@ -3,7 +3,9 @@
 Runs a tiny crossing (one coarse span, a sprung mass, rough track, 0.2 s) with each integrator's
 compiled loop (default: central differences) into a temporary folder: every kernel a run calls,
 with the argument types every run has, compiles and is cached, so later runs load them
-(docs/performance.md). The first small run on a machine starts it in the background
+(docs/performance.md). First it writes the package's own bytecode (:func:`vbcs_mb.bytecode.bytecode`), as ``pip
+install`` does for an installed package: an editable install under ``PYTHONDONTWRITEBYTECODE``
+never has it, and every run then compiles its ~70 modules from source (~0.15 s of a run's CPU). The first small run on a machine starts it in the background
 (:func:`vbcs_mb.engines.warm.in_background`) while it steps in plain Python itself; it can also
 be run once after installing (an image's build, a cluster's set-up).
 """
@@ -34,8 +36,11 @@ integrator = "{integrator}"
 
 
 def warm(integrators=("central_difference",)) -> None:
-    """Run the tiny crossing with each integrator, compiled, into a temporary folder."""
+    """The package's bytecode, then the tiny crossing with each integrator, compiled, into a temporary folder."""
+    from .bytecode import bytecode
+
     os.environ["VBCS_KERNELS"] = "compiled"
+    bytecode()
     from . import api
 
     with tempfile.TemporaryDirectory(prefix="vbcs-warm-") as tmp:
