@@ -108,11 +108,13 @@ def rerun_live(work, png):
 
     def log(line):  # called once the test is over and its results are written, before the view closes
         if line.startswith("live view: the test is over"):
-            shots.screenshot(opts.url(), png, wait=30.0, size=SIZE, at=2.5, t_end=end["t"], timeout=300.0,
+            shots.screenshot(opts.url(), png, wait=90.0, size=SIZE, at=2.5, t_end=end["t"], timeout=300.0,
                              settle=1200.0)
 
     sc = _scenario("case2.toml")
-    end["t"] = sc.to_setup().t_end
+    from vbcs_mb.record.axes import TIME_PAD
+
+    end["t"] = sc.to_setup().t_end * (1 + TIME_PAD)  # the time panel's end: the EN limit lines run to there
     api.hybrid(sc, compensation="inverse", realtime=True, reference=False, out=work / "case2-live", live=opts,
                log=log)
 
