@@ -218,7 +218,8 @@ class ServoLab:
                        f"would pull its rail segment ({R[c]:.4g} N): its wheel lifts off there, which the "
                        "servo-hydraulic lab model cannot follow (its wheels are tied to the actuators); use "
                        "hybrid.actuator = \"eq15\" (wheels that can lift off their segments) or contact.law = "
-                       "\"linear\"")
+                       "\"linear\"; if the forces oscillated at the loop check's frequency before it, the loop "
+                       "unloaded the wheel, not the track: lower hybrid.loop_limit or hybrid.compensation_band_hz")
 
     def describe(self) -> dict:
         xi, w, tau = self.p.eq15()
