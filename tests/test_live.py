@@ -105,7 +105,7 @@ def test_a_viewer_that_joins_after_the_test_gets_all_of_it_and_a_connected_one_t
     assert band[0] == pytest.approx([20.0, -20.0], rel=1e-12)  # mm: the gate's tracking limit, 0.02 m
     texts = static_texts(rrd)
     assert len(texts) == 1 and texts[0].startswith("## COMPLETE")  # static: the viewer shows nothing else
-    assert "Interlock margins" in texts[0] and "0 rows and 0 frames skipped" in texts[0]
+    assert "Interlock margins" in texts[0] and "Live view: skipped 0 rows, 0 frames" in texts[0]
     assert f"t = {n * 1e-3:.3f} s" in texts[0]
     # the client connected before the start received the stream live, ending with the test's end and state
     t, _ = entity(tmp_path / "client.rrd", "/timeseries/actuators/act1/tracking", "Scalars:scalars")

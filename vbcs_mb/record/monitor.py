@@ -130,7 +130,7 @@ class OperatorPanel:
                 lines.append(f"Link ({self.lim['site']}): round trip {rtt:.0f} us, held {held:.0f} steps")
             else:
                 lines.append(f"Link: {self.lim['site'] or 'none'} (in-process, no network)")
-        lines.append(f"Live view: {dropped_rows} rows and {dropped_frames} frames skipped (the loop never waits)")
+        lines.append(f"Live view: skipped {dropped_rows} rows, {dropped_frames} frames")  # the loop never waits for it
         return "\n\n".join(x for x in lines if x)
 
     def log_status(self, dropped_rows=0, dropped_frames=0, force=False) -> None:

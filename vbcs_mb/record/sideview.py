@@ -273,7 +273,8 @@ class SideView:
         out["car_labels"] = np.stack([lx, ly], -1)
         if self.specimen in self.cars and self.main_body[self.cars.index(self.specimen)] >= 0:  # inside its body
             i = self.main_body[self.cars.index(self.specimen)]
-            out["specimen_label"] = np.stack([xb[:, i], yb[:, i]], -1)[:, None]
+            ys = yb[:, i] + 0.5 * self.body_half[i, 1] * c[:, i]  # the upper half: rerun draws a label below its point
+            out["specimen_label"] = np.stack([xb[:, i] - 0.5 * self.body_half[i, 1] * sn[:, i], ys], -1)[:, None]
         strips, feet = [], []
         meas = self._take(R, self.act_meas)
         for a, spec in enumerate(self.actuators):
