@@ -307,9 +307,12 @@ class HandcodedEngine:
 
     def predict_contacts(self):
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
-        if self._method is not None and (self._step1 or stepcall.attach(self)) and self._predict1 is not None:
-            self._predict1(self._pack, self.t + self.setup.dt)  # into the pack's W: one compiled call
-            return self._pack_W[0].copy(), self._pack_W[1].copy()
+        if self._method is not None:  # a compiled loop (Newmark has none)
+            if self._step1 is None:
+                stepcall.attach(self)
+            if self._predict1 is not None:  # not the plain-Python first run: one call, into the pack's W
+                self._predict1(self._pack, self.t + self.setup.dt)
+                return self._pack_W[0].copy(), self._pack_W[1].copy()
         u1, v1 = self.integrator.predict(self.state)
         w, wd, R = np.empty_like(self.w), np.empty_like(self.w), np.empty_like(self.w)
         self._force(self.t + self.setup.dt, u1, v1, np.empty(self.n), w, wd, R)

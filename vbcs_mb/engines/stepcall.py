@@ -125,7 +125,7 @@ def entry(d, *args):
     return d.compile(tuple(typeof(a) for a in args))
 
 
-def attach(engine) -> bool:
+def attach(engine) -> None:
     """Give a hand-coded engine with a compiled loop its step-by-step calls: ``_step1(pack, k0, every)``
     (-> the failing channel or -1) and ``_predict1(pack, t1)`` (``None`` where the kernels run as plain
     Python: then ``_step1`` is the plain-Python loop, one step a call, and the engine predicts in Python)."""
@@ -134,11 +134,10 @@ def attach(engine) -> bool:
         dt = e.setup.dt
         e._step1 = lambda _, k0, every: e._advance(k0, 1, dt, e._S, e.coupling, e._fx(), e._bands, e._smp,
                                                    e._step_row, True, e._limits, every)[1]
-        return True
+        return
     nc = e.w.size
     e._pack_W = W = np.zeros((3, nc))
     e._pack = p = pack(e._S, e.coupling, e._fx_off, e._fx_on, e._bands, e._smp, e._step_row, e._limits,
                        float(e.setup.dt), e._ctl, np.zeros((3, e.n)), W)
     e._step1 = entry(STEP[e._method], p, 0, 0)
     e._predict1 = entry(PREDICT[e._method], p, 0.0)
-    return True
