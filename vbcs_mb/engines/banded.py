@@ -88,7 +88,7 @@ def solve(L: Band, b, out) -> None:
     jit.impl(_solve)(L.ab, L.lo, L.hi, b, out)
 
 
-@kernel
+@kernel(error_model="numpy")
 def _matvec(ab, hi, x, out):
     n = x.size
     for j in range(n):
@@ -100,7 +100,7 @@ def _matvec(ab, hi, x, out):
             out[j] += a * x[j + d]
 
 
-@kernel
+@kernel(error_model="numpy")
 def _solve(cb, lo, hi, b, out):
     n = b.size
     for i in range(n):

@@ -166,7 +166,7 @@ def init(law, sc, buf, t):
     tm[T_MEM] = t
 
 
-@kernel
+@kernel(error_model="numpy")
 def commit(law, sc, buf, t):
     """Accept the last evaluation as the state at time t; log each contact's separation or landing
     within (tm[0], t] at the interpolated crossing. Returns True if a spring touched down within

@@ -96,6 +96,19 @@ element_at = kernel(inline="always")(geometry.element_at)
 hermite_terms = kernel(inline="always")(geometry.hermite_terms)
 
 
+@kernel(inline="always")
+def _element_at(x, ip, pitch, L, ne, spans, ih):
+    """:func:`~vbcs_mb.bridge.geometry.element_at` by the reciprocals ``ip`` = 1/pitch and ``ih`` = 1/h: the
+    same element and xi up to rounding (at an element's end, xi = 1 of one element or 0 of the next: the
+    same weights), without the two chained divisions (0.3 us of a Case 2 step's 80 contacts)."""
+    j = np.floor(x * ip)
+    s = x - j * pitch
+    on = (j >= 0) & (j < spans) & (s <= L)
+    k = min(max(np.floor(s * ih), 0.0), ne - 1)
+    xi = min(max(s * ih - k, 0.0), 1.0)
+    return on, j * ne + k, xi
+
+
 class Coupling(NamedTuple):
     """The constants of :func:`contact_forces` (built by :func:`make_coupling`), and its scratch.
 
@@ -208,7 +221,7 @@ def _flat(cs):
     return cs.law, cs.buf
 
 
-@kernel
+@kernel(error_model="numpy")
 def contact_forces(c, t, x, v, fext, w, wd, R, out):
     """Contact positions, kinematics and forces for all contacts (see module docstring).
 
@@ -223,6 +236,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     cx, P, cxdof, el = c.cc[0], c.cc[1], c.ci[0], c.ci[1]
     sk, scc = c.sf[0], c.sf[1]
     nc = cx.size
+    ip, ih = 1.0 / pitch, 1.0 / h
     law = c.law
     tm, sg, cf, rec = views(c.sc, c.cbuf)
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
@@ -241,7 +255,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         xc = cx[k] + st + (x[cxdof[k]] if cxdof[k] >= 0 else 0.0)
         cf[k, XC] = xc
         r0, r1 = table_at(xc, x0, dx, c.rr[0], c.rr[1]) if c.rough else (0.0, 0.0)
-        on, ef, xi = element_at(xc, pitch, L, ne, spans, h)
+        on, ef, xi = _element_at(xc, ip, pitch, L, ne, spans, ih)
         e = int(ef) if on else -1
         el[k] = e
         wk, wdk = r0, V * r1
@@ -313,7 +327,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     tm[TOUCH], tm[OFF] = touched, off
 
 
-@kernel
+@kernel(error_model="numpy")
 def touchdown_correction(c, out):
     """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
     touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""

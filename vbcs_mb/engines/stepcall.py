@@ -68,27 +68,27 @@ def _new_overload(S, cpl, fx_off, fx_on, bands, smp, rows, limits, dt, ctl, P, W
     return make
 
 
-@kernel
+@kernel(error_model="numpy")
 def pack(S, cpl, fx_off, fx_on, bands, smp, rows, limits, dt, ctl, P, W):
     """A :class:`Step` of these (the arrays shared with the caller)."""
     return _new(S, cpl, fx_off, fx_on, bands, smp, rows, limits, dt, ctl, P, W)
 
 
-@kernel
+@kernel(error_model="numpy")
 def step_central_difference(p, k0, every):
     """One step of central differences from step ``k0`` (:data:`STEP`)."""
     fx = p.fx_on if p.ctl[0] else p.fx_off
     return _advance(_cd, _cd_touchdown, k0, 1, p.dt, p.S, p.cpl, fx, p.bands, p.smp, p.rows, True, p.limits, every)[1]
 
 
-@kernel
+@kernel(error_model="numpy")
 def step_chen_ricles(p, k0, every):
     """One step of Chen-Ricles from step ``k0`` (:data:`STEP`)."""
     fx = p.fx_on if p.ctl[0] else p.fx_off
     return _advance(_cr, _cr_touchdown, k0, 1, p.dt, p.S, p.cpl, fx, p.bands, p.smp, p.rows, True, p.limits, every)[1]
 
 
-@kernel
+@kernel(error_model="numpy")
 def predict_central_difference(p, t1):
     """u1 = u + dt v + (dt^2/2) a, v1 = v + dt a (as ``CentralDifference.predict``), then the contacts at t1."""
     u, v, a, P, dt = p.S[0], p.S[1], p.S[2], p.P, p.dt
@@ -100,7 +100,7 @@ def predict_central_difference(p, t1):
     contact_forces(p.cpl, t1, P[0], P[1], FX[0], W[0], W[1], W[2], P[2])
 
 
-@kernel
+@kernel(error_model="numpy")
 def predict_chen_ricles(p, t1):
     """u1 = u + dt v + dt^2 z, v1 = v + dt z (z = alpha a, as ``ChenRicles.predict``), then the contacts at t1."""
     u, v, z, P, dt = p.S[0], p.S[1], p.S[3], p.P, p.dt

@@ -40,7 +40,7 @@ from .coupling import contact_forces, touchdown_correction, travel
 CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
 
-@kernel
+@kernel(error_model="numpy")
 def fill_row(row, mid, u, v, a, body_dofs, car_x0, car_dof, s, w, R):
     """Channel values in the order of :func:`~vbcs_mb.engines.base.channel_names`."""
     ns, nb = mid.shape
@@ -83,7 +83,7 @@ def _residual(cpl, t, u, vf, v, fx, bands, r, tmp):
         r[i] -= tmp[i]
 
 
-@kernel
+@kernel(error_model="numpy")
 def step_central_difference(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.CentralDifference`, its products in compressed
     rows (``bands[3:]``, :func:`~.banded.sparse_step`)."""
@@ -104,7 +104,7 @@ def step_central_difference(t1, dt, S, cpl, fx, bands):
         v[i] += hd * a[i]
 
 
-@kernel
+@kernel(error_model="numpy")
 def step_chen_ricles(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.ChenRicles` (z = alpha a)."""
     u, v, a, z, r, tmp = S[0], S[1], S[2], S[3], S[4], S[5]
@@ -135,13 +135,13 @@ def _touchdown(cpl, S, bands):
         a[i] += tmp[i]
 
 
-@kernel
+@kernel(error_model="numpy")
 def touchdown_central_difference(cpl, S, bands):
     """:func:`_touchdown` for central differences."""
     _touchdown(cpl, S, bands)
 
 
-@kernel
+@kernel(error_model="numpy")
 def touchdown_chen_ricles(cpl, S, bands):
     """:func:`_touchdown`, then Chen-Ricles' z = alpha a from the corrected a, as
     :meth:`~vbcs_mb.engines.integrators.ChenRicles.step` does."""
@@ -187,14 +187,14 @@ def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, lim
     return m, -1
 
 
-@kernel
+@kernel(error_model="numpy")
 def advance_central_difference(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_central_difference`."""
     return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
-@kernel
+@kernel(error_model="numpy")
 def advance_chen_ricles(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_chen_ricles`."""
     return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
