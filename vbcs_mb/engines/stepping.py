@@ -37,6 +37,15 @@ from .banded import _matvec, _solve, _sparse_residual, _sparse_solve
 from .contact import commit
 from .coupling import contact_forces, touchdown_correction, travel
 
+
+def _inlined(k):
+    """Kernel ``k`` inlined where it is called (the same code): a compiled call passes its arguments' structures
+    (the Coupling's 19 fields, ~60 words) and their reference counts, ~0.7 us a step of Case 2's five calls."""
+    return kernel(inline="always")(k.py_func)
+
+
+_contact_forces, _commit = _inlined(contact_forces), _inlined(commit)
+
 CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
 
@@ -65,7 +74,7 @@ def fill_row(row, mid, u, v, a, body_dofs, car_x0, car_dof, s, w, R):
 @kernel(inline="always")
 def _force(cpl, t, u, v, fx, out):
     FX, car_idx, car_f = fx
-    contact_forces(cpl, t, u, v, FX[0], FX[1], FX[2], FX[3], out)
+    _contact_forces(cpl, t, u, v, FX[0], FX[1], FX[2], FX[3], out)
     for i in range(car_idx.size):
         out[car_idx[i]] += car_f[i]
 
@@ -102,6 +111,9 @@ def step_central_difference(t1, dt, S, cpl, fx, bands):
     _sparse_solve(SPI, SPX, AB[3], LO[3], HI[3], r, a)  # M + dt/2 C
     for i in range(u.size):
         v[i] += hd * a[i]
+
+
+_fill_row = _inlined(fill_row)
 
 
 @kernel(error_model="numpy")
@@ -154,6 +166,9 @@ def touchdown_chen_ricles(cpl, S, bands):
     _solve(AB[4], LO[4], HI[4], tmp, z)
 
 
+_step_central_difference, _step_chen_ricles = _inlined(step_central_difference), _inlined(step_chen_ricles)
+
+
 @kernel(inline="always")
 def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """Take ``m`` steps of ``step`` from step ``k0`` (t = k0 dt), unless the guard stops them; see the
@@ -173,13 +188,13 @@ def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, lim
         k = k0 + i + 1
         t1 = k * dt
         step(t1, dt, S, cpl, fx, bands)
-        if commit(cpl.law, cpl.sc, cpl.cbuf, t1):
+        if _commit(cpl.law, cpl.sc, cpl.cbuf, t1):
             touchdown(cpl, S, bands)
         check = every > 0 and k % every == 0
         if keep or check:
             row = rows[i] if keep else rows[0]
             row[0] = t1
-            fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(cpl.mot, t1)[0], w, R)
+            _fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(cpl.mot, t1)[0], w, R)
             if check:
                 for j in range(limits.size):
                     if not (abs(row[j + 1]) <= limits[j]):
@@ -190,14 +205,14 @@ def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, lim
 @kernel(error_model="numpy")
 def advance_central_difference(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_central_difference`."""
-    return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
+    return _advance(_step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
 @kernel(error_model="numpy")
 def advance_chen_ricles(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_chen_ricles`."""
-    return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
+    return _advance(_step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
