@@ -19,7 +19,8 @@ from vbcs_mb.bridge.geometry import hermite
 from vbcs_mb.bridge.spec import BridgeSpec
 from vbcs_mb.engines import banded as bd
 from vbcs_mb.engines import jit, make_engine
-from vbcs_mb.engines.coupling import mode_polynomials
+from vbcs_mb.bridge.geometry import element_at
+from vbcs_mb.engines.coupling import _element_at, mode_polynomials
 from vbcs_mb.roughness import make_profile
 from vbcs_mb.scenario.loader import load
 from vbcs_mb.setup import Setup
@@ -80,6 +81,23 @@ def test_mode_polynomials_are_the_hermite_weights(xi, h, pe):
     scale = np.abs(pe) @ np.array([1.0, h, 1.0, h]) + 1e-300
     assert abs(p - N[0] @ pe) <= 1e-14 * scale
     assert abs(px - Nx[0] @ pe) <= 1e-13 * scale / h
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.floats(-30.0, 160.0), spans=st.integers(1, 5), L=st.floats(5.0, 40.0), gap=st.sampled_from([0.0, 0.01, 0.5]),
+       ne=st.integers(1, 60), on_node=st.booleans())
+def test_the_element_lookup_by_reciprocals_is_the_division_form_up_to_rounding(x, spans, L, gap, ne, on_node):
+    # the same track point: the same element and xi, or at an element's end xi = 1 of one and 0 of the next
+    pitch, h = L + gap, L / ne
+    if on_node:  # exactly at a node, where a rounding may pick either element
+        x = (int(abs(x)) % spans) * pitch + (int(abs(x) * 7) % (ne + 1)) * h
+    on, e, xi = element_at(x, pitch, L, ne, spans, h)
+    on2, e2, xi2 = jit.python(_element_at)(x, 1.0 / pitch, pitch, L, ne, spans, 1.0 / h)
+    if on and on2:
+        g, g2 = e + xi, e2 + xi2  # the position in elements, continuous across an element's end
+        assert abs(g - g2) <= 1e-12 * (abs(g) + 1.0), (e, xi, e2, xi2)
+    else:  # off the spans in one: at most at a span's end, where the weights vanish
+        assert on == on2 or min(abs(x - j * pitch - d) for j in range(spans + 1) for d in (0.0, L)) <= 1e-12 * (abs(x) + 1)
 
 
 def _compare(setup):

@@ -29,9 +29,10 @@ from numba import types
 from numba.core.extending import overload
 from numba.experimental import structref
 
+from .coupling import contact_forces
 from .jit import kernel
-from .stepping import (CENTRAL_DIFFERENCE, CHEN_RICLES, _advance, _contact_forces, _step_central_difference as _cd,
-                       _step_chen_ricles as _cr, touchdown_central_difference as _cd_touchdown,
+from .stepping import (CENTRAL_DIFFERENCE, CHEN_RICLES, _advance, step_central_difference as _cd,
+                       step_chen_ricles as _cr, touchdown_central_difference as _cd_touchdown,
                        touchdown_chen_ricles as _cr_touchdown)
 
 FIELDS = ("S", "cpl", "fx_off", "fx_on", "bands", "smp", "rows", "limits", "dt", "ctl", "P", "W")
@@ -96,7 +97,7 @@ def predict_central_difference(p, t1):
         P[0, i] = u[i] + dt * v[i] + h * a[i]
         P[1, i] = v[i] + dt * a[i]
     FX, W = p.fx_off[0], p.W
-    _contact_forces(p.cpl, t1, P[0], P[1], FX[0], W[0], W[1], W[2], P[2])
+    contact_forces(p.cpl, t1, P[0], P[1], FX[0], W[0], W[1], W[2], P[2])
 
 
 @kernel(error_model="numpy")
@@ -108,7 +109,7 @@ def predict_chen_ricles(p, t1):
         P[0, i] = u[i] + dt * v[i] + h * z[i]
         P[1, i] = v[i] + dt * z[i]
     FX, W = p.fx_off[0], p.W
-    _contact_forces(p.cpl, t1, P[0], P[1], FX[0], W[0], W[1], W[2], P[2])
+    contact_forces(p.cpl, t1, P[0], P[1], FX[0], W[0], W[1], W[2], P[2])
 
 
 STEP = {CENTRAL_DIFFERENCE: step_central_difference, CHEN_RICLES: step_chen_ricles}

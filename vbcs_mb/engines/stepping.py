@@ -38,13 +38,11 @@ from .contact import commit
 from .coupling import contact_forces, touchdown_correction, travel
 
 
-def _inlined(k):
-    """Kernel ``k`` inlined where it is called (the same code): a compiled call passes its arguments' structures
-    (the Coupling's 19 fields, ~60 words) and their reference counts, ~0.7 us a step of Case 2's five calls."""
-    return kernel(inline="always")(k.py_func)
-
-
-_contact_forces, _commit = _inlined(contact_forces), _inlined(commit)
+# The contact kernel inlined into the steps (the same code; its own compiled copy serves the engine's Python
+# callers): a compiled call re-derives its ~20 views of the Coupling's arrays (reference counts included) each
+# step, which inlined are hoisted out of the loop, ~1 us of a Case 2 step (docs/performance.md). It costs the
+# compile of a second copy (~10 s CPU on a 2-core machine, the first run's background compile).
+_contact_forces = kernel(inline="always")(contact_forces.py_func)
 
 CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
@@ -113,9 +111,6 @@ def step_central_difference(t1, dt, S, cpl, fx, bands):
         v[i] += hd * a[i]
 
 
-_fill_row = _inlined(fill_row)
-
-
 @kernel(error_model="numpy")
 def step_chen_ricles(t1, dt, S, cpl, fx, bands):
     """One step of :class:`~vbcs_mb.engines.integrators.ChenRicles` (z = alpha a)."""
@@ -166,9 +161,6 @@ def touchdown_chen_ricles(cpl, S, bands):
     _solve(AB[4], LO[4], HI[4], tmp, z)
 
 
-_step_central_difference, _step_chen_ricles = _inlined(step_central_difference), _inlined(step_chen_ricles)
-
-
 @kernel(inline="always")
 def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """Take ``m`` steps of ``step`` from step ``k0`` (t = k0 dt), unless the guard stops them; see the
@@ -188,13 +180,13 @@ def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, lim
         k = k0 + i + 1
         t1 = k * dt
         step(t1, dt, S, cpl, fx, bands)
-        if _commit(cpl.law, cpl.sc, cpl.cbuf, t1):
+        if commit(cpl.law, cpl.sc, cpl.cbuf, t1):
             touchdown(cpl, S, bands)
         check = every > 0 and k % every == 0
         if keep or check:
             row = rows[i] if keep else rows[0]
             row[0] = t1
-            _fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(cpl.mot, t1)[0], w, R)
+            fill_row(row[1:], mid, u, v, a, body_dofs, car_x0, car_dof, travel(cpl.mot, t1)[0], w, R)
             if check:
                 for j in range(limits.size):
                     if not (abs(row[j + 1]) <= limits[j]):
@@ -205,14 +197,14 @@ def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, lim
 @kernel(error_model="numpy")
 def advance_central_difference(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_central_difference`."""
-    return _advance(_step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
+    return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
 @kernel(error_model="numpy")
 def advance_chen_ricles(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_chen_ricles`."""
-    return _advance(_step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
+    return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
