@@ -38,6 +38,18 @@ def element_at(x, pitch, L, ne, spans, h):
     return on, j * ne + k, xi
 
 
+def element_at_by(x, ip, pitch, L, ne, spans, ih):
+    """:func:`element_at` by the reciprocals ``ip`` = 1/pitch and ``ih`` = 1/h: the same element and xi up to
+    rounding (at an element's end xi = 1 of one element or 0 of the next: the same weights), without two
+    chained divisions (the compiled contact kernel's lookup)."""
+    j = np.floor(x * ip)
+    s = x - j * pitch
+    on = (j >= 0) & (j < spans) & (s <= L)
+    k = np.minimum(np.maximum(np.floor(s * ih), 0.0), ne - 1)
+    xi = np.minimum(np.maximum(s * ih - k, 0.0), 1.0)
+    return on, j * ne + k, xi
+
+
 def hermite_terms(xi, h):
     """The shape functions N1..N4 and their x-derivatives N1'..N4' at local xi (8 values)."""
     x2 = xi * xi

@@ -94,19 +94,7 @@ def table_at(x, x0, dx, r, rx):
 
 element_at = kernel(inline="always")(geometry.element_at)
 hermite_terms = kernel(inline="always")(geometry.hermite_terms)
-
-
-@kernel(inline="always")
-def _element_at(x, ip, pitch, L, ne, spans, ih):
-    """:func:`~vbcs_mb.bridge.geometry.element_at` by the reciprocals ``ip`` = 1/pitch and ``ih`` = 1/h: the
-    same element and xi up to rounding (at an element's end, xi = 1 of one element or 0 of the next: the
-    same weights), without the two chained divisions (0.3 us of a Case 2 step's 80 contacts)."""
-    j = np.floor(x * ip)
-    s = x - j * pitch
-    on = (j >= 0) & (j < spans) & (s <= L)
-    k = min(max(np.floor(s * ih), 0.0), ne - 1)
-    xi = min(max(s * ih - k, 0.0), 1.0)
-    return on, j * ne + k, xi
+_element_at = kernel(inline="always")(geometry.element_at_by)  # by reciprocals: 0.3 us of a Case 2 step
 
 
 class Coupling(NamedTuple):
