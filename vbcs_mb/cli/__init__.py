@@ -81,4 +81,47 @@ def main(argv=None) -> int:
     return guarded(args.func, args)
 
 
-__all__ = ["COMMANDS", "main", "parser", "guarded", "version"]
+def console() -> None:
+    """The ``vbcs`` command as a program (the console script and ``python -m vbcs_mb.cli``): :func:`main`,
+    then :func:`leave` with its exit code. An exception :func:`main` lets through (``SystemExit`` of
+    ``--help`` or a usage error, a bug's traceback) ends the process the ordinary way."""
+    leave(main())
+
+
+def leave(code) -> None:
+    """End the process with exit code ``code`` as Python's own exit does, less the interpreter's teardown.
+
+    Python's exit (``Py_FinalizeEx``) first joins the threads that are not daemons (``threading._shutdown``,
+    which also runs the thread pools' exit hooks), then runs the ``atexit`` handlers (a rerun recording's
+    flush, ``weakref.finalize`` callbacks, multiprocessing's children, logging), flushes stdout and stderr,
+    and then frees every module and object one by one. The last part is what is skipped here: after a
+    Case 2 run it took 0.21-0.27 s (llvmlite's and numba's objects among the million the numerical stack
+    leaves; the floor's bare ``import numpy, scipy.linalg, scipy.sparse, numba`` alone takes ~0.17 s to
+    tear down), time in which the user waits and nothing is written. Every command closes the files it
+    writes itself (a result folder is complete before its command returns: vbcs_mb/resultfolder.py), so
+    nothing is lost; what is not run is the ``__del__`` of objects still alive at exit. A flush of
+    stdout that fails (a closed pipe) gives exit code 120, as in Python's own exit. Only for the
+    program: :func:`main` called in a process (the tests, a notebook) returns its code as before."""
+    import atexit
+    import threading
+
+    code = 0 if code is None else int(code)
+    shutdown = getattr(threading, "_shutdown", None)
+    if shutdown is not None:
+        shutdown()
+    else:  # another Python's layout: join the threads that are not daemons
+        for t in threading.enumerate():
+            if t is not threading.current_thread() and not t.daemon:
+                t.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            if stream is sys.stdout:
+                code = 120
+    os._exit(code % 256)
+
+
+__all__ = ["COMMANDS", "console", "leave", "main", "parser", "guarded", "version"]
