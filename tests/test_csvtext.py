@@ -46,3 +46,16 @@ def test_a_run_sized_block_with_many_fallbacks():
     x = np.round(rng.standard_normal((300, 40)) * 10.0 ** rng.integers(-14, 33, (300, 40)), 3)
     assert rows(x) == python(x)
     assert rows(np.zeros((0, 3))) == ""
+
+
+def test_a_block_in_two_threads_is_the_block_in_one():
+    from vbcs_mb.csvtext import SPLIT, rows_bytes
+
+    rng = np.random.default_rng(11)
+    for shape in ((SPLIT // 7 + 1, 7), (3, 5), (2, 1)):  # above the split, and a block of 3 / 2 rows split by hand
+        x = rng.standard_normal(shape) * 10.0 ** rng.integers(-14, 33, shape)  # holes in both halves
+        x[0, 0], x[-1, -1] = np.nan, -0.0
+        one = rows_bytes(x, threads=1)
+        assert rows_bytes(x, threads=2) == one == python(x).encode("ascii")
+        if x.size >= SPLIT:
+            assert rows_bytes(x) == one  # the default on this machine, whatever its cores

@@ -15,6 +15,7 @@ them on values nobody wrote.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -28,7 +29,7 @@ POW10 = 10.0 ** np.arange(23)  # exact: every power of ten up to 1e22 is a doubl
 PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8)  # "00" "01" ... "99"
 
 
-@kernel
+@kernel(nogil=True)
 def _format(x, ncol, text, pow10, pairs, d, holes):
     """The CSV text of the values x (row-major, ``ncol`` a line) into ``text`` (at least WIDTH + 1 bytes a
     value), in one pass: each value ``"%.10g" % v``, or, where Python must format it (a near-tie at the 10th
@@ -37,7 +38,8 @@ def _format(x, ncol, text, pow10, pairs, d, holes):
     nothing, so its cached code loads without numba's array module). One function, the value's formatting
     written into the loop (a ``while`` of one pass, left by ``break`` with the new position q, or -1): a
     function called per value, even inlined, took a reference on each array it was given, 8 atomic counts
-    a value (~70 ns of its ~90)."""
+    a value (~70 ns of its ~90). ``nogil``: two threads format the two halves of a large block at once
+    (:func:`rows_bytes`)."""
     p, h = 0, 0
     for i in range(x.size):
         v, w, q = x[i], p, -1  # w: where this value's text goes
@@ -145,13 +147,46 @@ def rows(block: np.ndarray) -> str:
     return rows_bytes(block).decode("ascii")
 
 
-def rows_bytes(block: np.ndarray) -> bytes:
-    """:func:`rows` as ASCII bytes (what a file takes, without a round trip through str)."""
+SPLIT = 20_000  # values in a block from which its two halves are formatted at once, one in a thread of their own
+
+
+def rows_bytes(block: np.ndarray, threads: int | None = None) -> bytes:
+    """:func:`rows` as ASCII bytes (what a file takes, without a round trip through str). A block of
+    :data:`SPLIT` values or more on a machine of two cores or more (or ``threads=2``) is formatted as two
+    halves of rows at once, the first in a thread of its own (the kernel runs without the GIL): the same
+    bytes (each row's text is its own), in half the wall time where a second core is free (Case 2's blocks
+    of 500 rows: 115 500 values, ~7 ms each alone)."""
     block = np.ascontiguousarray(block, dtype=float)
     if block.size == 0:
         return b""
     if jit.python_mode():  # the kernels not compiled yet (a first run): Python's own formatting, the definition
         return "".join(",".join(["%.10g" % v for v in row]) + "\n" for row in block.tolist()).encode("ascii")
+    threads = threads or (2 if block.size >= SPLIT and (os.cpu_count() or 1) > 1 else 1)
+    if threads < 2 or len(block) < 2:
+        return _text(block)
+    import threading
+
+    half, first = len(block) // 2, []
+
+    def format_first():
+        try:
+            first.append(_text(block[:half]))
+        except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread
+            first.append(e)
+
+    t = threading.Thread(target=format_first, name="vbcs-csv", daemon=True)
+    t.start()
+    try:
+        second = _text(block[half:])
+    finally:
+        t.join()
+    if isinstance(first[0], BaseException):
+        raise first[0]
+    return first[0] + second
+
+
+def _text(block: np.ndarray) -> bytes:
+    """The CSV text of a C-contiguous block of at least one value, by the kernel (Python's ``%`` for its holes)."""
     x = block.ravel()
     text = np.empty(x.size * (WIDTH + 1), np.uint8)
     holes = np.empty((x.size, 2), np.int64)

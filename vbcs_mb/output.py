@@ -92,9 +92,12 @@ class TimeseriesWriter:
                 raise OutputError(self.failed) from None
             self.rows += len(block)
 
-    def close(self, sync: bool = True) -> None:
-        """Close the file, flushed to the disk (``sync``; a stream its caller writes over needs no fsync: a process
-        that dies leaves what it wrote with the kernel)."""
+    def close(self, sync: bool = False) -> None:
+        """Close the file; with ``sync`` flushed to the disk first (fsync). A result's file needs no fsync for the
+        folder rule (:mod:`vbcs_mb.resultfolder`: a folder named like a result is whole): a process that dies,
+        however it dies, leaves what it wrote with the kernel, which writes it out. What an fsync of this file
+        alone would add is a guarantee against a power cut, which it cannot give without the summary's and the
+        folder's rename synced too (they never were); it cost ~35 ms of a Case 2 run (14.7 MB)."""
         self._f.close(sync=sync)
 
 

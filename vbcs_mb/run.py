@@ -163,7 +163,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
                     status, reason = "failed", lost
                 else:  # stopped for its own reason: that stays the reason, this is added
                     reason = f"{reason}; {lost}" if reason else lost
-            writer.close(sync=summary_file)  # a verified run's first run: its caller writes the result over it
+            writer.close()
     rows = data[: good + 1]
     steps = max(good, 0)  # good = -1: the start itself was not physical (no row is kept)
     t_last = float(rows[-1, 0]) if len(rows) else 0.0
