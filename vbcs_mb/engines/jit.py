@@ -22,7 +22,8 @@ numba.cpython, the typed containers...): 0.3 s of CPU on the first cached functi
 process, more than a whole Case 1 run. Loading machine code needs none of them, only
 numba's runtime (NRT) for the arrays a kernel allocates. :func:`install` makes the cache of
 *our* kernels initialise just that (:func:`_lean_load`); a compile (a cache miss) refreshes
-the compiler itself, as before. ``VBCS_NUMBA_FULL_REFRESH=1`` turns this off.
+the compiler itself, as before. ``VBCS_NUMBA_FULL_REFRESH=1`` turns this off. What else a load skips
+(the runtime's compile, the linking module's parse): :mod:`.loading`.
 """
 
 from __future__ import annotations
@@ -72,22 +73,6 @@ def _wrap(base):
                                                    "from_function": from_function})
 
 
-def _lean_load(full):
-    """numba's ``Cache.load_overload`` that, for this package's kernels, initialises only the runtime
-    instead of refreshing the whole compiler (module docstring); ``full`` is numba's own."""
-    from numba.core.runtime import nrt
-
-    def load_overload(self, sig, target_context):
-        if not type(getattr(self._impl, "locator", None)).__name__.startswith("Vbcs"):
-            return full(self, sig, target_context)
-        nrt.rtsys.initialize(target_context)
-        with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
-
-    load_overload.full = full
-    return load_overload
-
-
 @functools.lru_cache(maxsize=None)
 def install() -> bool:
     """Put the stamped locators first in numba's list and make their loads lean (once); False if
@@ -105,7 +90,9 @@ def install() -> bool:
         return False
     classes[:0] = wrapped
     if lean:
-        cache.load_overload = _lean_load(cache.load_overload)
+        from .loading import lean_load
+
+        cache.load_overload = lean_load(cache.load_overload)
     _quiet_saves(cache)
     return True
 
