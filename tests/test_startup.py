@@ -99,8 +99,32 @@ def test_warm_compiles_what_a_run_loads(tmp_path):
     from vbcs_mb import warmup
     from vbcs_mb.engines import stepping
 
+    from vbcs_mb.engines import banded, contact, coupling
+
     warmup.warm(("central_difference",))
     assert stepping.advance_central_difference.signatures
+    # and the build's first step, which a run takes in plain Python: Newmark and the step-by-step calls use them
+    for k in (coupling.contact_forces, stepping.fill_row, banded._matvec, banded._solve, contact.init):
+        assert k.signatures, k.py_func.__name__
+
+
+def test_a_runs_first_step_in_plain_python_is_the_compiled_one_to_the_bit():
+    # the start (its residual, the contact law's start, the first row) runs once a run: plain Python there
+    # (jit.plain_python) instead of loading five kernels, the same state and row as the compiled calls give
+    from vbcs_mb.engines import jit, make_engine
+    from vbcs_mb.scenario.loader import load
+
+    setup = load(ROOT / "scenarios" / "case2.toml").to_setup()
+    plain = make_engine("handcoded", setup)
+    with jit.compiled_only():
+        compiled = make_engine("handcoded", setup)
+    for e in (plain, compiled):
+        e.row0 = e.sample().copy()
+    for name in ("u", "v", "a"):
+        assert getattr(plain.state, name).tobytes() == getattr(compiled.state, name).tobytes()
+    for name in ("w", "wd", "R", "row0"):
+        assert getattr(plain, name).tobytes() == getattr(compiled, name).tobytes()
+    assert not jit.python_mode() and plain.R.min() > 0  # the mode restored; every wheel loaded at the start
 
 
 def test_warmup_writes_the_packages_bytecode_where_python_reads_it(tmp_path):

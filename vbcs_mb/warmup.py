@@ -42,8 +42,11 @@ def warm(integrators=("central_difference",)) -> None:
     os.environ["VBCS_KERNELS"] = "compiled"
     bytecode()
     from . import api
+    from .engines.jit import compiled_only
 
-    with tempfile.TemporaryDirectory(prefix="vbcs-warm-") as tmp:
+    # compiled_only: the build's first step compiled too (a run takes it in plain Python, :class:`~.jit.plain_python`;
+    # the Newmark integrator and the step-by-step calls use those kernels at every step)
+    with tempfile.TemporaryDirectory(prefix="vbcs-warm-") as tmp, compiled_only():
         for name in integrators:
             path = Path(tmp) / f"warm_{name}.toml"
             path.write_text(SCENARIO.format(integrator=name))

@@ -119,9 +119,12 @@ class HandcodedEngine:
         u0 = np.zeros(self.n)
         r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
-        self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        c = self.coupling
-        jit.impl(contact.init)(c.law, c.sc, c.cbuf, 0.0)
+        with jit.plain_python(integrator in COMPILED):  # the start's calls, once: a compiled loop steps on
+            self._contact_forces = jit.impl(contact_forces)
+            self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
+            c = self.coupling
+            jit.impl(contact.init)(c.law, c.sc, c.cbuf, 0.0)
+        self._contact_forces = jit.impl(contact_forces)
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()
@@ -381,7 +384,8 @@ class HandcodedEngine:
         """The channels now (a buffer the next call overwrites); after a compiled ``step()``, the row it sampled."""
         if self._sampled != self.k:
             u, v, a = self.state.u, self.state.v, self.state.a
-            self._fill_row(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof,
-                           self._law.at(self.t), self.w, self.R)
+            fill = self._fill_row if self.k or self._method is None else jit.once(self._fill_row)  # the start's row
+            fill(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof, self._law.at(self.t),
+                 self.w, self.R)
             self._sampled = self.k
         return self._row if self._stations is None else self._stations.narrow(np.array([self.t]), self._row[None])[0]

@@ -232,6 +232,33 @@ class compiled_only:
         return False
 
 
+class plain_python:
+    """``with plain_python(on):`` Python callers get the plain-Python kernels (:func:`impl`) inside, the mode before
+    after it. For the calls a run makes once (a build's first step, from Python, of an engine a compiled loop
+    then steps): each compiled kernel's first call loads its machine code from numba's cache (~5-10 ms with
+    the dispatcher's typing), while the same operations in plain Python take 0.02-6 ms on Case 1 and Case 2
+    (Case 2's 80 contacts the longest), and give the same numbers (the kernels' rule: :func:`python`)."""
+
+    def __init__(self, on: bool = True):
+        self.on = bool(on)
+
+    def __enter__(self):
+        self._before = list(_python_mode)
+        if self.on and not _compiled_only:  # compiling every kernel a run may call (the warm-up): compiled here too
+            set_python_mode(True)
+        return self
+
+    def __exit__(self, *exc):
+        _python_mode[:] = self._before
+        return False
+
+
+def once(k):
+    """What a Python caller calls for kernel ``k`` called once a run (:class:`plain_python`): its plain-Python
+    version, or ``k`` itself where every kernel compiles (:class:`compiled_only`)."""
+    return k if _compiled_only else python(k)
+
+
 def set_python_mode(on: bool) -> None:
     """Make :func:`impl` hand out the plain-Python kernels (``on``) or the compiled ones."""
     _python_mode[:] = [True] if on else []
