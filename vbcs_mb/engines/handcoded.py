@@ -26,7 +26,6 @@ from . import banded as bd
 from . import contact, jit, stationrows
 from .warm import first_run_in_python
 from .base import channel_names
-from . import stepcall
 from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
@@ -212,6 +211,8 @@ class HandcodedEngine:
                 self._check()
             return
         if self._step1 is None:
+            from . import stepcall  # the step-by-step calls: not imported by a run in blocks (~5 ms)
+
             stepcall.attach(self)
         bad = self._step1(self._pack, k - 1, GUARD_EVERY)  # one compiled call (.stepcall), checked as advance checks
         self._sampled = k  # the call sampled the step's row too: sample() returns it
@@ -277,6 +278,8 @@ class HandcodedEngine:
         self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
                       self._step_row, False, self._limits, 0)
         if jit._compiled_only and not self.python:  # a paced loop: its step-by-step calls now too, not at step 1
+            from . import stepcall
+
             stepcall.attach(self)
 
     def _check(self) -> None:
@@ -312,6 +315,8 @@ class HandcodedEngine:
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
         if self._method is not None:  # a compiled loop (Newmark has none)
             if self._step1 is None:
+                from . import stepcall
+
                 stepcall.attach(self)
             if self._predict1 is not None:  # not the plain-Python first run: one call, into the pack's W
                 self._predict1(self._pack, self.t + self.setup.dt)
