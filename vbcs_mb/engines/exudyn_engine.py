@@ -53,7 +53,7 @@ from .base import channel_names
 from .exudyn_bridge import add_bridge
 from .exudyn_contact import check_exchange, law_forces
 from .exudyn_stations import ExudynStations
-from .exudyn_solver import ExudynDiverged, ExudynSolverError, _Quiet, _settings  # noqa: F401 - re-exported
+from .exudyn_solver import ExudynDiverged, ExudynSolverError, NewtonCheck, _Quiet, _settings  # noqa: F401 - re-exported
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
 
 
@@ -160,6 +160,8 @@ class ExudynEngine:
                              f"{str(e).splitlines()[0] if str(e) else ''})") from None
         self.solver.it.currentStepSize = self.dt
         self.solver.FinishStep(mbs, self.ss)
+        # the convergence test on every 8th step (NewtonCheck); every step where Exudyn's own contact acts
+        self._check = NewtonCheck(self.solver, mbs) if not mono else None
 
     # ---------------------------------------------------------------- exchange
     def _read(self):
@@ -272,6 +274,8 @@ class ExudynEngine:
             solver.it.currentStepIndex = self.k + 1
             if self.vm.lead is not None and not self.motion.constant_speed:  # carriage 1 held at s(t1)
                 mbs.SetObjectParameter(self.vm.lead, "offset", float(self.motion.position(t1)))
+            if self._check is not None:
+                self._check.begin(self.k + 1)
             solver.InitializeStep(mbs, ss)
             ok = solver.DiscontinuousIteration(mbs, ss)
             if ok:

@@ -70,3 +70,51 @@ def matrices_only():
         return zero
 
     return jacobian
+
+
+CHECK_EVERY = 8  # steps: Newton's convergence test on every 8th step only (NewtonCheck)
+
+
+class NewtonCheck:
+    """Skip the residual Exudyn's Newton evaluates only to test convergence, on all but every ``every``-th step.
+
+    A modified-Newton step evaluates the residual r0 at the predictor, solves once with the kept
+    Jacobian, and evaluates r1 after the update to test r1 / r0 <= tolerance; with a fresh
+    Jacobian the model is so nearly linear that the first iteration passes the test on ~99 % of
+    steps (1.01 iterations a step), so r1 costs a whole residual (the 250 cable elements, the
+    connectors: ~45 % of a Case 2 step) to learn what is nearly always known. Here that
+    evaluation runs on every ``every``-th step only (and on any step Exudyn iterates again, where
+    it is needed): such a step takes Exudyn's whole test, and its failure refreshes the Jacobian
+    as before (``maxModifiedNewtonIterations = 0``); the steps between take their one iteration.
+    The Jacobian goes stale gradually (the cables' axial force), so the steps between differ from
+    the tested ones by the few steps by which a refresh comes later: Case 2 (2000 steps) against
+    fully converged full Newton, the midspan accelerations 1.64e-4 of their peak off with the test
+    every step, 1.78e-4 every 10th; docs/performance.md.
+
+    Only for a model whose items have no discontinuous iteration (no contact objects): Exudyn 1.13
+    calls the PostNewton user function whenever a residual user function is set, and this one
+    reports no discontinuity.
+    """
+
+    def __init__(self, solver, mbs, every: int = CHECK_EVERY):
+        self.solver, self.mbs, self.every = solver, mbs, max(1, int(every))
+        self.calls, self.skipping = 0, False
+        solver.SetUserFunctionPostNewton(mbs, lambda solver, mbs, ss: 0.0)
+
+    def begin(self, k: int) -> None:
+        """Before step ``k`` (from 1): test convergence on this step or not."""
+        self.calls = 0
+        skip = k % self.every != 0
+        if skip != self.skipping:
+            self.solver.SetUserFunctionComputeNewtonResidual(self.mbs, self._residual if skip else None)
+            self.skipping = skip
+
+    def _residual(self, solver, mbs, ss) -> float:
+        """Exudyn's residual on the first call of a step; zero (converged) on the second, untested."""
+        self.calls += 1
+        if self.calls > 1:
+            return 0.0
+        solver.SetUserFunctionComputeNewtonResidual(mbs, None)  # else Exudyn calls this function back
+        r = solver.ComputeNewtonResidual(mbs, ss)
+        solver.SetUserFunctionComputeNewtonResidual(mbs, self._residual)
+        return r
