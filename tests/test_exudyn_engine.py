@@ -424,7 +424,8 @@ def test_car_forces_drive_the_longitudinal_coupler_mode():
 def test_newton_refreshes_a_stale_jacobian_and_gives_full_newtons_answer(monkeypatch):
     # The spans' Jacobian goes stale as they deflect (the cable's bending-axial coupling): kept from t = 0
     # this crossing takes 1.12 iterations a step and its midspan acceleration is 2.8e-4 of the peak off the
-    # fully converged answer; refreshed when a step needs a second iteration, 1.004 and 3.4e-5.
+    # fully converged answer; refreshed when a step needs a second iteration, 1.004 and 3.4e-5 (with the
+    # convergence test on every 8th step only, NewtonCheck: 1.004 and 3.4e-5).
     s = setup(vehicle("train", cars=1), ne=20, speed=160 / 3.6, t_end=0.8)
 
     def crossing():
@@ -435,6 +436,8 @@ def test_newton_refreshes_a_stale_jacobian_and_gives_full_newtons_answer(monkeyp
     e, rows = crossing()
     its = e.solver.it.newtonStepsCount / s.n_steps
     assert its < 1.05 and e.solver.it.newtonJacobiCount > 1
+    # Newton's convergence test runs on every 8th step only: the others are accepted after their one iteration
+    assert e._check.untested == s.n_steps - s.n_steps // 8
     # every generic object has an analytic Jacobian (else Exudyn differentiates it per coordinate: ~30x a Jacobian)
     generic = [e.mbs.GetObject(i) for i in range(e.mbs.systemData.NumberOfObjects())]
     assert all(o["jacobianUserFunction"] != 0 for o in generic if o["objectType"] == "GenericODE2")

@@ -98,7 +98,7 @@ class NewtonCheck:
 
     def __init__(self, solver, mbs, every: int = CHECK_EVERY):
         self.solver, self.mbs, self.every = solver, mbs, max(1, int(every))
-        self.calls, self.skipping = 0, False
+        self.calls, self.skipping, self.untested = 0, False, 0  # untested: steps accepted without the test
         solver.SetUserFunctionPostNewton(mbs, lambda solver, mbs, ss: 0.0)
 
     def begin(self, k: int) -> None:
@@ -113,6 +113,7 @@ class NewtonCheck:
         """Exudyn's residual on the first call of a step; zero (converged) on the second, untested."""
         self.calls += 1
         if self.calls > 1:
+            self.untested += 1
             return 0.0
         solver.SetUserFunctionComputeNewtonResidual(mbs, None)  # else Exudyn calls this function back
         r = solver.ComputeNewtonResidual(mbs, ss)
