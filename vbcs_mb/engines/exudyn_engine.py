@@ -34,10 +34,11 @@ coupler-driven deviation for the others). Outputs follow
 :func:`~vbcs_mb.engines.base.channel_names`: displacements up, from static
 equilibrium on rigid smooth ground; contact forces pressing down, weight included.
 The exchange between steps is compiled (:mod:`.exudyn_exchange`). Newton: one iteration a step
-nearly always (the Jacobian refreshed when a step needs a second, :mod:`.exudyn_solver`). Measured
-(Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load 10-13, CPU time): ~700-850 us a
-step, of which ~100 us Python and exchange; the rest is Exudyn's two residual evaluations and one
-solve a step (docs/performance.md).
+nearly always (the Jacobian refreshed when a step needs a second), its convergence test on every
+8th step only (:class:`.exudyn_solver.NewtonCheck`; every step when Exudyn's own contact acts).
+Measured (Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load ~1, wall): ~505-575 us a
+step, of which ~245 us one residual evaluation (1.13 a step), ~65 us the sparse solve, ~70 us Python
+and exchange (docs/performance.md).
 """
 
 from __future__ import annotations
