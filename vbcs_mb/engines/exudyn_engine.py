@@ -36,7 +36,7 @@ equilibrium on rigid smooth ground; contact forces pressing down, weight include
 The exchange between steps is compiled (:mod:`.exudyn_exchange`). Newton: one iteration a step
 nearly always (the Jacobian refreshed when a step needs a second), its convergence test on every
 8th step only (:class:`.exudyn_solver.NewtonCheck`; every step when Exudyn's own contact acts).
-Measured (Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load ~1, wall): ~505-575 us a
+Measured (Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load 1-2): ~540 us of CPU a
 step, of which ~245 us one residual evaluation (1.13 a step), ~65 us the sparse solve, ~70 us Python
 and exchange (docs/performance.md).
 """
