@@ -83,13 +83,13 @@ class NewtonCheck:
     Jacobian the model is so nearly linear that the first iteration passes the test on ~99 % of
     steps (1.01 iterations a step), so r1 costs a whole residual (the 250 cable elements, the
     connectors: ~45 % of a Case 2 step) to learn what is nearly always known. Here that
-    evaluation runs on every ``every``-th step only (and on any step Exudyn iterates again, where
-    it is needed): such a step takes Exudyn's whole test, and its failure refreshes the Jacobian
-    as before (``maxModifiedNewtonIterations = 0``); the steps between take their one iteration.
-    The Jacobian goes stale gradually (the cables' axial force), so the steps between differ from
-    the tested ones by the few steps by which a refresh comes later: Case 2 (2000 steps) against
-    fully converged full Newton, the midspan accelerations 1.64e-4 of their peak off with the test
-    every step, 1.78e-4 every 10th; docs/performance.md.
+    evaluation runs on every ``every``-th step only: such a step takes Exudyn's whole test and
+    iterates as long as it needs, its failure refreshing the Jacobian as before
+    (``maxModifiedNewtonIterations = 0``); the steps between are accepted after their one
+    iteration. The Jacobian goes stale gradually (the cables' axial force), so what changes is
+    that a refresh may come up to ``every - 1`` steps later: Case 2 (2000 steps) against fully
+    converged full Newton, the accelerations 1.64e-4 of their peak off with the test on every
+    step, 1.55e-4 on every 8th (docs/performance.md).
 
     Only for a model whose items have no discontinuous iteration (no contact objects): Exudyn 1.13
     calls the PostNewton user function whenever a residual user function is set, and this one
