@@ -453,3 +453,25 @@ def test_newton_refreshes_a_stale_jacobian_and_gives_full_newtons_answer(monkeyp
     _, ref = crossing()
     j = e.channel_names.index("span1.mid.acc")
     assert np.max(np.abs(rows[:, j] - ref[:, j])) < 1e-4 * np.max(np.abs(ref[:, j]))
+
+
+def test_a_ctrl_c_inside_the_newton_check_stops_the_run_as_a_ctrl_c(monkeypatch):
+    # Exudyn calls the check's residual function back from inside its Newton iteration, where a Ctrl-C is
+    # most likely to land (a residual is most of a step): it must reach the caller as KeyboardInterrupt,
+    # not as a solver failure the loop would report and carry on from
+    import vbcs_mb.engines.exudyn_solver as es
+
+    calls, real = [0], es.NewtonCheck._residual
+
+    def interrupted(self, *a):
+        calls[0] += 1
+        if calls[0] == 3:
+            raise KeyboardInterrupt
+        return real(self, *a)
+
+    monkeypatch.setattr(es.NewtonCheck, "_residual", interrupted)
+    e = ExudynEngine(setup(vehicle("sdof"), ne=4, t_end=0.05))
+    with pytest.raises(KeyboardInterrupt):
+        for _ in range(e.setup.n_steps):
+            e.step()
+    assert calls[0] == 3
