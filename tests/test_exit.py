@@ -60,3 +60,14 @@ def test_the_program_writes_what_main_writes(tmp_path):
     for m in (ma, mb):
         del m["pid"], m["written"], m["command"]
     assert ma == mb
+
+
+def test_a_ctrl_c_while_leaving_ends_the_wait_in_one_line(tmp_path):
+    """A tired user's second Ctrl-C while a thread that is not a daemon still runs: exit 130, one line, no traceback."""
+    r = _child("import os, signal, threading, time\n"
+               "from vbcs_mb.cli import leave\n"
+               "threading.Thread(target=time.sleep, args=(30,)).start()\n"
+               "threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+               "leave(0)\n", tmp_path)
+    assert (r.returncode, r.stdout) == (130, "")
+    assert r.stderr == "vbcs: interrupted while finishing (threads and exit handlers left unfinished)\n"

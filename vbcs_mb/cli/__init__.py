@@ -100,20 +100,25 @@ def leave(code) -> None:
     tear down), time in which the user waits and nothing is written. Every command closes the files it
     writes itself (a result folder is complete before its command returns: vbcs_mb/resultfolder.py), so
     nothing is lost; what is not run is the ``__del__`` of objects still alive at exit. A flush of
-    stdout that fails (a closed pipe) gives exit code 120, as in Python's own exit. Only for the
+    stdout that fails (a closed pipe) gives exit code 120, as in Python's own exit; a Ctrl-C while the
+    threads are joined or the handlers run ends the wait with one line and exit code 130. Only for the
     program: :func:`main` called in a process (the tests, a notebook) returns its code as before."""
     import atexit
     import threading
 
     code = 0 if code is None else int(code)
-    shutdown = getattr(threading, "_shutdown", None)
-    if shutdown is not None:
-        shutdown()
-    else:  # another Python's layout: join the threads that are not daemons
-        for t in threading.enumerate():
-            if t is not threading.current_thread() and not t.daemon:
-                t.join()
-    atexit._run_exitfuncs()
+    try:
+        shutdown = getattr(threading, "_shutdown", None)
+        if shutdown is not None:
+            shutdown()
+        else:  # another Python's layout: join the threads that are not daemons
+            for t in threading.enumerate():
+                if t is not threading.current_thread() and not t.daemon:
+                    t.join()
+        atexit._run_exitfuncs()
+    except KeyboardInterrupt:  # a Ctrl-C while threads or exit handlers finish: stop waiting, say so in one line
+        print("vbcs: interrupted while finishing (threads and exit handlers left unfinished)", file=sys.stderr)
+        code = 130
     for stream in (sys.stdout, sys.stderr):
         try:
             if stream is not None:
