@@ -34,10 +34,11 @@ coupler-driven deviation for the others). Outputs follow
 :func:`~vbcs_mb.engines.base.channel_names`: displacements up, from static
 equilibrium on rigid smooth ground; contact forces pressing down, weight included.
 The exchange between steps is compiled (:mod:`.exudyn_exchange`). Newton: one iteration a step
-nearly always (the Jacobian refreshed when a step needs a second, :mod:`.exudyn_solver`). Measured
-(Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load 10-13, CPU time): ~700-850 us a
-step, of which ~100 us Python and exchange; the rest is Exudyn's two residual evaluations and one
-solve a step (docs/performance.md).
+nearly always (the Jacobian refreshed when a step needs a second), its convergence test on every
+8th step only (:class:`.exudyn_solver.NewtonCheck`; every step when Exudyn's own contact acts).
+Measured (Case 2, 80 wheels, 250 elements, dt = 1 ms, 2-core EPYC at load 1-2): ~540 us of CPU a
+step, of which ~245 us one residual evaluation (1.13 a step), ~65 us the sparse solve, ~70 us Python
+and exchange (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from .base import channel_names
 from .exudyn_bridge import add_bridge
 from .exudyn_contact import check_exchange, law_forces
 from .exudyn_stations import ExudynStations
-from .exudyn_solver import ExudynDiverged, ExudynSolverError, _Quiet, _settings  # noqa: F401 - re-exported
+from .exudyn_solver import ExudynDiverged, ExudynSolverError, NewtonCheck, _Quiet, _settings  # noqa: F401 - re-exported
 from .exudyn_vehicle import K_TIE, K_TIE_X, TAU_TIE, add_vehicle, static_state
 
 
@@ -160,6 +161,8 @@ class ExudynEngine:
                              f"{str(e).splitlines()[0] if str(e) else ''})") from None
         self.solver.it.currentStepSize = self.dt
         self.solver.FinishStep(mbs, self.ss)
+        # the convergence test on every 8th step (NewtonCheck); every step where Exudyn's own contact acts
+        self._check = NewtonCheck(self.solver, mbs) if not mono else None
 
     # ---------------------------------------------------------------- exchange
     def _read(self):
@@ -272,6 +275,8 @@ class ExudynEngine:
             solver.it.currentStepIndex = self.k + 1
             if self.vm.lead is not None and not self.motion.constant_speed:  # carriage 1 held at s(t1)
                 mbs.SetObjectParameter(self.vm.lead, "offset", float(self.motion.position(t1)))
+            if self._check is not None:
+                self._check.begin(self.k + 1)
             solver.InitializeStep(mbs, ss)
             ok = solver.DiscontinuousIteration(mbs, ss)
             if ok:

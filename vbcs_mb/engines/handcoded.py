@@ -26,7 +26,6 @@ from . import banded as bd
 from . import contact, jit, stationrows
 from .warm import first_run_in_python
 from .base import channel_names
-from . import stepcall
 from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
@@ -119,9 +118,12 @@ class HandcodedEngine:
         u0 = np.zeros(self.n)
         r0 = self.rough.evaluate(self.vs.contact_x)[0]  # the profile as the steps see it (averaged)
         u0[nb:] = static_start(self.vs, r0)
-        self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
-        c = self.coupling
-        jit.impl(contact.init)(c.law, c.sc, c.cbuf, 0.0)
+        with jit.plain_python(integrator in COMPILED):  # the start's calls, once: a compiled loop steps on
+            self._contact_forces = jit.impl(contact_forces)
+            self.state = self.integrator.start(0.0, u0, np.zeros(self.n))
+            c = self.coupling
+            jit.impl(contact.init)(c.law, c.sc, c.cbuf, 0.0)
+        self._contact_forces = jit.impl(contact_forces)
         self._guard = Guard(self.channel_names, setup.bridge, roughness_bound(setup), static_scale(setup))
         self._decks = {}
         self._prepare_compiled()
@@ -209,6 +211,8 @@ class HandcodedEngine:
                 self._check()
             return
         if self._step1 is None:
+            from . import stepcall  # the step-by-step calls: not imported by a run in blocks (~5 ms)
+
             stepcall.attach(self)
         bad = self._step1(self._pack, k - 1, GUARD_EVERY)  # one compiled call (.stepcall), checked as advance checks
         self._sampled = k  # the call sampled the step's row too: sample() returns it
@@ -274,6 +278,8 @@ class HandcodedEngine:
         self._advance(0, 0, self.setup.dt, self._S, self.coupling, self._fx(), self._bands, self._smp,
                       self._step_row, False, self._limits, 0)
         if jit._compiled_only and not self.python:  # a paced loop: its step-by-step calls now too, not at step 1
+            from . import stepcall
+
             stepcall.attach(self)
 
     def _check(self) -> None:
@@ -309,6 +315,8 @@ class HandcodedEngine:
         """(w, w_dot) of every contact at the end of the next step, before its forces are known."""
         if self._method is not None:  # a compiled loop (Newmark has none)
             if self._step1 is None:
+                from . import stepcall
+
                 stepcall.attach(self)
             if self._predict1 is not None:  # not the plain-Python first run: one call, into the pack's W
                 self._predict1(self._pack, self.t + self.setup.dt)
@@ -381,7 +389,8 @@ class HandcodedEngine:
         """The channels now (a buffer the next call overwrites); after a compiled ``step()``, the row it sampled."""
         if self._sampled != self.k:
             u, v, a = self.state.u, self.state.v, self.state.a
-            self._fill_row(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof,
-                           self._law.at(self.t), self.w, self.R)
+            fill = self._fill_row if self.k or self._method is None else jit.once(self._fill_row)  # the start's row
+            fill(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof, self._law.at(self.t),
+                 self.w, self.R)
             self._sampled = self.k
         return self._row if self._stations is None else self._stations.narrow(np.array([self.t]), self._row[None])[0]

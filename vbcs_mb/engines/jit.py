@@ -22,7 +22,8 @@ numba.cpython, the typed containers...): 0.3 s of CPU on the first cached functi
 process, more than a whole Case 1 run. Loading machine code needs none of them, only
 numba's runtime (NRT) for the arrays a kernel allocates. :func:`install` makes the cache of
 *our* kernels initialise just that (:func:`_lean_load`); a compile (a cache miss) refreshes
-the compiler itself, as before. ``VBCS_NUMBA_FULL_REFRESH=1`` turns this off.
+the compiler itself, as before. ``VBCS_NUMBA_FULL_REFRESH=1`` turns this off. What else a load skips
+(the runtime's compile, the linking module's parse): :mod:`.loading`.
 """
 
 from __future__ import annotations
@@ -72,22 +73,6 @@ def _wrap(base):
                                                    "from_function": from_function})
 
 
-def _lean_load(full):
-    """numba's ``Cache.load_overload`` that, for this package's kernels, initialises only the runtime
-    instead of refreshing the whole compiler (module docstring); ``full`` is numba's own."""
-    from numba.core.runtime import nrt
-
-    def load_overload(self, sig, target_context):
-        if not type(getattr(self._impl, "locator", None)).__name__.startswith("Vbcs"):
-            return full(self, sig, target_context)
-        nrt.rtsys.initialize(target_context)
-        with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
-
-    load_overload.full = full
-    return load_overload
-
-
 @functools.lru_cache(maxsize=None)
 def install() -> bool:
     """Put the stamped locators first in numba's list and make their loads lean (once); False if
@@ -105,7 +90,9 @@ def install() -> bool:
         return False
     classes[:0] = wrapped
     if lean:
-        cache.load_overload = _lean_load(cache.load_overload)
+        from .loading import lean_load
+
+        cache.load_overload = lean_load(cache.load_overload)
     _quiet_saves(cache)
     return True
 
@@ -243,6 +230,33 @@ class compiled_only:
         if self.on:
             _compiled_only.pop()
         return False
+
+
+class plain_python:
+    """``with plain_python(on):`` Python callers get the plain-Python kernels (:func:`impl`) inside, the mode before
+    after it. For the calls a run makes once (a build's first step, from Python, of an engine a compiled loop
+    then steps): each compiled kernel's first call loads its machine code from numba's cache (~5-10 ms with
+    the dispatcher's typing), while the same operations in plain Python take 0.02-6 ms on Case 1 and Case 2
+    (Case 2's 80 contacts the longest), and give the same numbers (the kernels' rule: :func:`python`)."""
+
+    def __init__(self, on: bool = True):
+        self.on = bool(on)
+
+    def __enter__(self):
+        self._before = list(_python_mode)
+        if self.on and not _compiled_only:  # compiling every kernel a run may call (the warm-up): compiled here too
+            set_python_mode(True)
+        return self
+
+    def __exit__(self, *exc):
+        _python_mode[:] = self._before
+        return False
+
+
+def once(k):
+    """What a Python caller calls for kernel ``k`` called once a run (:class:`plain_python`): its plain-Python
+    version, or ``k`` itself where every kernel compiles (:class:`compiled_only`)."""
+    return k if _compiled_only else python(k)
 
 
 def set_python_mode(on: bool) -> None:
