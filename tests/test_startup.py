@@ -243,3 +243,14 @@ def test_progress_lines_show_on_a_terminal_and_never_with_quiet(monkeypatch, cap
     capsys.readouterr()
     jit.notice("vbcs: compiling")
     assert capsys.readouterr().err == ""
+
+
+def test_warmup_says_its_usage_and_refuses_an_unknown_integrator_in_one_line(capsys):
+    from vbcs_mb import warmup
+
+    assert warmup.main(["--help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: python -m vbcs_mb.warmup [INTEGRATOR ...]  (of "
+                                              "central_difference, cr, newmark;")
+    assert warmup.main(["central_difference", "rk4"]) == 2
+    assert capsys.readouterr().err == ("vbcs_mb.warmup: unknown integrator 'rk4': expected one of "
+                                       "central_difference, cr, newmark\n")

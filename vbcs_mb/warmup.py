@@ -57,6 +57,17 @@ def main(argv=None) -> int:
     from .engines.warm import pid_file
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    from .engines.integrators import INTEGRATORS
+
+    if any(a in ("-h", "--help") for a in argv):
+        print(f"usage: python -m vbcs_mb.warmup [INTEGRATOR ...]  (of {', '.join(sorted(INTEGRATORS))}; "
+              "default central_difference): compile the engine's kernels into numba's cache")
+        return 0
+    unknown = [a for a in argv if a not in INTEGRATORS]
+    if unknown:
+        print(f"vbcs_mb.warmup: unknown integrator {unknown[0]!r}: expected one of {', '.join(sorted(INTEGRATORS))}",
+              file=sys.stderr)
+        return 2
     try:
         warm(tuple(argv) or ("central_difference",))
     finally:
