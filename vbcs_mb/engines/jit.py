@@ -243,13 +243,20 @@ class plain_python:
         self.on = bool(on)
 
     def __enter__(self):
-        self._before = list(_python_mode)
+        import numpy as np
+
+        self._before, self._errors = list(_python_mode), None
         if self.on and not _compiled_only:  # compiling every kernel a run may call (the warm-up): compiled here too
             set_python_mode(True)
+            self._errors = np.seterr(all="ignore")  # silent like the compiled code: a non-finite start is the guard's
         return self
 
     def __exit__(self, *exc):
+        import numpy as np
+
         _python_mode[:] = self._before
+        if self._errors is not None:
+            np.seterr(**self._errors)
         return False
 
 
