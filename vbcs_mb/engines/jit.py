@@ -302,7 +302,7 @@ def notice(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
 
-COMPILE_ESTIMATE = "10-15 s"  # the first run's compile on a 2-core machine (docs/performance.md)
+COMPILE_ESTIMATE = "30-50 s"  # the first run's compile on a 2-core machine (docs/performance.md: 33-37 s of CPU for a Case 1 engine's loop, the warm-up 53 s at load ~3)
 
 
 @functools.lru_cache(maxsize=None)
