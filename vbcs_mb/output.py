@@ -92,13 +92,13 @@ class TimeseriesWriter:
                 raise OutputError(self.failed) from None
             self.rows += len(block)
 
-    def close(self, sync: bool = False) -> None:
-        """Close the file; with ``sync`` flushed to the disk first (fsync). A result's file needs no fsync for the
+    def close(self) -> None:
+        """Close the file, without an fsync. A result's file needs none for the
         folder rule (:mod:`vbcs_mb.resultfolder`: a folder named like a result is whole): a process that dies,
         however it dies, leaves what it wrote with the kernel, which writes it out. What an fsync of this file
         alone would add is a guarantee against a power cut, which it cannot give without the summary's and the
         folder's rename synced too (they never were); it cost ~35 ms of a Case 2 run (14.7 MB)."""
-        self._f.close(sync=sync)
+        self._f.close()
 
 
 def read_timeseries(path) -> dict:

@@ -21,7 +21,7 @@ its compiler, importing and registering every typing and lowering rule it has (n
 numba.cpython, the typed containers...): 0.3 s of CPU on the first cached function of a
 process, more than a whole Case 1 run. Loading machine code needs none of them, only
 numba's runtime (NRT) for the arrays a kernel allocates. :func:`install` makes the cache of
-*our* kernels initialise just that (:func:`_lean_load`); a compile (a cache miss) refreshes
+*our* kernels initialise just that (:func:`.loading.lean_load`); a compile (a cache miss) refreshes
 the compiler itself, as before. ``VBCS_NUMBA_FULL_REFRESH=1`` turns this off. What else a load skips
 (the runtime's compile, the linking module's parse): :mod:`.loading`.
 """
