@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from conftest import Smooth, defaults, run_engine
 from scipy.integrate import solve_ivp
 
@@ -96,3 +98,27 @@ def test_integrators_agree_on_case1():
     peaks["cd"] = -run_engine(HandcodedEngine(case1_setup(), "central_difference", modal_cutoff_hz=300.0))[
         "span1.mid.disp"].min()
     assert max(peaks.values()) / min(peaks.values()) - 1 < 1e-3, peaks
+
+
+def _bisection(z, predicted_damping):
+    """critical_omega as it was written: one 3x3 eigenvalue problem a level."""
+    from vbcs_mb.engines.stability import spectral_radius
+
+    lo, hi = 0.0, 4.0
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if spectral_radius(mid, z, predicted_damping) <= 1.0 + 1e-12 else (lo, mid)
+    return lo
+
+
+@given(st.lists(st.floats(0.0, 5.0) | st.floats(1e-9, 1e-2), min_size=1, max_size=6), st.booleans())
+@settings(max_examples=15, deadline=None)
+def test_batched_critical_omegas_are_the_bisection_to_the_bit(zs, predicted):
+    """The batched bisection (every midpoint of three levels in one stacked eigvals) decides as the scalar one
+    and ends on the same double; the scheme's limit 2 (damping at v_{n+1}) and the stricter predicted-damping one."""
+    from vbcs_mb.engines.stability import critical_omegas
+
+    got = critical_omegas(zs, predicted)
+    assert [float(g) for g in got] == [_bisection(z, predicted) for z in zs]
+    if not predicted:
+        assert np.allclose(got, 2.0, rtol=0, atol=1e-11)

@@ -29,13 +29,14 @@ from .base import channel_names
 from .coupling import ContactEvents, RoughnessTable, contact_forces, make_coupling, trailing
 from .integrators import INTEGRATORS, BandedSystem
 from .modes import _span_modes, blocks, cutoff
-from .stability import contact_stiffening, critical_omega, modal_damping
+from .stability import contact_stiffening, critical_omegas, modal_damping
 from .stepping import ADVANCE, CENTRAL_DIFFERENCE, CHEN_RICLES, fill_row
 
 COMPILED = {"central_difference": CENTRAL_DIFFERENCE, "cr": CHEN_RICLES}  # integrators with a compiled loop
 
 GUARD_EVERY = 32  # steps between the engine's own divergence checks
-_critical_omega = functools.lru_cache(maxsize=1024)(critical_omega)  # a bisection, 3 ms: once per damping ratio
+# the bisections of a build's highest modes, batched (8 ms), once per set of damping ratios (a verified run's builds)
+_critical_omegas = functools.lru_cache(maxsize=256)(lambda zs: tuple(critical_omegas(zs)))
 
 
 class BridgeBasis:
@@ -155,7 +156,8 @@ class HandcodedEngine:
         z = np.where(wc > 0, z * w / np.maximum(wc, 1e-300), z)  # the same damping coefficient 2 z w
         w = wc
         top = np.argsort(w)[-5:]  # the scheme's limit w dt < 2 does not depend on z: the highest modes bind
-        crits = np.array([_critical_omega(float(z[i])) / w[i] if w[i] > 0 else np.inf for i in top])
+        omegas = dict(zip(top, _critical_omegas(tuple(float(z[i]) for i in top))))
+        crits = np.array([omegas[i] / w[i] if w[i] > 0 else np.inf for i in top])
         i = int(top[np.argmin(crits)])
         crit = float(crits.min())
         if not dt < crit:  # a NaN limit (a NaN mode) is no licence either
