@@ -213,6 +213,41 @@ def test_the_cut_off_rules_read_the_same_shapes_as_their_dense_definition():
     check()
 
 
+def test_a_span_sliced_out_of_the_sparse_bridge_is_the_dense_blocks_to_the_bit():
+    # modes._block slices a block of consecutive DOFs out of the sparse K, M and interpolation rows; the way it
+    # replaced: dense K, M indexed by np.ix_ and I.tocsc()[:, d].tocsr(). The same bytes of K, M (so the same
+    # eigh), the same stored entries in the same order (so the same products), on bridges drawn over spans,
+    # mesh, continuity and gap
+    import numpy as np
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from vbcs_mb.bridge.fe import assemble
+    from vbcs_mb.bridge.spec import BridgeSpec
+    from vbcs_mb.engines import modes
+
+    @settings(max_examples=12, deadline=None)
+    @given(st.integers(1, 5), st.integers(2, 30), st.booleans(), st.sampled_from([0.01, 0.5]))
+    def check(spans, ne, continuous, gap):
+        bridge = BridgeSpec(spans, 25.0, 2303.0, 8.323e9, elements_per_span=ne, gap=gap, continuous=continuous)
+        beam = assemble(bridge)
+        xs = np.linspace(-1.0, bridge.length + 1.0, 7 * ne + 3)
+        I, Imid = beam.interpolation(xs), beam.interpolation(bridge.midspans())
+        K, M = beam.K.toarray(), beam.M.toarray()
+        for d in modes.blocks(beam):
+            Kd, Md, J = modes._block(beam, I, Imid, d)
+            assert Kd.tobytes() == np.ascontiguousarray(K[np.ix_(d, d)]).tobytes()
+            assert Md.tobytes() == np.ascontiguousarray(M[np.ix_(d, d)]).tobytes()
+            phi = np.random.default_rng(len(d)).standard_normal((len(d), 3))
+            for a, X in zip(J, (I, Imid)):
+                b = X.tocsc()[:, d].tocsr()
+                assert [x.tolist() for x in (a.indptr, a.indices, a.data)] == [x.tolist() for x in (b.indptr, b.indices,
+                                                                                                    b.data)]
+                assert (a @ phi).tobytes() == (b @ phi).tobytes()
+
+    check()
+
+
 def test_a_verified_run_without_a_recording_runs_each_step_once(monkeypatch, tmp_path):
     # the reported run is repeated only for a recorder (rerun, the live view); and its builds share the cut-off
     from vbcs_mb import api, run

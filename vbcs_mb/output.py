@@ -67,17 +67,32 @@ class AppendFile:
 
 class TimeseriesWriter:
     """CSV with a header row; first column ``t`` (s). A failed write raises :class:`OutputError`; the
-    file then holds every row before that block (valid CSV) and later writes are refused the same way."""
+    file then holds every row before that block (valid CSV) and later writes are refused the same way.
 
-    def __init__(self, path, names):
+    ``behind=True``: each block is formatted and appended in a thread of its own while the caller goes on
+    (:class:`~vbcs_mb.csvqueue.Behind`), its rows left as they are until the next :meth:`write` or
+    :meth:`wait`; a failure is raised by the next of them. The same bytes."""
+
+    def __init__(self, path, names, behind: bool = False):
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise OutputError(f"cannot write {self.path}: {e.strerror or e}") from None
         self._f = AppendFile(self.path, ",".join(names) + "\n")
-        self.rows = 0
+        self._rows = 0
         self.failed = None  # why writing failed, once it has
+        self._behind = None
+        if behind:
+            from .csvqueue import Behind
+            from .csvtext import rows_bytes
+
+            self._behind = Behind(self._f.append, lambda block: rows_bytes(block, threads=1))
+
+    @property
+    def rows(self) -> int:
+        """Rows in the file (handed over and not yet appended: not counted)."""
+        return self._rows + (self._behind.rows if self._behind is not None else 0)
 
     def write(self, block: np.ndarray) -> None:
         if len(block):
@@ -86,19 +101,38 @@ class TimeseriesWriter:
             if self.failed:
                 raise OutputError(self.failed)
             try:
+                if self._behind is not None:
+                    self._behind.put(block)
+                    return
                 self._f.append(rows_bytes(block))
             except OutputError as e:
                 self.failed = f"{e} (after {self.rows} rows)"
                 raise OutputError(self.failed) from None
-            self.rows += len(block)
+            self._rows += len(block)
+
+    def wait(self) -> None:
+        """Every block handed over in the file (``behind``); raises :class:`OutputError` as :meth:`write`."""
+        if self.failed:
+            raise OutputError(self.failed)
+        if self._behind is not None:
+            try:
+                self._behind.wait()
+            except OutputError as e:
+                self.failed = f"{e} (after {self.rows} rows)"
+                raise OutputError(self.failed) from None
 
     def close(self) -> None:
-        """Close the file, without an fsync. A result's file needs none for the
-        folder rule (:mod:`vbcs_mb.resultfolder`: a folder named like a result is whole): a process that dies,
-        however it dies, leaves what it wrote with the kernel, which writes it out. What an fsync of this file
-        alone would add is a guarantee against a power cut, which it cannot give without the summary's and the
-        folder's rename synced too (they never were); it cost ~35 ms of a Case 2 run (14.7 MB)."""
-        self._f.close()
+        """Close the file, without an fsync (a block handed over still appended first, ``behind``). A
+        result's file needs no fsync for the folder rule (:mod:`vbcs_mb.resultfolder`: a folder named like a
+        result is whole): a process that dies, however it dies, leaves what it wrote with the kernel, which
+        writes it out. What an fsync of this file alone would add is a guarantee against a power cut, which
+        it cannot give without the summary's and the folder's rename synced too (they never were); it cost
+        ~35 ms of a Case 2 run (14.7 MB)."""
+        try:
+            if self._behind is not None:
+                self._behind.close()
+        finally:
+            self._f.close()
 
 
 def read_timeseries(path) -> dict:

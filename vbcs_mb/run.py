@@ -18,6 +18,7 @@ summary is written; ``diverged`` and ``failed`` then raise (:class:`DivergedErro
 from __future__ import annotations
 
 import inspect
+import os
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -65,7 +66,6 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     data = np.empty((n + 1, len(names)))
     ne = len(engine.channel_names) + 1
     guard = Guard(names[1:], setup.bridge, roughness_bound(setup), static_scale(setup))
-    writer = TimeseriesWriter(Path(out) / "timeseries.csv", names) if out is not None else None
 
     def record(k):
         data[k, 0], data[k, 1:ne] = engine.t, engine.sample()
@@ -80,6 +80,9 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     record(0)
     good, status, reason = _checked(guard, data, -1, 0, engine)  # a start that is not physical: no step
     blocks = driver is None and on_step is None and not realtime and hasattr(engine, "advance")
+    # a block's text formatted beside the next block's steps (both compiled, without the GIL), where it can be
+    behind = blocks and out is not None and (os.cpu_count() or 1) > 1 and not _python_mode()
+    writer = TimeseriesWriter(Path(out) / "timeseries.csv", names, behind=behind) if out is not None else None
     takes_row = on_step is not None and _takes_row(on_step)
 
     def checkpoint() -> bool:
@@ -157,13 +160,15 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
             try:
                 if not writer.failed:
                     writer.write(data[written:good + 1])
+                    writer.wait()
             except OutputError as e:
                 lost = f"{e}: the run's last rows (to t = {data[good, 0]:.4f} s) are not in it"
                 if status == "complete":
                     status, reason = "failed", lost
                 else:  # stopped for its own reason: that stays the reason, this is added
                     reason = f"{reason}; {lost}" if reason else lost
-            writer.close()
+            finally:
+                writer.close()
     rows = data[: good + 1]
     steps = max(good, 0)  # good = -1: the start itself was not physical (no row is kept)
     t_last = float(rows[-1, 0]) if len(rows) else 0.0
@@ -222,6 +227,13 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     if status == "failed":
         raise RunFailed(reason, result)
     return result
+
+
+def _python_mode() -> bool:
+    """Whether the kernels run as plain Python (a first run): then the text holds the GIL, nothing to overlap."""
+    from .engines.jit import python_mode
+
+    return python_mode()
 
 
 def _takes_row(hook) -> bool:

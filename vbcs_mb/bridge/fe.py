@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from ..memo import by_identity
 from .geometry import hermite, k_e, locate, m_e
 from .spec import BridgeSpec
 
@@ -59,8 +60,11 @@ class BeamModel:
         return sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(len(e), self.n))
 
 
+@by_identity
 def assemble(spec: BridgeSpec) -> BeamModel:
-    """Assemble M and K of all spans and remove the support deflections."""
+    """Assemble M and K of all spans and remove the support deflections. Remembered for the last few specs
+    (a frozen :class:`BridgeSpec`, by identity: :mod:`vbcs_mb.memo`): a run's cut-off, engine and summary
+    share one model (3 assemblies, ~4 ms each for Case 2, were one). So the model is shared: never changed."""
     ne, L = spec.elements_per_span, spec.span_length
     h = L / ne
     if spec.continuous:

@@ -146,20 +146,35 @@ def _shapes(bridge) -> list:
     from ..bridge.fe import assemble
 
     beam = assemble(bridge)
-    M, K = beam.M.toarray(), beam.K.toarray()
     xs = np.concatenate([np.linspace(a, a + bridge.span_length, 4 * bridge.elements_per_span + 1)
                          for a in bridge.span_starts()])
-    I, Imid = beam.interpolation(xs).tocsc(), beam.interpolation(bridge.midspans()).tocsc()
+    I, Imid = beam.interpolation(xs), beam.interpolation(bridge.midspans())
     out = []
     for d in blocks(beam):
-        Kd, Md = np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)])
+        Kd, Md, Jd = _block(beam, I, Imid, d)
         lam, phi = _span_modes(Kd.tobytes(), Md.tobytes(), len(d))
         shapes = []
-        for J in (I[:, d].tocsr(), Imid[:, d].tocsr()):
+        for J in Jd:
             on = np.flatnonzero(np.diff(J.indptr))  # the positions on this block
             shapes.append(np.asarray(J[on] @ phi))
         out.append((lam, *shapes))
     return out
+
+
+def _block(beam, I, Imid, d):
+    """Block ``d`` (free DOFs) of the bridge: its dense K and M and the interpolation rows' columns of it (CSR:
+    each row's entries in column order, the stored zeros kept). A block of consecutive DOFs (a separate span)
+    is sliced out of the sparse matrices; the same entries, in the same order, as a dense K or M indexed by
+    ``np.ix_(d, d)`` and ``I.tocsc()[:, d].tocsr()`` (``tests/test_modes.py``), at a fraction of the cost
+    (Case 2: ~12 ms of its 5 spans, two 500 x 500 dense copies among it)."""
+    if len(d) and d[-1] - d[0] + 1 == len(d):
+        a, b = int(d[0]), int(d[-1]) + 1
+        J = [X[:, a:b] for X in (I, Imid)]
+        return beam.K[a:b, a:b].toarray(), beam.M[a:b, a:b].toarray(), [X if X.has_sorted_indices else X.sorted_indices()
+                                                                          for X in J]
+    K, M = beam.K.toarray(), beam.M.toarray()
+    return (np.ascontiguousarray(K[np.ix_(d, d)]), np.ascontiguousarray(M[np.ix_(d, d)]),
+            [X.tocsc()[:, d].tocsr() for X in (I, Imid)])
 
 
 def blocks(beam) -> list:

@@ -194,14 +194,14 @@ def _advance(step, touchdown, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, lim
     return m, -1
 
 
-@kernel(error_model="numpy")
+@kernel(error_model="numpy", nogil=True)  # no GIL: the CSV text is formatted beside it (csvqueue)
 def advance_central_difference(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_central_difference`."""
     return _advance(step_central_difference, touchdown_central_difference, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
                     every)
 
 
-@kernel(error_model="numpy")
+@kernel(error_model="numpy", nogil=True)  # no GIL: the CSV text is formatted beside it (csvqueue)
 def advance_chen_ricles(k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits, every):
     """:func:`_advance` by :func:`step_chen_ricles`."""
     return _advance(step_chen_ricles, touchdown_chen_ricles, k0, m, dt, S, cpl, fx, bands, smp, rows, keep, limits,
