@@ -53,3 +53,32 @@ def test_kept_runtime_and_symbols_load_the_same_kernel_and_link_it(tmp_path):
     nrt.write_bytes(nrt.read_bytes()[:-1])
     assert _child(tmp_path) == f"{EXPECTED} False True True"
     assert len(_read(nrt)) == 2 and kept("*.tmp") == []
+
+
+# a fresh process: banded._matvec's cached code loaded ahead in a thread (loading.prefetch), then called
+PREFETCH = r"""
+import numpy as np
+from vbcs_mb.engines import banded, loading
+k = banded._matvec
+loading.prefetch([k]).join()
+ahead = len(k.signatures)
+ab, hi, x, out = np.array([[2.0, 3.0, 4.0], [1.0, 5.0, 0.0]]), np.array([1, 1, 0]), np.array([1.0, 2.0, 3.0]), np.empty(3)
+k(ab, hi, x, out)
+print(out.tolist(), ahead, len(k.signatures), sum(k._cache_misses.values()))
+"""
+
+
+def test_a_prefetch_loads_what_the_cache_holds_and_never_compiles(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "VBCS_KERNELS": "compiled"}
+    env.pop("VBCS_NUMBA_FULL_REFRESH", None)
+
+    def child():
+        r = subprocess.run([sys.executable, "-c", PREFETCH], cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    # an empty cache: nothing loaded ahead (no compile in the thread); the call compiles, as without it
+    assert child() == "[4.0, 22.0, 22.0] 0 1 1"
+    # cached: loaded ahead, and the call finds it (no miss, no second signature), the same numbers
+    assert child() == "[4.0, 22.0, 22.0] 1 1 0"

@@ -248,6 +248,32 @@ def test_a_span_sliced_out_of_the_sparse_bridge_is_the_dense_blocks_to_the_bit()
     check()
 
 
+def test_the_static_crawls_influence_lines_are_the_dense_bands_solve_to_the_bit():
+    # analysis.midspan_influence reads K's band off the sparse diagonals; the way it replaced: banded.band of a
+    # dense copy. The same band, so the same Cholesky and G, on bridges drawn over spans, mesh, continuity, gap
+    import numpy as np
+    import scipy.linalg as sl
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from vbcs_mb.analysis import midspan_influence
+    from vbcs_mb.bridge.fe import assemble
+    from vbcs_mb.bridge.spec import BridgeSpec
+    from vbcs_mb.engines.banded import band
+
+    @settings(max_examples=12, deadline=None)
+    @given(st.integers(1, 5), st.integers(2, 30), st.booleans(), st.sampled_from([0.01, 0.5]))
+    def check(spans, ne, continuous, gap):
+        bridge = BridgeSpec(spans, 25.0, 2303.0, 8.323e9, elements_per_span=ne, gap=gap, continuous=continuous)
+        beam = assemble(bridge)
+        G = sl.cho_solve_banded((sl.cholesky_banded(band(beam.K).ab, lower=True), True),
+                                beam.interpolation(bridge.midspans()).toarray().T)
+        G = np.vstack([G, np.zeros((1, G.shape[1]))])
+        assert midspan_influence(bridge).tobytes() == G.tobytes() and midspan_influence(bridge).shape == G.shape
+
+    check()
+
+
 def test_a_verified_run_without_a_recording_runs_each_step_once(monkeypatch, tmp_path):
     # the reported run is repeated only for a recorder (rerun, the live view); and its builds share the cut-off
     from vbcs_mb import api, run

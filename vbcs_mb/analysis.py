@@ -23,6 +23,7 @@ import scipy.linalg as sl
 
 from .bridge.fe import assemble
 from .filters import butter_sos, sosfiltfilt
+from .memo import by_identity
 from .vehicle.matrices import vehicle_system
 
 
@@ -33,15 +34,11 @@ def quasi_static_midspan(vehicle, bridge, speed, t, motion=None) -> np.ndarray:
     By Maxwell's reciprocity (K symmetric) the midspan deflection under a unit load at x is the
     deflection at x under a unit load at midspan, ``N(x) G`` with ``G = K^-1 I_mid^T``: one
     solve per span, then the contacts' loads times that influence line at their positions."""
-    beam = assemble(bridge)
+    beam, G = assemble(bridge), midspan_influence(bridge)
     P = vehicle_system(vehicle).static_loads
-    from .engines.banded import band
     from .engines import jit
     from .engines.coupling import influence_sum
 
-    G = sl.cho_solve_banded((sl.cholesky_banded(band(beam.K).ab, lower=True), True),
-                            beam.interpolation(bridge.midspans()).toarray().T)
-    G = np.ascontiguousarray(np.vstack([G, np.zeros((1, G.shape[1]))]))  # row n: a removed (support) DOF
     out = np.zeros((len(t), G.shape[1]))
     geo = np.array([bridge.pitch, bridge.span_length, bridge.elements_per_span, bridge.spans, beam.h])
     t = np.asarray(t, dtype=float)
@@ -50,6 +47,24 @@ def quasi_static_midspan(vehicle, bridge, speed, t, motion=None) -> np.ndarray:
                   np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(P, dtype=float), G,
                   np.ascontiguousarray(beam.elem_dofs, dtype=np.int64), geo, out)
     return out
+
+
+@by_identity
+def midspan_influence(bridge) -> np.ndarray:
+    """G = K^-1 I_mid^T (m/N, (n + 1, spans)): each midspan's deflection under a unit load at every free DOF
+    (Maxwell), row n a removed (support) DOF, 0. One banded Cholesky of K, its band read off the sparse K's
+    diagonals (the values a dense copy's would hold); remembered per bridge (a sweep's runs share it), so not to
+    be changed (not made read-only, which numba would type, and compile, apart)."""
+    beam = assemble(bridge)
+    K = beam.K
+    r, c = K.nonzero()
+    kd = int(np.max(np.abs(r - c))) if len(r) else 0
+    ab = np.zeros((kd + 1, beam.n))
+    for d in range(kd + 1):
+        ab[d, : beam.n - d] = K.diagonal(-d)
+    G = sl.cho_solve_banded((sl.cholesky_banded(ab, lower=True), True), beam.interpolation(bridge.midspans()).toarray().T)
+    G = np.ascontiguousarray(np.vstack([G, np.zeros((1, G.shape[1]))]))
+    return G
 
 
 def lowpass(x, dt, fc=30.0, order=4) -> np.ndarray:

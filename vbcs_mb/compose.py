@@ -64,6 +64,7 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
 
     named = {"name": name} if name else {}
     with folder(out, "run", log) as tmp:
+        _prefetch(sc, engine, out)
         setup = sc.to_setup()
         check_resources(setup, engine, out=tmp, allow_large=allow_large or sc["run.allow_large"], log=log)
         with recording(rerun, setup, live=live, **named) as rec:  # its processes start first
@@ -84,6 +85,27 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
                     eng.close()
             rec.status(end_state(result))
     return done(result, out, tmp), rec
+
+
+def _prefetch(sc, engine: str, out) -> None:
+    """The cached kernels this run will call, loaded beside its build (:func:`~vbcs_mb.engines.loading.prefetch`):
+    the hand-coded engine's time loop, ``timeseries.csv``'s formatter, the summary's static crawl and filter."""
+    from .engines.coupling import influence_sum
+    from .engines.loading import prefetch
+    from .filters import sosfilt
+
+    kernels = []
+    if engine == "handcoded":
+        from .engines.handcoded import COMPILED
+        from .engines.stepping import ADVANCE
+
+        method = COMPILED.get(sc["handcoded.integrator"])
+        kernels += [ADVANCE[method]] if method is not None else []
+    if out is not None:
+        from .csvtext import _format
+
+        kernels.append(_format)
+    prefetch(kernels + [influence_sum, sosfilt])
 
 
 def _unverified(setup) -> dict:

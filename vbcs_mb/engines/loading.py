@@ -168,3 +168,49 @@ def _write(path: Path, parts) -> None:
             tmp.unlink()
         except OSError:
             pass
+
+
+PREFETCH_KEEP = 2  # cached signatures of one kernel loaded ahead at most (a run's kernels have one each)
+
+
+def prefetch(kernels):
+    """Load the cached machine code of ``kernels`` (this package's dispatchers) in a daemon thread, while the
+    caller builds the run in Python: the link of a kernel's object code (llvmlite, without the GIL) beside the
+    build instead of after it (Case 2's time loop: ~23 ms a load). Only what the kernel's cache index holds
+    for this machine is loaded (a load, never a compile: :func:`_load_cached`); a kernel the run then calls
+    finds its code there, or waits for numba's compiler lock while it is being loaded, or loads it itself as
+    before. Returns the thread (None where there is nothing to load: plain-Python mode)."""
+    import threading
+
+    from . import jit
+
+    if jit.python_mode() or not kernels:
+        return None
+    t = threading.Thread(target=_load_cached, args=(tuple(kernels),), name="vbcs-kernel-prefetch", daemon=True)
+    t.start()
+    return t
+
+
+def _load_cached(kernels) -> None:
+    """Each kernel's cached overloads, loaded as numba's ``Dispatcher.compile`` loads a cache hit, under its
+    compiler lock; any failure leaves the kernel to load (or compile) on its first call, as without this."""
+    from numba.core.compiler_lock import global_compiler_lock
+
+    for d in kernels:
+        try:
+            with global_compiler_lock:
+                cache = d._cache
+                cache = cache._real() if hasattr(cache, "_real") else cache  # jit._LazyCache: set it up now
+                index = cache._cache_file._load_index()
+                for key in list(index)[:PREFETCH_KEEP]:
+                    sig = tuple(key[0])
+                    if sig in d.overloads:
+                        continue
+                    cres = cache.load_overload(sig, d.targetctx)  # None: not for this machine, or unreadable
+                    if cres is None:
+                        continue
+                    if not cres.objectmode:
+                        d.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+                    d.add_overload(cres)
+        except Exception:  # noqa: BLE001 - another numba's layout, a cache folder gone: the first call loads it
+            continue
