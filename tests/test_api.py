@@ -81,6 +81,26 @@ def test_an_absurd_roughness_file_is_refused_before_the_first_step(tmp_path):
     assert sorted(tmp_path.iterdir()) == [prof]  # no result folder, no scratch folder, no lock
 
 
+def test_an_absurd_api_profile_is_refused_in_one_line_without_warnings(tmp_path):
+    # the API's own profile object skips the TOML loader's |r| <= 1 m rule: the build's pre-checks stay silent
+    # (numpy warnings raised as errors here) and the guard refuses at the first step
+    import warnings
+    from dataclasses import replace
+
+    from vbcs_mb.engines import make_engine
+    from vbcs_mb.roughness import TabulatedProfile
+    from vbcs_mb.run import simulate
+
+    setup = replace(vb.load(CASE1, run={"t_end": 0.2}).to_setup(),
+                    profile=TabulatedProfile([0.0, 1.0, 2.0, 3.0], [0.0, 1e308, -1e308, 0.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DivergedError) as e:
+            simulate(make_engine("handcoded", setup), tmp_path / "o")
+    assert str(e.value) == ("the solution diverged at t = 0.0000 s: span1.mid.acc is not finite; likely cause: "
+                            "the roughness profile is not finite (check roughness.file)")
+
+
 def test_a_diverged_run_keeps_its_rows_and_says_so(tmp_path):
     # a roughness that turns NaN at x = 5 m (an API user's own profile): the guard stops the run at once
     from dataclasses import replace

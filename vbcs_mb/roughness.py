@@ -248,7 +248,8 @@ class TabulatedProfile(Profile):
             raise ValueError("x and r need the same length, at least 2")
         if np.any(np.diff(self.x) <= 0):
             raise ValueError("x must be strictly increasing")
-        self._segment_slope = np.diff(self.r) / np.diff(self.x)
+        with np.errstate(over="ignore"):  # an absurd r (1e308) gives an infinite slope: the guard's to report
+            self._segment_slope = np.diff(self.r) / np.diff(self.x)
 
     @classmethod
     def from_csv(cls, path):

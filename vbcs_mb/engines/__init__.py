@@ -47,8 +47,10 @@ register("handcoded", "vbcs_mb.engines.handcoded:HandcodedEngine", "beam FE + li
 })
 register("exudyn", "vbcs_mb.engines.exudyn_engine:ExudynEngine", "Exudyn multibody reference (rigid bodies on ANCF "
                                                                  "spans)", {
-    "newton_tolerance": Param(1e-6, "-", "Newton relative tolerance (looser gives wrong results: docs/exudyn.md)",
-                              "float", "positive"),
+    "newton_tolerance": Param(1e-6, "-", "Newton relative tolerance (looser gives wrong results: docs/exudyn.md); "
+                                         "with contact = \"staggered\" it is tested on every 8th step, the steps "
+                                         "between accepted after one iteration with the kept Jacobian "
+                                         "(exudyn_solver.NewtonCheck)", "float", "positive"),
     "spectral_radius": Param(0.9, "-", "generalized-alpha spectral radius at infinity (numerical damping of high "
                                        "modes)", "float", "fraction"),
     "contact": Param("staggered", "-", "how the contact law acts: \"staggered\" (applied between steps from the "
@@ -76,9 +78,14 @@ def engine_class(name: str):
 def make_engine(name: str, setup):
     """Build an engine by name from a Setup (its settings from ``setup.options[name]``); a vehicle it
     cannot model names the scenario's vehicle.model, a step its integrator cannot take names run.dt."""
+    import numpy as np
+
     cls = engine_class(name)
     try:
-        return cls(setup, **options(ENGINES[name], setup.options.get(name, {})))
+        # a non-finite or absurd input (an API user's profile of 1e308) is the divergence guard's to report in
+        # one line at the first step, not numpy warnings from the build's pre-checks
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return cls(setup, **options(ENGINES[name], setup.options.get(name, {})))
     except ModelError as e:
         raise ScenarioError(setup.source, "vehicle.model", str(e)) from None
     except StabilityError as e:
