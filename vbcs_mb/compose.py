@@ -11,6 +11,7 @@ failed recording (``recording.check()``) once the results are written.
 
 from __future__ import annotations
 
+import os
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -90,10 +91,13 @@ def run_scenario(sc, engine: str = "handcoded", out=None, rerun=None, realtime: 
 def _prefetch(sc, engine: str, out) -> None:
     """The cached kernels this run will call, loaded beside its build (:func:`~vbcs_mb.engines.loading.prefetch`):
     the hand-coded engine's time loop, ``timeseries.csv``'s formatter, the summary's static crawl and filter."""
+    from .engines import jit
     from .engines.coupling import influence_sum
     from .engines.loading import prefetch
     from .filters import sosfilt
 
+    if jit.python_mode() or os.environ.get("VBCS_KERNELS") == "python":  # the kernels as plain Python: none loaded
+        return
     kernels = []
     if engine == "handcoded":
         from .engines.handcoded import COMPILED

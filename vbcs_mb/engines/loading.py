@@ -179,12 +179,10 @@ def prefetch(kernels):
     build instead of after it (Case 2's time loop: ~23 ms a load). Only what the kernel's cache index holds
     for this machine is loaded (a load, never a compile: :func:`_load_cached`); a kernel the run then calls
     finds its code there, or waits for numba's compiler lock while it is being loaded, or loads it itself as
-    before. Returns the thread (None where there is nothing to load: plain-Python mode)."""
+    before. Returns the thread (None: nothing to load)."""
     import threading
 
-    from . import jit
-
-    if jit.python_mode() or not kernels:
+    if not kernels:
         return None
     t = threading.Thread(target=_load_cached, args=(tuple(kernels),), name="vbcs-kernel-prefetch", daemon=True)
     t.start()
@@ -209,6 +207,7 @@ def _load_cached(kernels) -> None:
                     cres = cache.load_overload(sig, d.targetctx)  # None: not for this machine, or unreadable
                     if cres is None:
                         continue
+                    d._cache_hits[sig] += 1  # a cache hit, as the dispatcher counts it (its stats)
                     if not cres.objectmode:
                         d.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
                     d.add_overload(cres)
