@@ -29,14 +29,19 @@ from ..vehicle.matrices import spring_mobility
 
 def amplification(Omega: float, z: float, predicted_damping: bool = False) -> np.ndarray:
     """A (3x3) of central differences on one mode, state (u, dt v, dt^2 a)."""
-    A = np.zeros((3, 3))
+    return _amplifications(np.array([Omega], dtype=float), np.array([z], dtype=float), predicted_damping)[0]
+
+
+def _amplifications(Om, z, predicted_damping: bool) -> np.ndarray:
+    """:func:`amplification` of each (Omega, z) pair, (k, 3, 3): column j the step of the j-th unit state."""
+    A = np.zeros((len(Om), 3, 3))
     for j, (U, V, Acc) in enumerate(np.eye(3)):
         U1 = U + V + Acc / 2
         if predicted_damping:
-            A1 = -Omega * Omega * U1 - 2 * z * Omega * (V + Acc)
+            A1 = -Om * Om * U1 - 2 * z * Om * (V + Acc)
         else:
-            A1 = (-Omega * Omega * U1 - 2 * z * Omega * (V + Acc / 2)) / (1 + z * Omega)
-        A[:, j] = U1, V + (Acc + A1) / 2, A1
+            A1 = (-Om * Om * U1 - 2 * z * Om * (V + Acc / 2)) / (1 + z * Om)
+        A[:, 0, j], A[:, 1, j], A[:, 2, j] = U1, V + (Acc + A1) / 2, A1
     return A
 
 
@@ -97,17 +102,9 @@ def _midpoints(lo: float, hi: float) -> list:
 
 
 def _radii(Omega, z, predicted_damping: bool) -> np.ndarray:
-    """:func:`spectral_radius` of each (Omega, z) pair: :func:`amplification`'s matrices formed column by
-    column with the same operations, their eigenvalues in one stacked call (each matrix solved as alone)."""
-    Om, z = np.asarray(Omega, dtype=float), np.asarray(z, dtype=float)
-    A = np.zeros((len(Om), 3, 3))
-    for j, (U, V, Acc) in enumerate(np.eye(3)):
-        U1 = U + V + Acc / 2
-        if predicted_damping:
-            A1 = -Om * Om * U1 - 2 * z * Om * (V + Acc)
-        else:
-            A1 = (-Om * Om * U1 - 2 * z * Om * (V + Acc / 2)) / (1 + z * Om)
-        A[:, 0, j], A[:, 1, j], A[:, 2, j] = U1, V + (Acc + A1) / 2, A1
+    """:func:`spectral_radius` of each (Omega, z) pair: their matrices' eigenvalues in one stacked call (each
+    matrix solved as alone)."""
+    A = _amplifications(np.asarray(Omega, dtype=float), np.asarray(z, dtype=float), predicted_damping)
     return np.abs(np.linalg.eigvals(A)).max(axis=1)
 
 
