@@ -130,8 +130,11 @@ def test_2_a_full_disk_does_not_block_the_safe_ramp(tmp_path):
 def test_2_vbcs_run_under_a_full_disk_ends_in_one_line(tmp_path):
     code, out, err = vbcs("run", CASE1, "--out", tmp_path / "r", limit_bytes=12 * 1024)
     partial = partial_of(tmp_path / "r")
+    # the first block's write fails; with two cores it is written in a thread while the next block steps
+    # (vbcs_mb.csvqueue), so the run stops at the next block, its rows in memory
+    stop = "1.0000" if (os.cpu_count() or 1) > 1 else "0.5000"
     assert code == 2 and one_line(err) == (f"vbcs: error: cannot write {tmp_path}/r/timeseries.csv: File too large "
-                                           f"(after 0 rows): the run stopped at t = 0.5000 s; what was written is in "
+                                           f"(after 0 rows): the run stopped at t = {stop} s; what was written is in "
                                            f"{partial} (no summary)")
     assert not (tmp_path / "r").exists()  # nothing that passes for a result
     assert (partial / "timeseries.csv").read_text().count("\n") == 1  # its header, whole
