@@ -144,9 +144,10 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
     rounding (tests/test_blocks.py). The others are solved by ``L`` as before.
 
     Returns (SPI, SPX, L'): SPI (uint64: unsigned indices compile without numba's negative-index
-    wrap-around, twice as fast here) = [start of the columns, the [C K] rows' pointers (2n + 1),
-    the inverse rows' pointers (n + 1; an empty row: solved by L'), the columns], SPX their values;
-    L' is L with the inverted blocks' rows cleared (their diagonal 1), for :func:`_solve`."""
+    wrap-around, twice as fast here) = [start of the columns, 1 if some row is left to L' (else 0), the
+    [C K] rows' pointers (2n + 1), the inverse rows' pointers (n + 1; an empty row: solved by L'), the
+    columns], SPX their values; L' is L with the inverted blocks' rows cleared (their diagonal 1), for
+    :func:`_solve`."""
     n = M.n
     A = dense(combine((1.0, M), (0.5 * dt, C)))
     Ai, inv = np.zeros((n, n)), np.zeros(n, bool)
@@ -166,8 +167,27 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
             cols += j.tolist()
             vals += row[j].tolist()
             ptr.append(len(cols))
-    SPI = np.array([1 + len(ptr)] + ptr + cols, dtype=np.uint64)
+    SPI = np.array([2 + len(ptr), int(not inv.all())] + ptr + cols, dtype=np.uint64)
     return SPI, np.array(vals, dtype=float), _without(L, inv, True)
+
+
+def compressed_rows(A):
+    """(I, X): the nonzeros of the rows of a dense (m, n) matrix (the sampled midspans of
+    :func:`~.stepping.fill_row`): I (uint64) =
+    [m, the rows' pointers (m + 1), the columns (ascending)], X their values.
+
+    >>> I, X = compressed_rows(np.array([[0.0, 2.0], [3.0, 0.0]]))
+    >>> I.tolist(), X.tolist()
+    ([2, 0, 1, 2, 1, 0], [2.0, 3.0])
+    """
+    A = np.asarray(A, dtype=float)
+    ptr, cols, vals = [0], [], []
+    for row in A:
+        j = np.nonzero(row)[0]
+        cols += j.tolist()
+        vals += row[j].tolist()
+        ptr.append(len(cols))
+    return np.array([A.shape[0]] + ptr + cols, dtype=np.uint64), np.array(vals, dtype=float)
 
 
 def dense(B: Band) -> np.ndarray:
@@ -195,9 +215,9 @@ def _sparse_residual(SPI, SPX, v, u, r):
     base = SPI[0]
     for i in range(r.size):
         sc, sk = 0.0, 0.0
-        for q in range(SPI[1 + 2 * i], SPI[2 + 2 * i]):
-            sc += SPX[q] * v[SPI[base + q]]
         for q in range(SPI[2 + 2 * i], SPI[3 + 2 * i]):
+            sc += SPX[q] * v[SPI[base + q]]
+        for q in range(SPI[3 + 2 * i], SPI[4 + 2 * i]):
             sk += SPX[q] * u[SPI[base + q]]
         r[i] = r[i] - sc - sk
 
@@ -209,11 +229,8 @@ def _sparse_solve(SPI, SPX, L, LO, HI, b, out):
     if SPI.size == 0:  # no compressed rows (Chen-Ricles): the factor alone
         _solve(L, LO, HI, b, out)
         return
-    base, o = SPI[0], 2 * n + 1
-    banded = False
-    for i in range(n):
-        banded = banded or SPI[o + i] == SPI[o + i + 1]
-    if banded:
+    base, o = SPI[0], 2 * n + 2
+    if SPI[1]:  # some rows are left to the factor
         _solve(L, LO, HI, b, out)
     for i in range(n):
         s = 0.0

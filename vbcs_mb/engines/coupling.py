@@ -272,24 +272,26 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             wdk += p * v[lo + m] + V * px * x[lo + m]
         w[k], wd[k] = wk, wdk
     Bi, Bv = c.Bi, c.Bv
-    for s in range(c.sc.size):
+    for s in range(c.sc.size):  # values in locals: the compiler cannot tell the arrays apart, so each store reloads
         k = c.sc[s]
         yq, yqd = 0.0, 0.0
         for i in range(Bi.shape[1]):
-            yq += Bv[s, i] * x[nb + Bi[s, i]]
-            yqd += Bv[s, i] * v[nb + Bi[s, i]]
-        ek = sk[s] * (yq - w[k])
-        e = ek + scc[s] * (yqd - wd[k])
-        R[k] -= e
-        g = sk[s] * w[k] + scc[s] * wd[k]
+            j, b = nb + Bi[s, i], Bv[s, i]
+            yq += b * x[j]
+            yqd += b * v[j]
+        wk, wdk, ks, cs = w[k], wd[k], sk[s], scc[s]
+        ek = ks * (yq - wk)
+        e = ek + cs * (yqd - wdk)
+        Rk = R[k] - e
+        g = ks * wk + cs * wdk
         S0 = sg[s, 4]
         F = S0 - e  # the spring's compression force, linear
-        gk = S0 - ek if sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
+        gk = S0 - ek if ks > 0.0 else 1.0  # its geometric part: k times the penetration
         sg[s, 2], sg[s, 3] = gk, F
         if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
             off += 1
             if law != LINEAR:
-                R[k] -= F
+                Rk -= F
                 g -= F
         elif law != LINEAR and was_off and t > t_mem and not (sg[s, 0] > 0.0 and sg[s, 1] > 0.0):
             Fu = touchdown(sg[s, 0], sg[s, 1], gk, F)  # it landed within the step: its step force
@@ -297,6 +299,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             cf[k, DR] += Fu - F
             g += Fu - F
             touched += 1
+        R[k] = Rk
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * g
     for k in range(nc):

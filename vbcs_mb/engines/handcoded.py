@@ -266,7 +266,7 @@ class HandcodedEngine:
         bands = (sy.C, sy.K, sy.M, f1, f1 if cd else it.Df)  # all of one bandwidth (the engine's kd)
         self._bands = tuple(np.ascontiguousarray(np.stack([getattr(b, f) for b in bands])) for f in ("ab", "lo", "hi"))
         self._bands += (SPI, SPX)
-        self._smp = (self._mid, self._body_dofs, self._car_x0, self._car_dof)
+        self._smp = (self._midc, self._body_dofs, self._car_x0, self._car_dof)
         self._step_row = np.empty((1, 1 + self._row.size))  # step(): [t, channels] of its step (stations: wide)
         self._limits = self._guard.limits if self._stations is None else self._stations.limits(self._guard.limits)
         self._row = self._step_row[0, 1:]
@@ -384,13 +384,14 @@ class HandcodedEngine:
         self._car_forces_on = False
         self._car_on, self._ctl = np.zeros(self._car_xdof_ok.size), np.zeros(1, np.int64)
         self._stations = stationrows.StationRows.attach(self) if s.stations else None
+        self._midc = bd.compressed_rows(self._mid)  # fill_row's midspans: the operator's nonzeros
 
     def sample(self) -> np.ndarray:
         """The channels now (a buffer the next call overwrites); after a compiled ``step()``, the row it sampled."""
         if self._sampled != self.k:
             u, v, a = self.state.u, self.state.v, self.state.a
             fill = self._fill_row if self.k or self._method is None else jit.once(self._fill_row)  # the start's row
-            fill(self._row, self._mid, u, v, a, self._body_dofs, self._car_x0, self._car_dof, self._law.at(self.t),
+            fill(self._row, self._midc, u, v, a, self._body_dofs, self._car_x0, self._car_dof, self._law.at(self.t),
                  self.w, self.R)
             self._sampled = self.k
         return self._row if self._stations is None else self._stations.narrow(np.array([self.t]), self._row[None])[0]

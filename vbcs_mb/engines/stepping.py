@@ -22,7 +22,7 @@ costs the call ~0.5 us to unbox, which the step-by-step path pays every step):
   stacked, in that order (central differences: M + dt/2 C twice, on the rows its explicit inverse leaves;
   Chen-Ricles: the factor of M, then of 4M + 2dt C + dt^2 K; all of one bandwidth), then central
   differences' compressed rows (:func:`~.banded.sparse_step`; empty for Chen-Ricles);
-- ``smp`` = (mid, body_dofs, car_x0, car_dof): what :func:`fill_row` needs (the motion table ``cpl.mot``
+- ``smp`` = (mid, body_dofs, car_x0, car_dof): what :func:`fill_row` needs (mid: compressed rows) (the motion table ``cpl.mot``
   gives, by :func:`~vbcs_mb.engines.coupling.travel`, the front's travel s(t) the carriages follow).
 
 A Case 2 step (70 unknowns, 80 contacts) takes a few microseconds this way; through
@@ -49,14 +49,19 @@ CENTRAL_DIFFERENCE, CHEN_RICLES = 0, 1
 
 @kernel(error_model="numpy")
 def fill_row(row, mid, u, v, a, body_dofs, car_x0, car_dof, s, w, R):
-    """Channel values in the order of :func:`~vbcs_mb.engines.base.channel_names`."""
-    ns, nb = mid.shape
+    """Channel values in the order of :func:`~vbcs_mb.engines.base.channel_names`; ``mid``: the midspan
+    operator's nonzeros (:func:`~.banded.compressed_rows`; a modal bridge's midspan sees its own span's
+    modes only: 15 of Case 2's 75 entries)."""
+    MI, MX = mid
+    ns = MI[0]
+    base = ns + 2
     for j in range(ns):
         d, dv, da = 0.0, 0.0, 0.0
-        for i in range(nb):
-            d += mid[j, i] * u[i]
-            dv += mid[j, i] * v[i]
-            da += mid[j, i] * a[i]
+        for q in range(MI[1 + j], MI[2 + j]):
+            m, i = MX[q], MI[base + q]
+            d += m * u[i]
+            dv += m * v[i]
+            da += m * a[i]
         row[3 * j], row[3 * j + 1], row[3 * j + 2] = d, dv, da
     i = 3 * ns
     for k in range(body_dofs.size):
