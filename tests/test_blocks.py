@@ -64,8 +64,12 @@ def test_the_compressed_rows_give_the_residual_and_the_solve_of_the_dense_matric
     a = np.empty(n)
     jit.python(bd._sparse_solve)(SPI, SPX, Lr.ab, Lr.lo, Lr.hi, r, a)
     assert np.allclose(a, np.linalg.solve(A, r), rtol=1e-11, atol=1e-13 * np.abs(np.linalg.solve(A, r)).max())
-    inverted = np.diff(SPI[2 + 2 * n: 3 + 3 * n].astype(np.int64)) > 0
-    assert SPI[1] == (not inverted.all())  # the factor's solve runs only where it has rows
+    groups = SPI[SPI[3]: SPI[3] + 5 * SPI[2]].reshape(-1, 5).astype(np.int64)  # the inverse's row groups
+    inverted = np.zeros(n, bool)
+    for i, g, _, m, _ in groups:
+        assert g in (1, 2, 4) and m > 0
+        inverted[i:i + g] = True
+    assert SPI[0] == (not inverted.all())  # the factor's solve runs only where it has rows
     if bandwidth > 0 and long > 3 * (bandwidth + 1):  # its inverse has more than 3x its factor's entries: left to the factor
         assert not inverted[-long:].any()
     assert inverted[: n - long].all() or bandwidth > 0  # a diagonal block is always inverted

@@ -143,11 +143,17 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
     rows independent sums instead of the substitutions' chain of dependent rows; the same results up to
     rounding (tests/test_blocks.py). The others are solved by ``L`` as before.
 
+    The inverse's rows are taken in groups of 1, 2 or 4 adjacent rows with the same columns (a car's rows
+    of its dense inverse), their sums interleaved: each sum is a chain of dependent additions, and a
+    group runs 2-4 of them at once and reads its columns once (Case 2's inverse rows 0.69 -> 0.42 us).
+
     Returns (SPI, SPX, L'): SPI (uint64: unsigned indices compile without numba's negative-index
-    wrap-around, twice as fast here) = [start of the columns, 1 if some row is left to L' (else 0), the
-    [C K] rows' pointers (2n + 1), the inverse rows' pointers (n + 1; an empty row: solved by L'), the
-    columns], SPX their values; L' is L with the inverted blocks' rows cleared (their diagonal 1), for
-    :func:`_solve`."""
+    wrap-around, twice as fast here) = [1 if some row is left to L' (else 0), where the [C K] rows'
+    columns start, the number of inverse groups, where they start; the [C K] rows' pointers (2n + 1),
+    the inverse groups (first row, rows, start of the values, columns, start of the columns; rows
+    without one: solved by L'), the columns], SPX the values (a group's rows one after the other); L'
+    is L with the inverted blocks' rows cleared (their diagonal 1), for :func:`_solve`. Every sum is
+    that of its row's nonzeros in the order of their columns."""
     n = M.n
     A = dense(combine((1.0, M), (0.5 * dt, C)))
     Ai, inv = np.zeros((n, n)), np.zeros(n, bool)
@@ -161,14 +167,37 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
             Ai[r, r], inv[r] = Bi, True
     Cd, Kd = dense(C), dense(K)
     ptr, cols, vals = [0], [], []
-    for rows in [(Cd[i], Kd[i]) for i in range(n)] + [(Ai[i],) for i in range(n)]:
-        for row in rows:
-            j = np.nonzero(row)[0]
-            cols += j.tolist()
-            vals += row[j].tolist()
-            ptr.append(len(cols))
-    SPI = np.array([2 + len(ptr), int(not inv.all())] + ptr + cols, dtype=np.uint64)
+    for row in [r for i in range(n) for r in (Cd[i], Kd[i])]:  # the [C K] rows: a column per value
+        j = np.nonzero(row)[0]
+        cols += j.tolist()
+        vals += row[j].tolist()
+        ptr.append(len(cols))
+    sol = []
+    for i, g in _groups(lambda i: Ai[i] != 0, np.nonzero(inv)[0]):  # the inverse's groups: their columns once
+        j = np.nonzero(Ai[i])[0]
+        sol.append([i, g, len(vals), len(j), len(cols)])
+        cols += j.tolist()
+        vals += Ai[i:i + g, j].ravel().tolist()
+    start = 4 + len(ptr)
+    cbase = start + 5 * len(sol)
+    table = [x for i, g, q, m, c in sol for x in (i, g, q, m, c + cbase)]
+    SPI = np.array([int(not inv.all()), cbase, len(sol), start] + ptr + table + cols, dtype=np.uint64)
     return SPI, np.array(vals, dtype=float), _without(L, inv, True)
+
+
+def _groups(pattern, rows):
+    """(first row, rows) of runs of 4, 2 or 1 adjacent ``rows`` with the same ``pattern`` (a mask)."""
+    out, rows = [], list(rows)
+    k = 0
+    while k < len(rows):
+        i, g = rows[k], 1
+        while k + g < len(rows) and rows[k + g] == i + g and (pattern(i) == pattern(i + g)).all():
+            g += 1
+        while g:
+            h = 4 if g >= 4 else 2 if g >= 2 else 1
+            out.append((i, h))
+            i, g, k = i + h, g - h, k + h
+    return out
 
 
 def compressed_rows(A):
@@ -210,31 +239,64 @@ def _without(B: Band, rows, one: bool) -> Band:
 
 
 @kernel(inline="always")
+def _dot4(SPI, SPX, q, m, c, x):
+    """The sums of four rows' values SPX[q + r m: q + (r + 1) m] times x at the columns SPI[c: c + m]."""
+    s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+    for j in range(m):
+        xj = x[SPI[c + j]]
+        s0 += SPX[q + j] * xj
+        s1 += SPX[q + m + j] * xj
+        s2 += SPX[q + 2 * m + j] * xj
+        s3 += SPX[q + 3 * m + j] * xj
+    return s0, s1, s2, s3
+
+
+@kernel(inline="always")
+def _dot2(SPI, SPX, q, m, c, x):
+    """:func:`_dot4` of two rows."""
+    s0, s1 = 0.0, 0.0
+    for j in range(m):
+        xj = x[SPI[c + j]]
+        s0 += SPX[q + j] * xj
+        s1 += SPX[q + m + j] * xj
+    return s0, s1
+
+
+@kernel(inline="always")
+def _dot1(SPI, SPX, q, m, c, x):
+    """:func:`_dot4` of one row."""
+    s0 = 0.0
+    for j in range(m):
+        s0 += SPX[q + j] * x[SPI[c + j]]
+    return s0
+
+
+@kernel(inline="always")
 def _sparse_residual(SPI, SPX, v, u, r):
     """r = r - C v - K u over the compressed rows of :func:`sparse_step` (r holds f)."""
-    base = SPI[0]
+    base = SPI[1]
     for i in range(r.size):
         sc, sk = 0.0, 0.0
-        for q in range(SPI[2 + 2 * i], SPI[3 + 2 * i]):
+        for q in range(SPI[4 + 2 * i], SPI[5 + 2 * i]):
             sc += SPX[q] * v[SPI[base + q]]
-        for q in range(SPI[3 + 2 * i], SPI[4 + 2 * i]):
+        for q in range(SPI[5 + 2 * i], SPI[6 + 2 * i]):
             sk += SPX[q] * u[SPI[base + q]]
         r[i] = r[i] - sc - sk
 
 
 @kernel(inline="always")
 def _sparse_solve(SPI, SPX, L, LO, HI, b, out):
-    """out = A^-1 b: the inverse's rows of :func:`sparse_step`, the factor ``L`` (L') on the other rows (out is not b)."""
-    n = b.size
-    if SPI.size == 0:  # no compressed rows (Chen-Ricles): the factor alone
+    """out = A^-1 b: the inverse's row groups of :func:`sparse_step`, the factor ``L`` (L') on the other rows (out is not b)."""
+    if SPI.size == 0 or SPI[0]:  # no compressed rows (Chen-Ricles), or some rows left to the factor
         _solve(L, LO, HI, b, out)
+    if SPI.size == 0:
         return
-    base, o = SPI[0], 2 * n + 2
-    if SPI[1]:  # some rows are left to the factor
-        _solve(L, LO, HI, b, out)
-    for i in range(n):
-        s = 0.0
-        if SPI[o + i] < SPI[o + i + 1]:
-            for q in range(SPI[o + i], SPI[o + i + 1]):
-                s += SPX[q] * b[SPI[base + q]]
-            out[i] = s
+    for p in range(SPI[2]):
+        h = SPI[3] + 5 * p
+        i, g, q, m, c = SPI[h], SPI[h + 1], SPI[h + 2], SPI[h + 3], SPI[h + 4]
+        if g == 4:
+            out[i], out[i + 1], out[i + 2], out[i + 3] = _dot4(SPI, SPX, q, m, c, b)
+        elif g == 2:
+            out[i], out[i + 1] = _dot2(SPI, SPX, q, m, c, b)
+        else:
+            out[i] = _dot1(SPI, SPX, q, m, c, b)
