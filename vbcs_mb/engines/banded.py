@@ -173,8 +173,8 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
         vals += row[j].tolist()
         ptr.append(len(cols))
     sol = []
-    for i, g in _groups(lambda i: Ai[i] != 0, np.nonzero(inv)[0]):  # the inverse's groups: their columns once
-        j = np.nonzero(Ai[i])[0]
+    for i, g in _groups((Ai,), np.nonzero(inv)[0]):  # the inverse's groups: their columns' union once
+        j = np.nonzero(np.any(Ai[i:i + g] != 0, axis=0))[0]
         sol.append([i, g, len(vals), len(j), len(cols)])
         cols += j.tolist()
         vals += Ai[i:i + g, j].ravel().tolist()
@@ -185,18 +185,26 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
     return SPI, np.array(vals, dtype=float), _without(L, inv, True)
 
 
-def _groups(pattern, rows):
-    """(first row, rows) of runs of 4, 2 or 1 adjacent ``rows`` with the same ``pattern`` (a mask)."""
+def _groups(mats, rows, fill=2.0):
+    """(first row, rows) of groups of 4, 2 or 1 adjacent ``rows``: the largest whose union of columns in
+    ``mats`` (the rows' products) holds at most ``fill`` times their nonzeros (plus 8: the modes' single
+    entries group too).
+
+    >>> A = np.diag([1.0, 2.0, 3.0, 4.0, 5.0])
+    >>> _groups((A,), range(5))
+    [(0, 4), (4, 1)]
+    """
     out, rows = [], list(rows)
     k = 0
     while k < len(rows):
-        i, g = rows[k], 1
-        while k + g < len(rows) and rows[k + g] == i + g and (pattern(i) == pattern(i + g)).all():
-            g += 1
-        while g:
-            h = 4 if g >= 4 else 2 if g >= 2 else 1
-            out.append((i, h))
-            i, g, k = i + h, g - h, k + h
+        i, best = rows[k], 1
+        for g in (2, 4):
+            if k + g <= len(rows) and rows[k + g - 1] == i + g - 1:
+                padded = sum(g * np.count_nonzero(np.any(A[i:i + g] != 0, axis=0)) for A in mats)
+                if padded <= fill * sum(np.count_nonzero(A[i:i + g]) for A in mats) + 8:
+                    best = g
+        out.append((i, best))
+        k += best
     return out
 
 
@@ -238,16 +246,24 @@ def _without(B: Band, rows, one: bool) -> Band:
     return Band(ab, np.where(rows, 0, B.lo), np.where(rows, 0, B.hi))
 
 
+# unsigned constants: an index mixing uint64 with a plain int is signed, and numba wraps a signed index
+# around (a compare and a select each)
+_U1, _U2, _U3, _U4, _U5 = (np.uint64(k) for k in (1, 2, 3, 4, 5))
+
+
 @kernel(inline="always")
 def _dot4(SPI, SPX, q, m, c, x):
     """The sums of four rows' values SPX[q + r m: q + (r + 1) m] times x at the columns SPI[c: c + m]."""
     s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+    q1 = q + m
+    q2 = q1 + m
+    q3 = q2 + m
     for j in range(m):
         xj = x[SPI[c + j]]
         s0 += SPX[q + j] * xj
-        s1 += SPX[q + m + j] * xj
-        s2 += SPX[q + 2 * m + j] * xj
-        s3 += SPX[q + 3 * m + j] * xj
+        s1 += SPX[q1 + j] * xj
+        s2 += SPX[q2 + j] * xj
+        s3 += SPX[q3 + j] * xj
     return s0, s1, s2, s3
 
 
@@ -255,10 +271,11 @@ def _dot4(SPI, SPX, q, m, c, x):
 def _dot2(SPI, SPX, q, m, c, x):
     """:func:`_dot4` of two rows."""
     s0, s1 = 0.0, 0.0
+    q1 = q + m
     for j in range(m):
         xj = x[SPI[c + j]]
         s0 += SPX[q + j] * xj
-        s1 += SPX[q + m + j] * xj
+        s1 += SPX[q1 + j] * xj
     return s0, s1
 
 
@@ -292,11 +309,11 @@ def _sparse_solve(SPI, SPX, L, LO, HI, b, out):
     if SPI.size == 0:
         return
     for p in range(SPI[2]):
-        h = SPI[3] + 5 * p
-        i, g, q, m, c = SPI[h], SPI[h + 1], SPI[h + 2], SPI[h + 3], SPI[h + 4]
+        h = SPI[3] + _U5 * p
+        i, g, q, m, c = SPI[h], SPI[h + _U1], SPI[h + _U2], SPI[h + _U3], SPI[h + _U4]
         if g == 4:
-            out[i], out[i + 1], out[i + 2], out[i + 3] = _dot4(SPI, SPX, q, m, c, b)
+            out[i], out[i + _U1], out[i + _U2], out[i + _U3] = _dot4(SPI, SPX, q, m, c, b)
         elif g == 2:
-            out[i], out[i + 1] = _dot2(SPI, SPX, q, m, c, b)
+            out[i], out[i + _U1] = _dot2(SPI, SPX, q, m, c, b)
         else:
             out[i] = _dot1(SPI, SPX, q, m, c, b)
