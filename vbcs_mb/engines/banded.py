@@ -291,14 +291,15 @@ def _dot1(SPI, SPX, q, m, c, x):
 @kernel(inline="always")
 def _sparse_residual(SPI, SPX, v, u, r):
     """r = r - C v - K u over the compressed rows of :func:`sparse_step` (r holds f)."""
-    base = SPI[1]
+    base, h = SPI[1], _U4
     for i in range(r.size):
         sc, sk = 0.0, 0.0
-        for q in range(SPI[4 + 2 * i], SPI[5 + 2 * i]):
+        for q in range(SPI[h], SPI[h + _U1]):
             sc += SPX[q] * v[SPI[base + q]]
-        for q in range(SPI[5 + 2 * i], SPI[6 + 2 * i]):
+        for q in range(SPI[h + _U1], SPI[h + _U2]):
             sk += SPX[q] * u[SPI[base + q]]
         r[i] = r[i] - sc - sk
+        h += _U2
 
 
 @kernel(inline="always")

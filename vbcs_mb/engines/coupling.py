@@ -246,20 +246,24 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         on, ef, xi = _element_at(xc, ip, pitch, L, ne, spans, ih)
         e = int(ef) if on else -1
         el[k] = e
-        wk, wdk = r0, V * r1
         R[k] = P[k] + fext[k]
-        if e >= 0 and not modal:
-            N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(xi, h)
-            NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
-            Nx = (X0, X1, X2, X3)
-            for i in range(4):
-                d = E[e, i]
-                if d >= 0:
-                    wk += NP[k, i] * x[d]
-                    wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
-        NP[k, 0] = xi if modal else NP[k, 0]
+        NP[k, 0] = xi
+        w[k], wd[k] = r0, V * r1
+    for k in range(0 if modal else nc):  # a second pass: the lookups above are independent, and so are these
+        e = el[k]
+        if e < 0:
+            continue
+        wk, wdk = w[k], wd[k]
+        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(NP[k, 0], h)
+        NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
+        Nx = (X0, X1, X2, X3)
+        for i in range(4):
+            d = E[e, i]
+            if d >= 0:
+                wk += NP[k, i] * x[d]
+                wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
         w[k], wd[k] = wk, wdk
-    for k in range(nc if modal else 0):  # a second pass: the lookups above are independent, and so are these
+    for k in range(nc if modal else 0):
         e = el[k]
         if e < 0:
             continue

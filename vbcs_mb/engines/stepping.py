@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from .jit import kernel
 
-from .banded import _matvec, _solve, _sparse_residual, _sparse_solve
+from .banded import _U1, _U2, _matvec, _solve, _sparse_residual, _sparse_solve
 from .contact import commit
 from .coupling import contact_forces, touchdown_correction, travel
 
@@ -54,10 +54,10 @@ def fill_row(row, mid, u, v, a, body_dofs, car_x0, car_dof, s, w, R):
     modes only: 15 of Case 2's 75 entries)."""
     MI, MX = mid
     ns = MI[0]
-    base = ns + 2
+    base = ns + _U2
     for j in range(ns):
         d, dv, da = 0.0, 0.0, 0.0
-        for q in range(MI[1 + j], MI[2 + j]):
+        for q in range(MI[_U1 + j], MI[_U2 + j]):
             m, i = MX[q], MI[base + q]
             d += m * u[i]
             dv += m * v[i]
