@@ -119,12 +119,15 @@ def _compare(setup):
     return dict(zip(["t"] + list(fast.channel_names), err)), fast
 
 
-def test_case1_and_case2_within_1e12_of_the_unoptimised_path():
-    for case in ("case1", "case2"):
+def test_case1_case2_braking_and_two_axle_within_1e12_of_the_unoptimised_path():
+    engines = {}
+    for case in ("case1", "case2", "braking", "two_axle"):
         err, e = _compare(load(f"scenarios/{case}.toml").to_setup())
         worst = max(err, key=err.get)
         assert err[worst] <= TOL, (case, worst, err[worst])
-        assert err[worst] > 0.0  # reordered: not the old bits
+        assert err[worst] > 0.0 or case in ("braking", "two_axle")  # reordered: not the old bits
+        engines[case] = e
+    e = engines["case2"]
     blocks = bd.diagonal_blocks(e.system.M, e.system.C, e.system.K)  # Case 2's: the modes, then the cars
     assert blocks[:e.nb] == [(m, 1) for m in range(e.nb)]  # a modal bridge: one mode a block
     assert [b for _, b in blocks[e.nb:]] == [10, 10, 34]  # two cars, then three joined by their couplers' x
@@ -142,3 +145,38 @@ def test_train_draws_within_1e12_of_the_unoptimised_path(cars, kmh, seed):
     err, _ = _compare(s)
     worst = max(err, key=err.get)
     assert err[worst] <= TOL, (worst, err[worst])
+
+
+@settings(max_examples=25, deadline=None)
+@given(shape=st.tuples(st.integers(1, 6), st.integers(1, 20)), density=st.floats(0.0, 1.0), seed=st.integers(0, 2**31 - 1))
+def test_fill_rows_midspans_are_the_dense_operators_products_to_the_bit(shape, density, seed):
+    # the midspan channels from the operator's nonzeros: the dense row sums in the same order, zeros left out
+    from vbcs_mb.engines.stepping import fill_row
+
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal(shape) * (rng.random(shape) < density)
+    u, v, a = (rng.standard_normal(shape[1]) for _ in range(3))
+    row = np.empty(3 * shape[0])
+    none = np.zeros(0, np.int64)
+    jit.python(fill_row)(row, bd.compressed_rows(A), u, v, a, none, np.zeros(0), none, 0.0, np.zeros(0), np.zeros(0))
+    for j in range(shape[0]):
+        for k, x in enumerate((u, v, a)):
+            s = 0.0
+            for i in range(shape[1]):
+                s += A[j, i] * x[i]
+            assert row[3 * j + k] == s
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 30), density=st.floats(0.0, 1.0), seed=st.integers(0, 2**31 - 1))
+def test_row_groups_cover_each_row_once_within_their_fill(n, density, seed):
+    rng = np.random.default_rng(seed)
+    A = (rng.random((n, n)) < density) * 1.0
+    rows = sorted(rng.choice(n, size=rng.integers(1, n + 1), replace=False).tolist())
+    groups = bd._groups((A,), rows)
+    covered = [i + r for i, g in groups for r in range(g)]
+    assert covered == rows and all(g in (1, 2, 4) for _, g in groups)
+    for i, g in groups:
+        if g > 1:
+            padded = g * np.count_nonzero(A[i:i + g].any(axis=0))
+            assert padded <= 2.0 * np.count_nonzero(A[i:i + g]) + 8
