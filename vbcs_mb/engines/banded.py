@@ -143,9 +143,12 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
     rows independent sums instead of the substitutions' chain of dependent rows; the same results up to
     rounding (tests/test_blocks.py). The others are solved by ``L`` as before.
 
-    The inverse's rows are taken in groups of 1, 2 or 4 adjacent rows with the same columns (a car's rows
-    of its dense inverse), their sums interleaved: each sum is a chain of dependent additions, and a
-    group runs 2-4 of them at once and reads its columns once (Case 2's inverse rows 0.69 -> 0.42 us).
+    The inverse's rows are taken in groups of 1, 2 or 4 adjacent rows (:func:`_groups`) over the union of
+    their columns (a zero where a row has none: a car's rows of its dense inverse, four modes), their
+    sums interleaved: each sum is a chain of dependent additions, and a group runs 2-4 of them at once
+    and reads its columns once (Case 2's inverse rows 0.69 -> 0.42 us). A zero's product adds nothing
+    (b finite), so each row's sum is that of its nonzeros as before, to the bit. (Grouping the [C K]
+    rows the same way measured 2 % slower: their patterns differ from row to row.)
 
     Returns (SPI, SPX, L'): SPI (uint64: unsigned indices compile without numba's negative-index
     wrap-around, twice as fast here) = [1 if some row is left to L' (else 0), where the [C K] rows'
