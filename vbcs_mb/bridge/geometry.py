@@ -58,6 +58,23 @@ def hermite_terms(xi, h):
             (-6 * xi + 6 * x2) / h, 1 - 4 * xi + 3 * x2, (6 * xi - 6 * x2) / h, 3 * x2 - 2 * xi)
 
 
+def mode_polynomials(Pe, h):
+    """The mode weights of elements (..., 4) of DOF values [w_i, w'_i, w_j, w'_j] as polynomials in the local
+    xi: psi = N(xi) Pe = c0 + c1 xi + c2 xi^2 + c3 xi^3 and its slope along the track psi' = d0 + d1 xi +
+    d2 xi^2 (1/m), as (..., 7) = [c0, c1, c2, c3, d0, d1, d2] (the Hermite N of
+    :func:`hermite_terms` multiplied out once, evaluated by Horner's rule:
+    the same values up to rounding, tests/test_blocks.py).
+
+    >>> mode_polynomials(np.array([1.0, 0.0, 0.0, 0.0]), 2.0).tolist()  # N1 = 1 - 3 xi^2 + 2 xi^3
+    [1.0, 0.0, -3.0, 2.0, 0.0, -3.0, 3.0]
+    """
+    P0, P1, P2, P3 = np.moveaxis(np.asarray(Pe, dtype=float), -1, 0)
+    c1 = h * P1
+    c2 = -3.0 * P0 - 2.0 * c1 + 3.0 * P2 - h * P3
+    c3 = 2.0 * P0 + c1 - 2.0 * P2 + h * P3
+    return np.ascontiguousarray(np.stack([P0, c1, c2, c3, P1, 2.0 * c2 / h, 3.0 * c3 / h], -1))
+
+
 def hermite(xi, h):
     """Shape functions N (..., 4) and their x-derivatives dN/dx (..., 4) at local xi in [0, 1]."""
     xi = np.asarray(xi, dtype=float)

@@ -109,7 +109,7 @@ class Coupling(NamedTuple):
     - ``E`` (n_elem, 6) per element: its four DOFs (-1 for a removed one), ``elo``, ``ew``: with modes
       (``modal``), element e's four DOFs are ``Phi_e @ x[elo:elo + ew]`` (its span's modes:
       ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 7): mode m's
-      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`mode_polynomials`);
+      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
       ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step scratch,
@@ -173,7 +173,7 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                 d = elem_dofs[e, i]
                 if d >= 0:
                     PE[e, : ew[e], i] = Phi[d, elo[e]: elo[e] + ew[e]]
-        PE = mode_polynomials(PE, float(geo[4]))
+        PE = geometry.mode_polynomials(PE, float(geo[4]))
     else:
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 7))
     c = np.ascontiguousarray
@@ -186,23 +186,6 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
                     np.zeros((nc, 4 + W)),
                     *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
-
-
-def mode_polynomials(Pe, h):
-    """The mode weights of elements (..., 4) of DOF values [w_i, w'_i, w_j, w'_j] as polynomials in the local
-    xi: psi = N(xi) Pe = c0 + c1 xi + c2 xi^2 + c3 xi^3 and its slope along the track psi' = d0 + d1 xi +
-    d2 xi^2 (1/m), as (..., 7) = [c0, c1, c2, c3, d0, d1, d2] (the Hermite N of
-    :func:`~vbcs_mb.bridge.geometry.hermite_terms` multiplied out once, evaluated by Horner's rule:
-    the same values up to rounding, tests/test_blocks.py).
-
-    >>> mode_polynomials(np.array([1.0, 0.0, 0.0, 0.0]), 2.0).tolist()  # N1 = 1 - 3 xi^2 + 2 xi^3
-    [1.0, 0.0, -3.0, 2.0, 0.0, -3.0, 3.0]
-    """
-    P0, P1, P2, P3 = np.moveaxis(np.asarray(Pe, dtype=float), -1, 0)
-    c1 = h * P1
-    c2 = -3.0 * P0 - 2.0 * c1 + 3.0 * P2 - h * P3
-    c3 = 2.0 * P0 + c1 - 2.0 * P2 + h * P3
-    return np.ascontiguousarray(np.stack([P0, c1, c2, c3, P1, 2.0 * c2 / h, 3.0 * c3 / h], -1))
 
 
 def _flat(cs):
