@@ -3,7 +3,7 @@
 The central-difference kernel forms r = f - C v - K u over the nonzeros in compressed rows and
 a = A^-1 r by the explicit inverse of the small diagonal blocks (``banded.sparse_step``), and the
 contact kernel evaluates a contact's mode weights as per-element polynomials
-(``coupling.mode_polynomials``). Neither is the old arithmetic's order, so the results differ in
+(``geometry.mode_polynomials``). Neither is the old arithmetic's order, so the results differ in
 the last bits: here each part is checked against its independent dense form, and whole runs
 (Case 1, Case 2 and property draws of a train) against the un-optimised path the engine keeps,
 ``integrators.CentralDifference`` (banded products, the Cholesky solve) with the engine's force
@@ -20,7 +20,8 @@ from vbcs_mb.bridge.spec import BridgeSpec
 from vbcs_mb.engines import banded as bd
 from vbcs_mb.engines import jit, make_engine
 from vbcs_mb.bridge.geometry import element_at
-from vbcs_mb.engines.coupling import _element_at, mode_polynomials
+from vbcs_mb.bridge.geometry import mode_polynomials
+from vbcs_mb.engines.coupling import _element_at
 from vbcs_mb.roughness import make_profile
 from vbcs_mb.scenario.loader import load
 from vbcs_mb.setup import Setup
@@ -64,7 +65,12 @@ def test_the_compressed_rows_give_the_residual_and_the_solve_of_the_dense_matric
     a = np.empty(n)
     jit.python(bd._sparse_solve)(SPI, SPX, Lr.ab, Lr.lo, Lr.hi, r, a)
     assert np.allclose(a, np.linalg.solve(A, r), rtol=1e-11, atol=1e-13 * np.abs(np.linalg.solve(A, r)).max())
-    inverted = np.diff(SPI[1 + 2 * n: 2 + 3 * n].astype(np.int64)) > 0
+    groups = SPI[SPI[3]: SPI[3] + 5 * SPI[2]].reshape(-1, 5).astype(np.int64)  # the inverse's row groups
+    inverted = np.zeros(n, bool)
+    for i, g, _, m, _ in groups:
+        assert g in (1, 2, 4) and m > 0
+        inverted[i:i + g] = True
+    assert SPI[0] == (not inverted.all())  # the factor's solve runs only where it has rows
     if bandwidth > 0 and long > 3 * (bandwidth + 1):  # its inverse has more than 3x its factor's entries: left to the factor
         assert not inverted[-long:].any()
     assert inverted[: n - long].all() or bandwidth > 0  # a diagonal block is always inverted
@@ -114,12 +120,15 @@ def _compare(setup):
     return dict(zip(["t"] + list(fast.channel_names), err)), fast
 
 
-def test_case1_and_case2_within_1e12_of_the_unoptimised_path():
-    for case in ("case1", "case2"):
+def test_case1_case2_braking_and_two_axle_within_1e12_of_the_unoptimised_path():
+    engines = {}
+    for case in ("case1", "case2", "braking", "two_axle"):
         err, e = _compare(load(f"scenarios/{case}.toml").to_setup())
         worst = max(err, key=err.get)
         assert err[worst] <= TOL, (case, worst, err[worst])
-        assert err[worst] > 0.0  # reordered: not the old bits
+        assert err[worst] > 0.0 or case in ("braking", "two_axle")  # reordered: not the old bits
+        engines[case] = e
+    e = engines["case2"]
     blocks = bd.diagonal_blocks(e.system.M, e.system.C, e.system.K)  # Case 2's: the modes, then the cars
     assert blocks[:e.nb] == [(m, 1) for m in range(e.nb)]  # a modal bridge: one mode a block
     assert [b for _, b in blocks[e.nb:]] == [10, 10, 34]  # two cars, then three joined by their couplers' x
@@ -137,3 +146,38 @@ def test_train_draws_within_1e12_of_the_unoptimised_path(cars, kmh, seed):
     err, _ = _compare(s)
     worst = max(err, key=err.get)
     assert err[worst] <= TOL, (worst, err[worst])
+
+
+@settings(max_examples=25, deadline=None)
+@given(shape=st.tuples(st.integers(1, 6), st.integers(1, 20)), density=st.floats(0.0, 1.0), seed=st.integers(0, 2**31 - 1))
+def test_fill_rows_midspans_are_the_dense_operators_products_to_the_bit(shape, density, seed):
+    # the midspan channels from the operator's nonzeros: the dense row sums in the same order, zeros left out
+    from vbcs_mb.engines.stepping import fill_row
+
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal(shape) * (rng.random(shape) < density)
+    u, v, a = (rng.standard_normal(shape[1]) for _ in range(3))
+    row = np.empty(3 * shape[0])
+    none = np.zeros(0, np.int64)
+    jit.python(fill_row)(row, bd.compressed_rows(A), u, v, a, none, np.zeros(0), none, 0.0, np.zeros(0), np.zeros(0))
+    for j in range(shape[0]):
+        for k, x in enumerate((u, v, a)):
+            s = 0.0
+            for i in range(shape[1]):
+                s += A[j, i] * x[i]
+            assert row[3 * j + k] == s
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 30), density=st.floats(0.0, 1.0), seed=st.integers(0, 2**31 - 1))
+def test_row_groups_cover_each_row_once_within_their_fill(n, density, seed):
+    rng = np.random.default_rng(seed)
+    A = (rng.random((n, n)) < density) * 1.0
+    rows = sorted(rng.choice(n, size=rng.integers(1, n + 1), replace=False).tolist())
+    groups = bd._groups((A,), rows)
+    covered = [i + r for i, g in groups for r in range(g)]
+    assert covered == rows and all(g in (1, 2, 4) for _, g in groups)
+    for i, g in groups:
+        if g > 1:
+            padded = g * np.count_nonzero(A[i:i + g].any(axis=0))
+            assert padded <= 2.0 * np.count_nonzero(A[i:i + g]) + 8

@@ -143,10 +143,20 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
     rows independent sums instead of the substitutions' chain of dependent rows; the same results up to
     rounding (tests/test_blocks.py). The others are solved by ``L`` as before.
 
+    The inverse's rows are taken in groups of 1, 2 or 4 adjacent rows (:func:`_groups`) over the union of
+    their columns (a zero where a row has none: a car's rows of its dense inverse, four modes), their
+    sums interleaved: each sum is a chain of dependent additions, and a group runs 2-4 of them at once
+    and reads its columns once (Case 2's inverse rows 0.69 -> 0.42 us). A zero's product adds nothing
+    (b finite), so each row's sum is that of its nonzeros as before, to the bit. (Grouping the [C K]
+    rows the same way measured 2 % slower: their patterns differ from row to row.)
+
     Returns (SPI, SPX, L'): SPI (uint64: unsigned indices compile without numba's negative-index
-    wrap-around, twice as fast here) = [start of the columns, the [C K] rows' pointers (2n + 1),
-    the inverse rows' pointers (n + 1; an empty row: solved by L'), the columns], SPX their values;
-    L' is L with the inverted blocks' rows cleared (their diagonal 1), for :func:`_solve`."""
+    wrap-around, twice as fast here) = [1 if some row is left to L' (else 0), where the [C K] rows'
+    columns start, the number of inverse groups, where they start; the [C K] rows' pointers (2n + 1),
+    the inverse groups (first row, rows, start of the values, columns, start of the columns; rows
+    without one: solved by L'), the columns], SPX the values (a group's rows one after the other); L'
+    is L with the inverted blocks' rows cleared (their diagonal 1), for :func:`_solve`. Every sum is
+    that of its row's nonzeros in the order of their columns."""
     n = M.n
     A = dense(combine((1.0, M), (0.5 * dt, C)))
     Ai, inv = np.zeros((n, n)), np.zeros(n, bool)
@@ -160,14 +170,64 @@ def sparse_step(M: Band, C: Band, K: Band, L: Band, dt: float):
             Ai[r, r], inv[r] = Bi, True
     Cd, Kd = dense(C), dense(K)
     ptr, cols, vals = [0], [], []
-    for rows in [(Cd[i], Kd[i]) for i in range(n)] + [(Ai[i],) for i in range(n)]:
-        for row in rows:
-            j = np.nonzero(row)[0]
-            cols += j.tolist()
-            vals += row[j].tolist()
-            ptr.append(len(cols))
-    SPI = np.array([1 + len(ptr)] + ptr + cols, dtype=np.uint64)
+    for row in [r for i in range(n) for r in (Cd[i], Kd[i])]:  # the [C K] rows: a column per value
+        j = np.nonzero(row)[0]
+        cols += j.tolist()
+        vals += row[j].tolist()
+        ptr.append(len(cols))
+    sol = []
+    for i, g in _groups((Ai,), np.nonzero(inv)[0]):  # the inverse's groups: their columns' union once
+        j = np.nonzero(np.any(Ai[i:i + g] != 0, axis=0))[0]
+        sol.append([i, g, len(vals), len(j), len(cols)])
+        cols += j.tolist()
+        vals += Ai[i:i + g, j].ravel().tolist()
+    start = 4 + len(ptr)
+    cbase = start + 5 * len(sol)
+    table = [x for i, g, q, m, c in sol for x in (i, g, q, m, c + cbase)]
+    SPI = np.array([int(not inv.all()), cbase, len(sol), start] + ptr + table + cols, dtype=np.uint64)
     return SPI, np.array(vals, dtype=float), _without(L, inv, True)
+
+
+def _groups(mats, rows, fill=2.0):
+    """(first row, rows) of groups of 4, 2 or 1 adjacent ``rows``: the largest whose union of columns in
+    ``mats`` (the rows' products) holds at most ``fill`` times their nonzeros (plus 8: the modes' single
+    entries group too).
+
+    >>> A = np.diag([1.0, 2.0, 3.0, 4.0, 5.0])
+    >>> _groups((A,), range(5))
+    [(0, 4), (4, 1)]
+    """
+    out, rows = [], list(rows)
+    k = 0
+    while k < len(rows):
+        i, best = rows[k], 1
+        for g in (2, 4):
+            if k + g <= len(rows) and rows[k + g - 1] == i + g - 1:
+                padded = sum(g * np.count_nonzero(np.any(A[i:i + g] != 0, axis=0)) for A in mats)
+                if padded <= fill * sum(np.count_nonzero(A[i:i + g]) for A in mats) + 8:
+                    best = g
+        out.append((i, best))
+        k += best
+    return out
+
+
+def compressed_rows(A):
+    """(I, X): the nonzeros of the rows of a dense (m, n) matrix (the sampled midspans of
+    :func:`~.stepping.fill_row`): I (uint64) =
+    [m, the rows' pointers (m + 1), the columns (ascending)], X their values.
+
+    >>> I, X = compressed_rows(np.array([[0.0, 2.0], [3.0, 0.0]]))
+    >>> I.tolist(), X.tolist()
+    ([2, 0, 1, 2, 1, 0], [2.0, 3.0])
+    """
+    A = np.asarray(A, dtype=float)
+    ptr, cols, vals = [0], [], []
+    for row in A:
+        j = np.nonzero(row)[0]
+        cols += j.tolist()
+        vals += row[j].tolist()
+        ptr.append(len(cols))
+    return np.array([A.shape[0]] + ptr + cols, dtype=np.uint64), np.array(vals, dtype=float)
 
 
 def dense(B: Band) -> np.ndarray:
@@ -189,35 +249,75 @@ def _without(B: Band, rows, one: bool) -> Band:
     return Band(ab, np.where(rows, 0, B.lo), np.where(rows, 0, B.hi))
 
 
+# unsigned constants: an index mixing uint64 with a plain int is signed, and numba wraps a signed index
+# around (a compare and a select each)
+_U1, _U2, _U3, _U4, _U5 = (np.uint64(k) for k in (1, 2, 3, 4, 5))
+
+
+@kernel(inline="always")
+def _dot4(SPI, SPX, q, m, c, x):
+    """The sums of four rows' values SPX[q + r m: q + (r + 1) m] times x at the columns SPI[c: c + m]."""
+    s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+    q1 = q + m
+    q2 = q1 + m
+    q3 = q2 + m
+    for j in range(m):
+        xj = x[SPI[c + j]]
+        s0 += SPX[q + j] * xj
+        s1 += SPX[q1 + j] * xj
+        s2 += SPX[q2 + j] * xj
+        s3 += SPX[q3 + j] * xj
+    return s0, s1, s2, s3
+
+
+@kernel(inline="always")
+def _dot2(SPI, SPX, q, m, c, x):
+    """:func:`_dot4` of two rows."""
+    s0, s1 = 0.0, 0.0
+    q1 = q + m
+    for j in range(m):
+        xj = x[SPI[c + j]]
+        s0 += SPX[q + j] * xj
+        s1 += SPX[q1 + j] * xj
+    return s0, s1
+
+
+@kernel(inline="always")
+def _dot1(SPI, SPX, q, m, c, x):
+    """:func:`_dot4` of one row."""
+    s0 = 0.0
+    for j in range(m):
+        s0 += SPX[q + j] * x[SPI[c + j]]
+    return s0
+
+
 @kernel(inline="always")
 def _sparse_residual(SPI, SPX, v, u, r):
     """r = r - C v - K u over the compressed rows of :func:`sparse_step` (r holds f)."""
-    base = SPI[0]
+    base, h = SPI[1], _U4
     for i in range(r.size):
         sc, sk = 0.0, 0.0
-        for q in range(SPI[1 + 2 * i], SPI[2 + 2 * i]):
+        for q in range(SPI[h], SPI[h + _U1]):
             sc += SPX[q] * v[SPI[base + q]]
-        for q in range(SPI[2 + 2 * i], SPI[3 + 2 * i]):
+        for q in range(SPI[h + _U1], SPI[h + _U2]):
             sk += SPX[q] * u[SPI[base + q]]
         r[i] = r[i] - sc - sk
+        h += _U2
 
 
 @kernel(inline="always")
 def _sparse_solve(SPI, SPX, L, LO, HI, b, out):
-    """out = A^-1 b: the inverse's rows of :func:`sparse_step`, the factor ``L`` (L') on the other rows (out is not b)."""
-    n = b.size
-    if SPI.size == 0:  # no compressed rows (Chen-Ricles): the factor alone
+    """out = A^-1 b: the inverse's row groups of :func:`sparse_step`, the factor ``L`` (L') on the other rows (out is not b)."""
+    if SPI.size == 0 or SPI[0]:  # no compressed rows (Chen-Ricles), or some rows left to the factor
         _solve(L, LO, HI, b, out)
+    if SPI.size == 0:
         return
-    base, o = SPI[0], 2 * n + 1
-    banded = False
-    for i in range(n):
-        banded = banded or SPI[o + i] == SPI[o + i + 1]
-    if banded:
-        _solve(L, LO, HI, b, out)
-    for i in range(n):
-        s = 0.0
-        if SPI[o + i] < SPI[o + i + 1]:
-            for q in range(SPI[o + i], SPI[o + i + 1]):
-                s += SPX[q] * b[SPI[base + q]]
-            out[i] = s
+    for p in range(SPI[2]):
+        h = SPI[3] + _U5 * p
+        i, g, q, m, c = SPI[h], SPI[h + _U1], SPI[h + _U2], SPI[h + _U3], SPI[h + _U4]
+        if g == 4:
+            out[i], out[i + _U1], out[i + _U2], out[i + _U3] = _dot4(SPI, SPX, q, m, c, b)
+        elif g == 2:
+            out[i], out[i + _U1] = _dot2(SPI, SPX, q, m, c, b)
+        else:
+            out[i] = _dot1(SPI, SPX, q, m, c, b)

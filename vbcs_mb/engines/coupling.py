@@ -109,7 +109,7 @@ class Coupling(NamedTuple):
     - ``E`` (n_elem, 6) per element: its four DOFs (-1 for a removed one), ``elo``, ``ew``: with modes
       (``modal``), element e's four DOFs are ``Phi_e @ x[elo:elo + ew]`` (its span's modes:
       ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 7): mode m's
-      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`mode_polynomials`);
+      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
       ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step scratch,
@@ -173,7 +173,7 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                 d = elem_dofs[e, i]
                 if d >= 0:
                     PE[e, : ew[e], i] = Phi[d, elo[e]: elo[e] + ew[e]]
-        PE = mode_polynomials(PE, float(geo[4]))
+        PE = geometry.mode_polynomials(PE, float(geo[4]))
     else:
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 7))
     c = np.ascontiguousarray
@@ -186,23 +186,6 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
                     np.zeros((nc, 4 + W)),
                     *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
-
-
-def mode_polynomials(Pe, h):
-    """The mode weights of elements (..., 4) of DOF values [w_i, w'_i, w_j, w'_j] as polynomials in the local
-    xi: psi = N(xi) Pe = c0 + c1 xi + c2 xi^2 + c3 xi^3 and its slope along the track psi' = d0 + d1 xi +
-    d2 xi^2 (1/m), as (..., 7) = [c0, c1, c2, c3, d0, d1, d2] (the Hermite N of
-    :func:`~vbcs_mb.bridge.geometry.hermite_terms` multiplied out once, evaluated by Horner's rule:
-    the same values up to rounding, tests/test_blocks.py).
-
-    >>> mode_polynomials(np.array([1.0, 0.0, 0.0, 0.0]), 2.0).tolist()  # N1 = 1 - 3 xi^2 + 2 xi^3
-    [1.0, 0.0, -3.0, 2.0, 0.0, -3.0, 3.0]
-    """
-    P0, P1, P2, P3 = np.moveaxis(np.asarray(Pe, dtype=float), -1, 0)
-    c1 = h * P1
-    c2 = -3.0 * P0 - 2.0 * c1 + 3.0 * P2 - h * P3
-    c3 = 2.0 * P0 + c1 - 2.0 * P2 + h * P3
-    return np.ascontiguousarray(np.stack([P0, c1, c2, c3, P1, 2.0 * c2 / h, 3.0 * c3 / h], -1))
 
 
 def _flat(cs):
@@ -246,20 +229,24 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         on, ef, xi = _element_at(xc, ip, pitch, L, ne, spans, ih)
         e = int(ef) if on else -1
         el[k] = e
-        wk, wdk = r0, V * r1
         R[k] = P[k] + fext[k]
-        if e >= 0 and not modal:
-            N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(xi, h)
-            NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
-            Nx = (X0, X1, X2, X3)
-            for i in range(4):
-                d = E[e, i]
-                if d >= 0:
-                    wk += NP[k, i] * x[d]
-                    wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
-        NP[k, 0] = xi if modal else NP[k, 0]
+        NP[k, 0] = xi
+        w[k], wd[k] = r0, V * r1
+    for k in range(0 if modal else nc):  # a second pass: the lookups above are independent, and so are these
+        e = el[k]
+        if e < 0:
+            continue
+        wk, wdk = w[k], wd[k]
+        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(NP[k, 0], h)
+        NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
+        Nx = (X0, X1, X2, X3)
+        for i in range(4):
+            d = E[e, i]
+            if d >= 0:
+                wk += NP[k, i] * x[d]
+                wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
         w[k], wd[k] = wk, wdk
-    for k in range(nc if modal else 0):  # a second pass: the lookups above are independent, and so are these
+    for k in range(nc if modal else 0):
         e = el[k]
         if e < 0:
             continue
@@ -272,24 +259,26 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             wdk += p * v[lo + m] + V * px * x[lo + m]
         w[k], wd[k] = wk, wdk
     Bi, Bv = c.Bi, c.Bv
-    for s in range(c.sc.size):
+    for s in range(c.sc.size):  # values in locals: the compiler cannot tell the arrays apart, so each store reloads
         k = c.sc[s]
         yq, yqd = 0.0, 0.0
         for i in range(Bi.shape[1]):
-            yq += Bv[s, i] * x[nb + Bi[s, i]]
-            yqd += Bv[s, i] * v[nb + Bi[s, i]]
-        ek = sk[s] * (yq - w[k])
-        e = ek + scc[s] * (yqd - wd[k])
-        R[k] -= e
-        g = sk[s] * w[k] + scc[s] * wd[k]
+            j, b = nb + Bi[s, i], Bv[s, i]
+            yq += b * x[j]
+            yqd += b * v[j]
+        wk, wdk, ks, cs = w[k], wd[k], sk[s], scc[s]
+        ek = ks * (yq - wk)
+        e = ek + cs * (yqd - wdk)
+        Rk = R[k] - e
+        g = ks * wk + cs * wdk
         S0 = sg[s, 4]
         F = S0 - e  # the spring's compression force, linear
-        gk = S0 - ek if sk[s] > 0.0 else 1.0  # its geometric part: k times the penetration
+        gk = S0 - ek if ks > 0.0 else 1.0  # its geometric part: k times the penetration
         sg[s, 2], sg[s, 3] = gk, F
         if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
             off += 1
             if law != LINEAR:
-                R[k] -= F
+                Rk -= F
                 g -= F
         elif law != LINEAR and was_off and t > t_mem and not (sg[s, 0] > 0.0 and sg[s, 1] > 0.0):
             Fu = touchdown(sg[s, 0], sg[s, 1], gk, F)  # it landed within the step: its step force
@@ -297,6 +286,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             cf[k, DR] += Fu - F
             g += Fu - F
             touched += 1
+        R[k] = Rk
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * g
     for k in range(nc):
