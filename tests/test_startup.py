@@ -213,24 +213,33 @@ def test_the_cut_off_rules_read_the_same_shapes_as_their_dense_definition():
     check()
 
 
-def test_a_span_sliced_out_of_the_sparse_bridge_is_the_dense_blocks_to_the_bit():
-    # modes._block slices a block of consecutive DOFs out of the sparse K, M and interpolation rows; the way it
-    # replaced: dense K, M indexed by np.ix_ and I.tocsc()[:, d].tocsr(). The same bytes of K, M (so the same
-    # eigh), the same stored entries in the same order (so the same products), on bridges drawn over spans,
-    # mesh, continuity and gap
-    import numpy as np
+def _on_drawn_bridges(body) -> None:
+    """``body(bridge)`` on bridges drawn over spans, mesh, continuity and gap (hypothesis, 12 draws)."""
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from vbcs_mb.bridge.fe import assemble
     from vbcs_mb.bridge.spec import BridgeSpec
-    from vbcs_mb.engines import modes
 
     @settings(max_examples=12, deadline=None)
     @given(st.integers(1, 5), st.integers(2, 30), st.booleans(), st.sampled_from([0.01, 0.5]))
     def check(spans, ne, continuous, gap):
-        bridge = BridgeSpec(spans, 25.0, 2303.0, 8.323e9, elements_per_span=ne, gap=gap, continuous=continuous)
+        body(BridgeSpec(spans, 25.0, 2303.0, 8.323e9, elements_per_span=ne, gap=gap, continuous=continuous))
+
+    check()
+
+
+def test_a_span_sliced_out_of_the_sparse_bridge_is_the_dense_blocks_to_the_bit():
+    # modes._block slices a block of consecutive DOFs out of the sparse K, M and interpolation rows; the way it
+    # replaced: dense K, M indexed by np.ix_ and I.tocsc()[:, d].tocsr(). The same bytes of K, M (so the same
+    # eigh), the same stored entries in the same order (so the same products), on drawn bridges
+    import numpy as np
+
+    from vbcs_mb.bridge.fe import assemble
+    from vbcs_mb.engines import modes
+
+    def body(bridge):
         beam = assemble(bridge)
+        ne = bridge.elements_per_span
         xs = np.linspace(-1.0, bridge.length + 1.0, 7 * ne + 3)
         I, Imid = beam.interpolation(xs), beam.interpolation(bridge.midspans())
         K, M = beam.K.toarray(), beam.M.toarray()
@@ -245,33 +254,27 @@ def test_a_span_sliced_out_of_the_sparse_bridge_is_the_dense_blocks_to_the_bit()
                                                                                                     b.data)]
                 assert (a @ phi).tobytes() == (b @ phi).tobytes()
 
-    check()
+    _on_drawn_bridges(body)
 
 
 def test_the_static_crawls_influence_lines_are_the_dense_bands_solve_to_the_bit():
     # analysis.midspan_influence reads K's band off the sparse diagonals; the way it replaced: banded.band of a
-    # dense copy. The same band, so the same Cholesky and G, on bridges drawn over spans, mesh, continuity, gap
+    # dense copy. The same band, so the same Cholesky and G, on drawn bridges
     import numpy as np
     import scipy.linalg as sl
-    from hypothesis import given, settings
-    from hypothesis import strategies as st
 
     from vbcs_mb.analysis import midspan_influence
     from vbcs_mb.bridge.fe import assemble
-    from vbcs_mb.bridge.spec import BridgeSpec
     from vbcs_mb.engines.banded import band
 
-    @settings(max_examples=12, deadline=None)
-    @given(st.integers(1, 5), st.integers(2, 30), st.booleans(), st.sampled_from([0.01, 0.5]))
-    def check(spans, ne, continuous, gap):
-        bridge = BridgeSpec(spans, 25.0, 2303.0, 8.323e9, elements_per_span=ne, gap=gap, continuous=continuous)
+    def body(bridge):
         beam = assemble(bridge)
         G = sl.cho_solve_banded((sl.cholesky_banded(band(beam.K).ab, lower=True), True),
                                 beam.interpolation(bridge.midspans()).toarray().T)
         G = np.vstack([G, np.zeros((1, G.shape[1]))])
         assert midspan_influence(bridge).tobytes() == G.tobytes() and midspan_influence(bridge).shape == G.shape
 
-    check()
+    _on_drawn_bridges(body)
 
 
 def test_a_verified_run_without_a_recording_runs_each_step_once(monkeypatch, tmp_path):

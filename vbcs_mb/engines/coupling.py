@@ -19,7 +19,7 @@ step force (they differ only at a touchdown within the step); the vehicle's diff
 from the linear spring enters as ``B_s^T (F_law - F_linear)``.
 Roughness comes from a table: :class:`RoughnessTable` samples r and r' of a profile
 on a fine grid once and interpolates with cubic Hermite polynomials. Everything of a
-step is one compiled call, :func:`contact_forces` (about 5 us for 80 contacts).
+step is one compiled call, :func:`contact_forces` (most of a Case 2 step's ~5 us, its 80 contacts: docs/performance.md).
 
 The rate w_c' is d/dt of N(x_c(t)) u_e(t) + r(x_c(t)) with dx_c/dt = v(t): the local speed, so an
 accelerating or braking train needs nothing else; the acceleration v' would first enter w_c''
