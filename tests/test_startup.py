@@ -258,8 +258,8 @@ def test_a_span_sliced_out_of_the_sparse_bridge_is_the_dense_blocks_to_the_bit()
 
 
 def test_the_static_crawls_influence_lines_are_the_dense_bands_solve_to_the_bit():
-    # analysis.midspan_influence reads K's band off the sparse diagonals; the way it replaced: banded.band of a
-    # dense copy. The same band, so the same Cholesky and G, on drawn bridges
+    # analysis.midspan_influence reads K's band off the sparse diagonals (banded.band of a sparse matrix); the
+    # way it replaced: banded.band of a dense copy. The same band, so the same Cholesky and G, on drawn bridges
     import numpy as np
     import scipy.linalg as sl
 
@@ -269,7 +269,9 @@ def test_the_static_crawls_influence_lines_are_the_dense_bands_solve_to_the_bit(
 
     def body(bridge):
         beam = assemble(bridge)
-        G = sl.cho_solve_banded((sl.cholesky_banded(band(beam.K).ab, lower=True), True),
+        B, Bd = band(beam.K), band(beam.K.toarray())
+        assert [x.tobytes() for x in B] == [x.tobytes() for x in Bd]  # ab, the row and column reaches
+        G = sl.cho_solve_banded((sl.cholesky_banded(Bd.ab, lower=True), True),
                                 beam.interpolation(bridge.midspans()).toarray().T)
         G = np.vstack([G, np.zeros((1, G.shape[1]))])
         assert midspan_influence(bridge).tobytes() == G.tobytes() and midspan_influence(bridge).shape == G.shape

@@ -53,16 +53,14 @@ def quasi_static_midspan(vehicle, bridge, speed, t, motion=None) -> np.ndarray:
 def midspan_influence(bridge) -> np.ndarray:
     """G = K^-1 I_mid^T (m/N, (n + 1, spans)): each midspan's deflection under a unit load at every free DOF
     (Maxwell), row n a removed (support) DOF, 0. One banded Cholesky of K, its band read off the sparse K's
-    diagonals (the values a dense copy's would hold); remembered per bridge (a sweep's runs share it), so not to
-    be changed (not made read-only, which numba would type, and compile, apart)."""
+    diagonals (:func:`~vbcs_mb.engines.banded.band`: the values a dense copy's would hold); remembered per bridge
+    (a sweep's runs share it), so not to be changed (not made read-only, which numba would type, and compile,
+    apart)."""
+    from .engines.banded import band
+
     beam = assemble(bridge)
-    K = beam.K
-    r, c = K.nonzero()
-    kd = int(np.max(np.abs(r - c))) if len(r) else 0
-    ab = np.zeros((kd + 1, beam.n))
-    for d in range(kd + 1):
-        ab[d, : beam.n - d] = K.diagonal(-d)
-    G = sl.cho_solve_banded((sl.cholesky_banded(ab, lower=True), True), beam.interpolation(bridge.midspans()).toarray().T)
+    G = sl.cho_solve_banded((sl.cholesky_banded(band(beam.K).ab, lower=True), True),
+                            beam.interpolation(bridge.midspans()).toarray().T)
     G = np.ascontiguousarray(np.vstack([G, np.zeros((1, G.shape[1]))]))
     return G
 

@@ -165,7 +165,7 @@ def _block(beam, I, Imid, d):
     """Block ``d`` (free DOFs) of the bridge: its dense K and M and the interpolation rows' columns of it (CSR:
     each row's entries in column order, the stored zeros kept). A block of consecutive DOFs (a separate span)
     is sliced out of the sparse matrices; the same entries, in the same order, as a dense K or M indexed by
-    ``np.ix_(d, d)`` and ``I.tocsc()[:, d].tocsr()`` (``tests/test_modes.py``), at a fraction of the cost
+    ``np.ix_(d, d)`` and ``I.tocsc()[:, d].tocsr()`` (``tests/test_startup.py``), at a fraction of the cost
     (Case 2: ~12 ms of its 5 spans, two 500 x 500 dense copies among it)."""
     if len(d) and d[-1] - d[0] + 1 == len(d):
         a, b = int(d[0]), int(d[-1]) + 1
