@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 from conftest import ROOT, defaults
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vbcs_mb.errors import ModelError
 from vbcs_mb.vehicle.builder import VehicleBuilder
@@ -97,3 +99,66 @@ def test_split_off_a_carriage():
     assert len(rest.contacts) == 80 and len(own.contacts) == 16
     assert {b.car for b in own.bodies} == {3} and 3 not in {b.car for b in rest.bodies}
     assert all(c.load == 0 for c in rest.contacts if c.car == 3)
+
+
+def _dense_k_c(v):
+    """K and C as sums of dense outer products, spring by spring then coupler by coupler (the definition)."""
+    from vbcs_mb.vehicle.matrices import dof_index, point_row
+
+    idx = dof_index(v)
+    n = len(idx)
+    K, C = np.zeros((n, n)), np.zeros((n, n))
+    for s in v.springs:
+        r = point_row(idx, n, s.top, s.top_offset) - point_row(idx, n, s.bottom, s.bottom_offset)
+        K += s.k * np.outer(r, r)
+        C += s.c * np.outer(r, r)
+    for k in v.couplers:
+        r = np.zeros(n)
+        for car, sign in ((k.front_car, 1.0), (k.rear_car, -1.0)):
+            if (f"car{car}", "x") in idx:
+                r[idx[(f"car{car}", "x")]] = sign
+        K += k.k * np.outer(r, r)
+        C += k.c * np.outer(r, r)
+    return K, C
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.integers(1, 3), st.lists(st.integers(-12, 12), min_size=2, max_size=2, unique=True),
+       st.lists(st.integers(-8, 8), min_size=2, max_size=4, unique=True), st.floats(1e3, 1e8),
+       st.one_of(st.just(0.0), st.floats(1.0, 1e6)), st.one_of(st.just(0.0), st.floats(1.0, 1e5)))
+def test_vehicle_matrices_are_the_dense_sums_to_the_bit(cars, secondary, primary, k_p, c_s, coupler_c):
+    # the matrices are accumulated over each spring's nonzeros only: the same doubles as the dense sums
+    p, build = defaults("train")
+    p.update(cars=cars, secondary_offsets=[x / 4 for x in secondary], primary_offsets=[x / 4 for x in primary],
+             k_p=k_p, c_s=c_s, coupler_c=coupler_c)  # offsets of 0 among them (a point at a body's centre)
+    v = build(p)
+    s = vehicle_system.__wrapped__(v)  # not a remembered one
+    K, C = _dense_k_c(v)
+    assert s.K.tobytes() == K.tobytes() and s.C.tobytes() == C.tobytes()
+
+
+@pytest.mark.parametrize("value, message", [
+    (float("nan"), "a finite number"), (2e30, "a number of magnitude at most 1e+30"),
+    (-1e-31, "0 or a number of magnitude at least 1e-30"), (float("-inf"), "a finite number")])
+def test_builder_refuses_an_unusable_number_and_a_duplicate_name(value, message):
+    b = VehicleBuilder()
+    b.contact("c", 1, 0.0)
+    b.body("b", 1, 10.0)
+    b.spring_damper("s", "b", "c", 1.0, c=value)
+    with pytest.raises(ModelError) as e:
+        b.build()
+    assert str(e.value) == f"spring-damper 's': c must be {message}, got {value}"
+    b = VehicleBuilder()
+    b.contact("c", 1, 0.0)
+    b.body("b", 1, 10.0, size=(1.0, value))
+    with pytest.raises(ModelError) as e:
+        b.build()
+    assert str(e.value) == f"body 'b': size must be {message}, got (1.0, {value})"
+    b = VehicleBuilder()
+    b.contact("s", 1, 0.0)
+    b.body("b", 1, 10.0)
+    b.spring_damper("s", "b", "s", 1.0)
+    b.spring_damper("b", "b", "s", 1.0)
+    with pytest.raises(ModelError) as e:
+        b.build()
+    assert str(e.value) == "vehicle 'vehicle': duplicate part name 'b'"

@@ -14,7 +14,6 @@ them on values nobody wrote.
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -41,6 +40,7 @@ def _format(x, ncol, text, pow10, pairs, d, holes):
     a value (~70 ns of its ~90). ``nogil``: two threads format the two halves of a large block at once
     (:func:`rows_bytes`)."""
     p, h = 0, 0
+    bits = x.view(np.uint64)  # a's binary exponent from its bits (a >= 1e-12 is normal): frexp is a call a value
     for i in range(x.size):
         v, w, q = x[i], p, -1  # w: where this value's text goes
         while True:
@@ -64,7 +64,8 @@ def _format(x, ncol, text, pow10, pairs, d, holes):
             if a < 1e-12 or a > 1e30:
                 q = -1
                 break
-            X = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))  # floor(log10 a), or one less
+            E = np.int64((bits[i] >> np.uint64(52)) & np.uint64(2047)) - 1023  # floor(log2 a), as frexp(a)[1] - 1
+            X = int(np.floor(E * 0.30102999566398120))  # floor(log10 a), or one less
             s = 0.0
             for _ in range(3):  # settle X so that s = a 10^(9 - X) lies in [1e9, 1e10)
                 e = 9 - X

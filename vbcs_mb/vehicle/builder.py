@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import re
 import warnings
+from collections import Counter
 from dataclasses import dataclass, field
 
 from ..errors import ModelError, VbcsWarning
-from ..params import unusable
+from ..params import MAGNITUDE, unusable
 
 
 @dataclass(frozen=True)
@@ -244,12 +245,15 @@ def _check(b: VehicleBuilder) -> None:
             raise ModelError(f"{kind} {part.name!r}: a name needs letters, digits, '_', '.' or '-' only (it names "
                              "output channels)")
         for key, value in part.__dict__.items():
+            if key != "size" and (not isinstance(value, float) or _usable(value)):
+                continue  # the common case, without a call of unusable() (a train's parts: ~1600 numbers, twice)
             values = value if key == "size" else (value,)
             wrong = next((unusable(x) for x in values if isinstance(x, float) and unusable(x)), None)
             if wrong:
                 raise ModelError(f"{kind} '{part.name}': {key} must be {wrong}, got {value}")
     names = [p.name for p in b.bodies + b.contacts + b.springs + b.couplers]
-    dup = sorted({n for n in names if names.count(n) > 1})
+    seen = Counter(names)  # not names.count(n) for each name: quadratic in the parts (~4 ms for a 16-car train)
+    dup = sorted({n for n in names if seen[n] > 1})
     if dup:
         raise ModelError(f"vehicle '{b.name}': duplicate part name '{dup[0]}'")
     bodies = {p.name: p for p in b.bodies}
@@ -281,6 +285,17 @@ def _check(b: VehicleBuilder) -> None:
         raise ModelError(f"body '{loose[0]}' is attached to nothing")
 
 
+def _usable(x: float) -> bool:
+    """``unusable(x) is None`` for a float, as one comparison chain: finite, of magnitude at most MAGNITUDE, and 0
+    or at least 1 / MAGNITUDE (NaN fails every comparison).
+
+    >>> [_usable(x) for x in (0.0, -0.0, 1e30, -1e-30, 2e30, 1e-31, float("nan"), float("inf"))]
+    [True, True, True, True, False, False, False, False]
+    """
+    return -MAGNITUDE <= x <= MAGNITUDE and (x == 0 or abs(x) >= _TINY)
+
+
+_TINY = 1 / MAGNITUDE  # the bound params.unusable compares with, computed as it computes it
 _NAME = re.compile(r"[A-Za-z0-9_.\-]+")
 _KIND = {Body: "body", Contact: "contact", SpringDamper: "spring-damper", Coupler: "coupler"}
 

@@ -101,22 +101,21 @@ def vehicle_system(v: Vehicle) -> VehicleSystem:
             M[i, i] = v.car_mass(int(part[3:]))
     contact_no = {c.name: i for i, c in enumerate(v.contacts)}
     rows, sc, sk, scc = [], [], [], []
+    terms = []  # per spring, then per coupler: (its k, its c, its row r's nonzeros {index: value})
     for s in v.springs:
-        r = point_row(idx, n, s.top, s.top_offset) - point_row(idx, n, s.bottom, s.bottom_offset)
-        K += s.k * np.outer(r, r)
-        C += s.c * np.outer(r, r)
+        terms.append((s.k, s.c, _difference(_point(idx, s.top, s.top_offset), _point(idx, s.bottom, s.bottom_offset))))
         if s.bottom in contact_no:
             rows.append(point_row(idx, n, s.top, s.top_offset))
             sc.append(contact_no[s.bottom])
             sk.append(s.k)
             scc.append(s.c)
     for k in v.couplers:
-        r = np.zeros(n)
+        r = {}
         for car, sign in ((k.front_car, 1.0), (k.rear_car, -1.0)):
             if (f"car{car}", "x") in idx:
                 r[idx[(f"car{car}", "x")]] = sign
-        K += k.k * np.outer(r, r)
-        C += k.c * np.outer(r, r)
+        terms.append((k.k, k.c, dict(sorted(r.items()))))
+    _add_outer(K, C, terms)
     B = np.array(rows).reshape(len(rows), n)
     sc, sk, scc = np.array(sc, dtype=np.int64), np.array(sk), np.array(scc)
     static = np.array([c.load for c in v.contacts], dtype=float)
@@ -125,6 +124,46 @@ def vehicle_system(v: Vehicle) -> VehicleSystem:
     xdof = np.array([idx.get((f"car{c.car}", "x"), -1) for c in v.contacts], dtype=np.int64)
     names = [f"{part}.{d}" for (part, d) in idx]
     return VehicleSystem(M, C, K, names, B, sc, sk, scc, static, np.array([c.x for c in v.contacts]), xdof, s0)
+
+
+def _add_outer(K, C, terms) -> None:
+    """K += k r r^T and C += c r r^T for each (k, c, r) in ``terms`` (r: {index: value}, its nonzeros), in
+    their order: each entry gets the same products (``k (r_i r_j)``, Python's floats are the same doubles)
+    in the same order as dense updates ``K += k np.outer(r, r)`` gave it, and nothing else: where r_i r_j
+    was 0 those added +-0.0, which left the entry as it was (K never holds -0.0: it starts at +0.0 and a
+    sum that cancels gives +0.0), for finite k and c (the builder checks every number). ``np.add.at`` adds
+    repeated indices one by one, in their order. A train of 16 cars: 124 dense 54 x 54 products, twice
+    (~5 ms of its build), become ~900 scalar terms and two scattered adds.
+
+    >>> K, C = np.zeros((2, 2)), np.zeros((2, 2))
+    >>> _add_outer(K, C, [(2.0, 1.0, {0: 1.0, 1: -1.0}), (3.0, 0.0, {1: 1.0})])
+    >>> K.tolist(), C.tolist()
+    ([[2.0, -2.0], [-2.0, 5.0]], [[1.0, -1.0], [-1.0, 1.0]])
+    """
+    I, J, kv, cv = [], [], [], []
+    for k, c, r in terms:
+        for i, ri in r.items():
+            for j, rj in r.items():
+                I.append(i)
+                J.append(j)
+                kv.append(k * (ri * rj))
+                cv.append(c * (ri * rj))
+    at = (np.array(I, dtype=np.intp), np.array(J, dtype=np.intp))
+    np.add.at(K, at, np.array(kv, dtype=float))
+    np.add.at(C, at, np.array(cv, dtype=float))
+
+
+def _point(idx: dict, part: str, offset: float) -> dict:
+    """:func:`point_row`'s nonzeros, {index: value}."""
+    if (part, "y") not in idx:
+        return {}
+    return {idx[(part, "y")]: 1.0, idx[(part, "theta")]: offset} if offset else {idx[(part, "y")]: 1.0}
+
+
+def _difference(a: dict, b: dict) -> dict:
+    """The nonzeros of the dense a - b (each entry a_i - b_i, 0.0 where a row has none), in index order."""
+    d = {i: a.get(i, 0.0) - b.get(i, 0.0) for i in sorted(a.keys() | b.keys())}
+    return {i: x for i, x in d.items() if x != 0.0}
 
 
 def spring_mobility(vs: VehicleSystem) -> np.ndarray:
