@@ -38,10 +38,12 @@ def test_a_run_imports_nothing_beyond_the_floor(tmp_path):
 
 
 LOADS = """
-import hashlib, json, sys
+import hashlib, json, shutil, sys, tempfile
 from vbcs_mb import api
 from vbcs_mb.engines import stepping
-r = api.run("scenarios/case1.toml")
+tmp = tempfile.mkdtemp()
+r = api.run("scenarios/case1.toml", out=tmp + "/out")  # timeseries.csv's formatter loaded too
+shutil.rmtree(tmp)
 data = b"".join(r[n].tobytes() for n in sorted(r.channels))
 print(json.dumps({"hits": sum(stepping.advance_central_difference.stats.cache_hits.values()),
                   "misses": sum(stepping.advance_central_difference.stats.cache_misses.values()),

@@ -29,18 +29,19 @@ PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8
 
 
 @kernel(nogil=True)
-def _format(x, ncol, text, pow10, pairs, d, holes):
+def _format(x, bits, ncol, text, pow10, pairs, d, holes):
     """The CSV text of the values x (row-major, ``ncol`` a line) into ``text`` (at least WIDTH + 1 bytes a
     value), in one pass: each value ``"%.10g" % v``, or, where Python must format it (a near-tie at the 10th
     digit, or |v| outside [1e-12, 1e30] where the scaling is inexact), a hole: ``holes[h] = (its index, its
-    place in the text)``. Returns (bytes used, holes). ``d``: scratch for 10 digits (the kernel allocates
-    nothing, so its cached code loads without numba's array module). One function, the value's formatting
+    place in the text)``. Returns (bytes used, holes). ``bits``: x's bits (``x.view(np.uint64)``), whose
+    exponent field gives a value's binary exponent (frexp is a call a value: ~10 % of the kernel). ``d``:
+    scratch for 10 digits (the kernel allocates nothing and makes no view, so its cached code loads without
+    numba's array module: ~65 ms of imports). One function, the value's formatting
     written into the loop (a ``while`` of one pass, left by ``break`` with the new position q, or -1): a
     function called per value, even inlined, took a reference on each array it was given, 8 atomic counts
     a value (~70 ns of its ~90). ``nogil``: two threads format the two halves of a large block at once
     (:func:`rows_bytes`)."""
     p, h = 0, 0
-    bits = x.view(np.uint64)  # a's binary exponent from its bits (a >= 1e-12 is normal): frexp is a call a value
     for i in range(x.size):
         v, w, q = x[i], p, -1  # w: where this value's text goes
         while True:
@@ -191,7 +192,7 @@ def _text(block: np.ndarray) -> bytes:
     x = block.ravel()
     text = np.empty(x.size * (WIDTH + 1), np.uint8)
     holes = np.empty((x.size, 2), np.int64)
-    used, h = _format(x, block.shape[1], text, POW10, PAIRS, np.empty(10, np.uint8), holes)
+    used, h = _format(x, x.view(np.uint64), block.shape[1], text, POW10, PAIRS, np.empty(10, np.uint8), holes)
     out = text[:used].tobytes()
     if not h:
         return out
