@@ -29,14 +29,17 @@ PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8
 
 
 @kernel(nogil=True)
-def _format(x, bits, ncol, text, pow10, pairs, d, holes):
+def _format(x, bits, ncol, text, pow10, pairs, holes):
     """The CSV text of the values x (row-major, ``ncol`` a line) into ``text`` (at least WIDTH + 1 bytes a
     value), in one pass: each value ``"%.10g" % v``, or, where Python must format it (a near-tie at the 10th
     digit, or |v| outside [1e-12, 1e30] where the scaling is inexact), a hole: ``holes[h] = (its index, its
     place in the text)``. Returns (bytes used, holes). ``bits``: x's bits (``x.view(np.uint64)``), whose
-    exponent field gives a value's binary exponent (frexp is a call a value: ~10 % of the kernel). ``d``:
-    scratch for 10 digits (the kernel allocates nothing and makes no view, so its cached code loads without
-    numba's array module: ~65 ms of imports). One function, the value's formatting
+    exponent field gives a value's binary exponent (frexp is a call a value: ~10 % of the kernel). The
+    kernel allocates nothing and makes no view, so its cached code loads without numba's array module (~65 ms
+    of imports). The ten digits are locals, not a scratch array (a store into ``text`` may alias an array, so
+    every digit was read back from memory), written all ten at once with the point's place skipped (what lies
+    past a value's end is written over by the next), their trailing zeros counted without a loop: ~47 -> ~37
+    ns a value (Case 2's rows, 2026-12-24). One function, the value's formatting
     written into the loop (a ``while`` of one pass, left by ``break`` with the new position q, or -1): a
     function called per value, even inlined, took a reference on each array it was given, 8 atomic counts
     a value (~70 ns of its ~90). ``nogil``: two threads format the two halves of a large block at once
@@ -86,43 +89,63 @@ def _format(x, bits, ncol, text, pow10, pairs, d, holes):
                 D //= 10
                 X += 1
             U = np.uint64(D)
-            for j in range(8, -1, -2):  # the ten digits, two at a time (unsigned: a division by a constant is a multiply)
-                hi = U // np.uint64(100)
-                r = np.intp(U - np.uint64(100) * hi) * 2
-                d[j], d[j + 1] = pairs[r], pairs[r + 1]
-                U = hi
-            last = 9
-            while last > 0 and d[last] == 48:
-                last -= 1
+            hi = U // np.uint64(100000)  # the ten digits as two halves of five, each digit a local (no scratch array)
+            lo = U - np.uint64(100000) * hi
+            t = hi // np.uint64(10000)
+            r = hi - np.uint64(10000) * t
+            p1 = r // np.uint64(100)
+            p2 = r - np.uint64(100) * p1
+            d0 = np.uint8(np.uint64(48) + t)
+            d1, d2, d3, d4 = pairs[2 * p1], pairs[2 * p1 + 1], pairs[2 * p2], pairs[2 * p2 + 1]
+            t = lo // np.uint64(10000)
+            r = lo - np.uint64(10000) * t
+            p1 = r // np.uint64(100)
+            p2 = r - np.uint64(100) * p1
+            d5 = np.uint8(np.uint64(48) + t)
+            d6, d7, d8, d9 = pairs[2 * p1], pairs[2 * p1 + 1], pairs[2 * p2], pairs[2 * p2 + 1]
+            z = d9 == 48  # the trailing zeros, counted without a loop (a loop's exit is a branch to mispredict)
+            tz = np.int64(z)
+            z = z and d8 == 48
+            tz += z
+            z = z and d7 == 48
+            tz += z
+            z = z and d6 == 48
+            tz += z
+            z = z and d5 == 48
+            tz += z
+            z = z and d4 == 48
+            tz += z
+            z = z and d3 == 48
+            tz += z
+            z = z and d2 == 48
+            tz += z
+            z = z and d1 == 48
+            tz += z
+            last = 9 - tz
             if -4 <= X < 10:
-                if X >= 0:
-                    for j in range(X + 1):
-                        text[w + j] = d[j]
-                    w += X + 1
-                    if last > X:
-                        text[w] = 46
-                        w += 1
-                        for j in range(X + 1, last + 1):
-                            text[w] = d[j]
-                            w += 1
+                if X >= 0:  # all ten digits, the point's place skipped (past the value's end: written over next)
+                    text[w] = d0
+                    text[w + 1 + (X < 1)] = d1
+                    text[w + 2 + (X < 2)] = d2
+                    text[w + 3 + (X < 3)] = d3
+                    text[w + 4 + (X < 4)] = d4
+                    text[w + 5 + (X < 5)] = d5
+                    text[w + 6 + (X < 6)] = d6
+                    text[w + 7 + (X < 7)] = d7
+                    text[w + 8 + (X < 8)] = d8
+                    text[w + 9 + (X < 9)] = d9
+                    text[w + X + 1] = 46
+                    w += last + 2 if last > X else X + 1
                 else:
-                    text[w], text[w + 1] = 48, 46
-                    w += 2
-                    for _ in range(-X - 1):
-                        text[w] = 48
-                        w += 1
-                    for j in range(last + 1):
-                        text[w + j] = d[j]
-                    w += last + 1
+                    text[w], text[w + 1], text[w + 2], text[w + 3], text[w + 4] = 48, 46, 48, 48, 48
+                    z0 = w + 1 - X
+                    text[z0], text[z0 + 1], text[z0 + 2], text[z0 + 3], text[z0 + 4] = d0, d1, d2, d3, d4
+                    text[z0 + 5], text[z0 + 6], text[z0 + 7], text[z0 + 8], text[z0 + 9] = d5, d6, d7, d8, d9
+                    w = z0 + last + 1
             else:
-                text[w] = d[0]
-                w += 1
-                if last > 0:
-                    text[w] = 46
-                    w += 1
-                    for j in range(1, last + 1):
-                        text[w] = d[j]
-                        w += 1
+                text[w], text[w + 1], text[w + 2], text[w + 3], text[w + 4], text[w + 5] = d0, 46, d1, d2, d3, d4
+                text[w + 6], text[w + 7], text[w + 8], text[w + 9], text[w + 10] = d5, d6, d7, d8, d9
+                w += last + 2 if last > 0 else 1
                 text[w] = 101
                 text[w + 1] = 45 if X < 0 else 43
                 w += 2
@@ -192,7 +215,7 @@ def _text(block: np.ndarray) -> bytes:
     x = block.ravel()
     text = np.empty(x.size * (WIDTH + 1), np.uint8)
     holes = np.empty((x.size, 2), np.int64)
-    used, h = _format(x, x.view(np.uint64), block.shape[1], text, POW10, PAIRS, np.empty(10, np.uint8), holes)
+    used, h = _format(x, x.view(np.uint64), block.shape[1], text, POW10, PAIRS, holes)
     out = text[:used].tobytes()
     if not h:
         return out
