@@ -8,6 +8,8 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from conftest import ROOT
 
 from vbcs_mb import api, csvqueue
@@ -133,3 +135,15 @@ def test_a_run_whose_formatting_fails_behind_raises_and_leaves_no_complete_looki
     with pytest.raises(MemoryError, match="no room"):
         api.run(_one_solve(), out=out)
     assert len(calls) >= 12 and not out.exists()
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(st.integers(0, 700), st.integers(1, 9), st.integers(1, 300))
+def test_the_channels_are_the_rows_transposed(n, m, block):
+    # simulate's channels: rows.T as one C-contiguous copy, made a block of rows at a time
+    from vbcs_mb.run import by_channel
+
+    rows = np.random.default_rng(n * 10 + m).standard_normal((n, m))
+    out = by_channel(rows, block)
+    assert out.flags.c_contiguous and out.shape == (m, n)
+    assert out.tobytes() == np.ascontiguousarray(rows.T).tobytes()

@@ -193,7 +193,7 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
         summary["timing"] = {"wall_time_total": summary["timing"]["wall_time_total"], "realtime": pacer.report(steps)}
     # one transposed copy, each channel a contiguous row of it (231 strided column copies of Case 2's rows
     # at a quarter step took ~60 ms of a verified run; the values are the same)
-    channels = dict(zip(names, np.ascontiguousarray(rows.T)))
+    channels = dict(zip(names, by_channel(rows)))
     for line in getattr(engine, "station_warnings", ()):  # output.stations on a mesh too coarse (measured)
         from .wheels import add_warning
 
@@ -227,6 +227,20 @@ def simulate(engine, out=None, provenance: Provenance | None = None, block=500, 
     if status == "failed":
         raise RunFailed(reason, result)
     return result
+
+
+def by_channel(rows: np.ndarray, block: int = 256) -> np.ndarray:
+    """``rows.T`` as a C-contiguous copy (each channel a contiguous row), transposed ``block`` rows at a time:
+    the same values as ``np.ascontiguousarray(rows.T)``, whose copy strides through all of ``rows`` for every
+    output row (Case 2's 5790 x 231: ~14 ms; in blocks of 256 rows, each in the cache while it is read: ~2 ms).
+
+    >>> by_channel(np.arange(6.0).reshape(3, 2), block=2).tolist()
+    [[0.0, 2.0, 4.0], [1.0, 3.0, 5.0]]
+    """
+    out = np.empty((rows.shape[1], rows.shape[0]), dtype=rows.dtype)
+    for a in range(0, rows.shape[0], block):
+        out[:, a:a + block] = rows[a:a + block].T
+    return out
 
 
 def _python_mode() -> bool:
