@@ -44,15 +44,21 @@ def test_kept_runtime_and_symbols_load_the_same_kernel_and_link_it(tmp_path):
     # compiled here (the load tried first initialised the runtime: its code kept)
     assert _child(tmp_path) == f"{EXPECTED} True True True"
     assert len(kept("vbcs-nrt-*.bin")) == 1 and kept("vbcs-symbols-*.bin") == []
-    # the first load from the cache: numba's own unserialise (its bitcode parsed); its symbols kept
+    # the first load from the cache: numba's own unserialise (its bitcode parsed); its symbols kept, and the
+    # runtime's (loaded from its kept code the same way)
     assert _child(tmp_path) == f"{EXPECTED} True True True"
-    (nrt,), (symbols,) = kept("vbcs-nrt-*.bin"), kept("vbcs-symbols-*.bin")
-    assert b"cpython" in b"".join(_read(symbols))  # the entry points' names among them
-    # from the kept symbols: the bitcode not parsed by the load, only when the new function links the kernel;
-    # the runtime's file cut short (not whole): compiled as numba does, and kept whole again
+    (nrt,), symbols = kept("vbcs-nrt-*.bin"), kept("vbcs-symbols-*.bin")
+    names = [set(_read(f)) for f in symbols]
+    assert len(symbols) == 2 and any(b"cpython" in b"".join(n) for n in names)  # the entry points' names
+    assert any(b"NRT_incref" in n for n in names)  # the runtime's reference counts
+    # from the kept symbols: the bitcode not parsed by the load, only when the new function links the kernel
+    # and the runtime (its result array); the runtime's file cut short (not whole): compiled as numba does, and
+    # kept whole again; then loaded lean from it again
     nrt.write_bytes(nrt.read_bytes()[:-1])
     assert _child(tmp_path) == f"{EXPECTED} False True True"
     assert len(_read(nrt)) == 2 and kept("*.tmp") == []
+    assert _child(tmp_path) == f"{EXPECTED} False True True"
+    assert len(kept("vbcs-symbols-*.bin")) == 2
 
 
 # a fresh process: banded._matvec's cached code loaded ahead in a thread (loading.prefetch), then called

@@ -55,7 +55,9 @@ def runtime(target_context, folder=None) -> None:
     Case 2 run adds to its imports. With ``folder`` (the kernels' cache folder) that machine code is kept there
     (``vbcs-nrt-KEY.bin``) and loaded instead (~6 ms). KEY digests what the code depends on: the module's IR
     text (numba's version and its settings are in it), the target (triple, CPU name, features) and the LLVM
-    version; a file that is not whole (its digest) or cannot be read or written is compiled as numba does."""
+    version; a file that is not whole (its digest) or cannot be read or written is compiled as numba does. The
+    kept code is unserialised as a kernel's is (:func:`_lean_unserialize`: its symbols from their kept list, its
+    bitcode parsed when a compile links the runtime in): ~4 ms less of the first load."""
     from numba.core.runtime import nrt, nrtdynmod
 
     if nrt.rtsys._init:
@@ -83,8 +85,8 @@ def _cached_nrt(ctx, folder: Path, compile_nrt):
         return compile_nrt(ctx)
     path = folder / f"vbcs-nrt-{key[:24]}.bin"
     parts = _read(path)
-    if parts is not None and len(parts) == 2:
-        return codegen.unserialize_library(("nrt", "object", tuple(parts)))
+    if parts is not None and len(parts) == 2:  # unserialised lean, as a kernel is (its bitcode parsed when linked)
+        return _lean_unserialize(codegen, ("nrt", "object", tuple(parts)), folder, codegen.unserialize_library)
     library.enable_object_caching()
     library.add_ir_module(ir_mod)
     library.finalize()
