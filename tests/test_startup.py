@@ -320,3 +320,21 @@ def test_warmup_says_its_usage_and_refuses_an_unknown_integrator_in_one_line(cap
     assert warmup.main(["central_difference", "rk4"]) == 2
     assert capsys.readouterr().err == ("vbcs_mb.warmup: unknown integrator 'rk4': expected one of "
                                        "central_difference, cr, newmark\n")
+
+
+def test_the_bench_times_the_command_a_user_types(tmp_path, monkeypatch):
+    """`vbcs bench` times the console script pip put beside the interpreter, and `python -m vbcs_mb.cli`
+    only where there is none."""
+    from pathlib import Path
+
+    from vbcs_mb import speed
+
+    here = Path(sys.executable).parent
+    if (here / "vbcs").is_file():  # an installed package (CI's fresh venv)
+        assert speed.vbcs_command() == [str(here / "vbcs")]
+        p = subprocess.run([*speed.vbcs_command(), "run", "--help"], capture_output=True, text=True)
+        assert p.returncode == 0 and "usage: vbcs run" in p.stdout
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "python3"))
+    assert speed.vbcs_command() == [str(tmp_path / "python3"), "-m", "vbcs_mb.cli"]
+    (tmp_path / "vbcs").write_text("#!/bin/sh\n")
+    assert speed.vbcs_command() == [str(tmp_path / "vbcs")]

@@ -125,9 +125,21 @@ def _summary(walls, cpus) -> dict:
     return {"wall": best, "wall_median": median, "cpu": cbest, "cpu_median": cmedian}
 
 
+def vbcs_command() -> list:
+    """The ``vbcs`` command as a user types it: the console script that pip installed beside this interpreter
+    (``bin/vbcs``; ``Scripts\\vbcs.exe`` on Windows), or ``python -m vbcs_mb.cli`` where there is none (a
+    source tree on ``PYTHONPATH``). Both import :mod:`vbcs_mb.cli` and call its ``console``; the script skips
+    ``runpy``'s search for the module."""
+    here = Path(sys.executable).parent
+    for name in ("vbcs", "vbcs.exe"):
+        if (here / name).is_file():
+            return [str(here / name)]
+    return [sys.executable, "-m", "vbcs_mb.cli"]
+
+
 def time_command(argv, repeat: int = 5, cwd=None, env=None) -> dict:
-    """A fresh ``python -m vbcs_mb.cli ARGV`` process, ``repeat`` times: wall and CPU (s)."""
-    runs = [_once([sys.executable, "-m", "vbcs_mb.cli", *argv], cwd, env) for _ in range(repeat)]
+    """A fresh ``vbcs ARGV`` process (:func:`vbcs_command`), ``repeat`` times: wall and CPU (s)."""
+    runs = [_once([*vbcs_command(), *argv], cwd, env) for _ in range(repeat)]
     return _summary([w for w, _ in runs], [c for _, c in runs])
 
 
@@ -141,7 +153,7 @@ def floor_and_run(scenario: Path, repeat: int) -> tuple:
     fresh install's one-off compilation is the first-run figure). Returns (floor, run, one solve) as
     :func:`time_command` does."""
     with tempfile.TemporaryDirectory(prefix="vbcs-bench-") as tmp:
-        argv = [sys.executable, "-m", "vbcs_mb.cli", "run", str(scenario), "--out", str(Path(tmp) / "out")]
+        argv = [*vbcs_command(), "run", str(scenario), "--out", str(Path(tmp) / "out")]
         one = argv[:-1] + [str(Path(tmp) / "one"), "--set", OFF]
         floor_cmd = [sys.executable, "-c", "import " + ", ".join(FLOOR)]
         _once(argv)
