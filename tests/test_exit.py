@@ -71,3 +71,29 @@ def test_a_ctrl_c_while_leaving_ends_the_wait_in_one_line(tmp_path):
                "leave(0)\n", tmp_path)
     assert (r.returncode, r.stdout) == (130, "")
     assert r.stderr == "vbcs: interrupted while finishing (threads and exit handlers left unfinished)\n"
+
+
+def test_a_run_imports_with_the_collector_off_then_leaves_it_as_it_was(tmp_path):
+    import gc
+
+    from vbcs_mb.cli import main
+    from vbcs_mb.cli.common import GC_THRESHOLDS, fewer_collections
+
+    before = gc.get_threshold()
+    with fewer_collections(("json", "csv")):  # imported with the collector off, what is alive then frozen
+        inside = (gc.isenabled(), gc.get_freeze_count() > 0, gc.get_threshold())
+        a = []
+        a.append(a)
+        del a
+        assert gc.collect() >= 1  # the collector is on for what the command allocates after its imports
+    assert inside == (True, True, GC_THRESHOLDS)
+    assert gc.isenabled() and gc.get_freeze_count() == 0 and gc.get_threshold() == before
+    gc.disable()  # a caller's own policy (the collector off) is left alone: nothing frozen, nothing enabled
+    try:
+        with fewer_collections(("json",)):
+            assert not gc.isenabled() and gc.get_freeze_count() == 0
+    finally:
+        gc.enable()
+    assert main(["run", str(ROOT / "scenarios" / "case1.toml"), "--out", str(tmp_path / "o"), "--quiet",
+                 "--set", 'run.verify="off"']) == 0
+    assert gc.isenabled() and gc.get_freeze_count() == 0 and gc.get_threshold() == before

@@ -61,16 +61,35 @@ GC_THRESHOLDS = (20_000, 20, 100)
 
 
 @contextmanager
-def fewer_collections():
+def fewer_collections(imports=()):
     """:data:`GC_THRESHOLDS` while the command runs (the caller's own thresholds after it: a test calling
-    :func:`vbcs_mb.cli.main` in its process keeps its own)."""
-    import gc
+    :func:`vbcs_mb.cli.main` in its process keeps its own).
 
-    before = gc.get_threshold()
+    ``imports``: the modules the command will import (the numerical stack comes with them), imported first with
+    the collector off, and what is alive then frozen (``gc.freeze``: never walked by a collection) until the
+    command ends. Their million objects are alive to the end: a collection only walks them to find nothing (in
+    a Case 2 run, four young-generation collections during the imports, 5-9 ms each, and a later one of ~7 ms:
+    ~35 ms). What they leave as garbage cycles is kept until then. Nothing changes where the collector is off
+    already or something else froze objects (a caller's own policy)."""
+    import gc
+    import importlib
+
+    before, frozen = gc.get_threshold(), False
     gc.set_threshold(*GC_THRESHOLDS)
     try:
+        if imports and gc.isenabled() and gc.get_freeze_count() == 0:
+            gc.disable()
+            try:
+                for name in imports:
+                    importlib.import_module(name)
+            finally:
+                gc.freeze()
+                frozen = True
+                gc.enable()
         yield
     finally:
+        if frozen:
+            gc.unfreeze()
         gc.set_threshold(*before)
 
 

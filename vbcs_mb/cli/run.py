@@ -33,8 +33,15 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_keys)
 
 
+#: what ``vbcs run`` imports (the numerical stack with them), before it runs: :func:`~.common.fewer_collections`
+RUN_IMPORTS = ("vbcs_mb.api", "vbcs_mb.compose", "vbcs_mb.run", "vbcs_mb.estimate", "vbcs_mb.record",
+               "vbcs_mb.scenario.loader")
+HANDCODED_IMPORTS = ("vbcs_mb.engines.handcoded", "vbcs_mb.analysis", "vbcs_mb.csvtext")
+
+
 def cmd_run(args) -> int:
-    with fewer_collections():  # a one-shot command: the collector need not walk the numerical stack's objects
+    # a one-shot command: the collector need not walk the numerical stack's objects
+    with fewer_collections(RUN_IMPORTS + (HANDCODED_IMPORTS if args.engine == "handcoded" else ())):
         return _run(args)
 
 
