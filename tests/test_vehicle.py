@@ -162,3 +162,16 @@ def test_builder_refuses_an_unusable_number_and_a_duplicate_name(value, message)
     with pytest.raises(ModelError) as e:
         b.build()
     assert str(e.value) == "vehicle 'vehicle': duplicate part name 'b'"
+
+
+def test_a_built_vehicle_is_normalised_as_it_is():
+    # normalised() of what the builder built returns it (checked already): the same values a rebuild gives
+    from vbcs_mb.vehicle import builder
+
+    p, build = defaults("train")
+    v = build(p)
+    assert builder.normalised(v) is v
+    b = VehicleBuilder(v.name, list(v.bodies), list(v.contacts), list(v.springs), list(v.couplers))
+    assert b.build_checked() == v  # what the full normalisation gives
+    hand = builder.Vehicle(v.bodies, v.contacts, v.springs, v.couplers, v.name)  # equal, not the builder's
+    assert builder.normalised(hand) == v and builder.normalised(hand) is not hand

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import re
 import warnings
+import weakref
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -201,13 +202,20 @@ class VehicleBuilder:
         x0 = max(c.x for c in self.contacts)
         shift = lambda p: p.__class__(**{**p.__dict__, "x": p.x - x0})  # noqa: E731
         contacts = sorted((shift(c) for c in self.contacts), key=lambda c: -c.x)
-        return Vehicle(
+        v = Vehicle(
             bodies=tuple(shift(b) for b in self.bodies),
             contacts=tuple(contacts),
             springs=tuple(self.springs),
             couplers=tuple(self.couplers),
             name=self.name,
         )
+        _BUILT[id(v)] = v
+        return v
+
+
+#: the vehicles the builder made (checked and normalised), by identity, while they live: a model script's
+#: ``b.build()`` is not checked and rebuilt a second time (a 16-car train: ~4 ms); a Vehicle cannot change
+_BUILT: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
 
 
 def normalised(v: Vehicle) -> Vehicle:
@@ -219,6 +227,8 @@ def normalised(v: Vehicle) -> Vehicle:
     >>> normalised(v).contacts[0].x, normalised(v).bodies[0].x     # the contact at x = 12 m was a load at midspan
     (0.0, 0.0)
     """
+    if _BUILT.get(id(v)) is v:  # the builder made it (checked, the front contact at 0, ordered): itself again
+        return v
     name = v.name if isinstance(v.name, str) else "vehicle"
     b = VehicleBuilder(name)
     try:  # through the builder's own constructors: numbers as floats, cars as whole numbers
