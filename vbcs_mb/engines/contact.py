@@ -53,20 +53,22 @@ class ContactState(NamedTuple):
     """The contact law's state (built by :func:`make_state`): ``law``, ``sc`` (each spring's contact) and
     one 2-D buffer the kernels update in place, whose parts :func:`views` gives (one array, and the
     kernels take the three as arguments, not the tuple: each array of a compiled call's arguments
-    costs its call from Python ~0.4 us, a nested tuple more). The parts are blocks of its rows,
-    sliced, not reshaped (a reshape in a kernel makes its cached code import numba's array module
-    when it loads, ~60 ms a process):
+    costs its call from Python ~0.4 us, a nested tuple more). The buffer is a structure of arrays:
+    each quantity is one row (a spring's or a contact's value in its column), so the kernels' loops
+    over springs and contacts read and write contiguous rows, and accepting a step copies whole rows
+    (:func:`_accept`). The parts are blocks of its rows, sliced, not reshaped (a reshape in a kernel
+    makes its cached code import numba's array module when it loads, ~60 ms a process):
 
     - ``tm`` = (accepted time, touchdowns in the last evaluation, springs off the rail in it, recorded
-      flights, springs off at the accepted time, -, -, -);
-    - ``sg[s, 0:2]``, ``sg[s, 2:4]``: (g, F) of spring s at the accepted time and at the last evaluation;
-      ``sg[s, 4:6]``: its static compression S0 (N) and, after an evaluation with a touchdown, its point
+      flights, springs off at the accepted time, the number of contacts, -, -);
+    - ``sg[0:2, s]``, ``sg[2:4, s]``: (g, F) of spring s at the accepted time and at the last evaluation;
+      ``sg[4:6, s]``: its static compression S0 (N) and, after an evaluation with a touchdown, its point
       force minus its step force;
-    - ``cf[k]`` per contact: the track position at the accepted time and at the last evaluation,
+    - ``cf[:, k]`` per contact: the track position at the accepted time and at the last evaluation,
       ``has`` (1: it can leave the rail), ``air`` (1: airborne at the accepted time), ``nsep``,
       ``toff``, ``xoff`` (the last separation), ``tair`` (total airborne time of the finished
       flights), ``tmax`` (the longest), ``dR`` (the step forces' excess at the contact), 3 scratch;
-    - ``rec``: the first FLIGHTS flights (contact, t_off, t_on, x_off, x_on).
+    - ``rec[:, i]``: the first FLIGHTS flights (contact, t_off, t_on, x_off, x_on).
     """
 
     law: int
@@ -74,10 +76,13 @@ class ContactState(NamedTuple):
     buf: np.ndarray
 
 
-XM, XC, HAS, AIR, NSEP, TOFF, XOFF, TAIR, TMAX, DR, SCR = range(11)  # columns of cf
-T_MEM, TOUCH, OFF, NREC, OFF_MEM = range(5)  # entries of tm
-_TM, _CF = 8, SCR + 3  # sizes: tm, a row of cf
-_W = max(_TM, 6, _CF, 5)  # the buffer's width: its widest part
+XM, XC, HAS, AIR, NSEP, TOFF, XOFF, TAIR, TMAX, DR, SCR = range(11)  # rows of cf
+T_MEM, TOUCH, OFF, NREC, OFF_MEM, NC = range(6)  # entries of tm
+_TM, _SG, _CF, _REC = 8, 6, SCR + 3, 5  # rows: tm's entries (one row), sg, cf, rec
+SG0 = 1  # the buffer's first row of sg; then cf's, then rec's
+CF0 = SG0 + _SG
+REC0 = CF0 + _CF
+_ROWS = REC0 + _REC
 
 
 def law_code(name: str) -> int:
@@ -91,21 +96,34 @@ def make_state(law: str, spring_contact, loads, static=None) -> ContactState:
     N) and contacts with dead ``loads`` (N)."""
     sc = np.ascontiguousarray(spring_contact, dtype=np.int64)
     nc, ns = len(loads), len(sc)
-    cs = ContactState(law_code(law), sc, np.zeros((1 + ns + nc + FLIGHTS, _W)))
+    cs = ContactState(law_code(law), sc, np.zeros((_ROWS, max(_TM, ns, nc, FLIGHTS))))
+    cs.buf[0, NC] = nc
     tm, sg, cf, rec = python(views)(sc, cs.buf)  # from Python: nothing to compile
-    cf[:, HAS] = (np.bincount(sc, minlength=nc) > 0) & (np.asarray(loads, dtype=float) == 0.0)
+    cf[HAS] = (np.bincount(sc, minlength=nc) > 0) & (np.asarray(loads, dtype=float) == 0.0)
     if static is not None:
-        sg[:, 4] = static
+        sg[4] = static
     return cs
 
 
 @kernel(inline="always")
 def views(sc, b):
     """(tm, sg, cf, rec): the parts of the state's buffer ``b`` (:class:`ContactState`, springs on
-    contacts ``sc``), views of it."""
-    o = 1 + sc.size
-    nc = b.shape[0] - o - FLIGHTS
-    return b[0, :_TM], b[1:o, :6], b[o:o + nc, :_CF], b[o + nc:, :5]
+    contacts ``sc``), views of it (2-D blocks of rows: :func:`rows` gives one quantity's row)."""
+    nc = int(b[0, NC])
+    return b[0, :_TM], b[SG0:CF0, :sc.size], b[CF0:REC0, :nc], b[REC0:_ROWS, :FLIGHTS]
+
+
+@kernel(inline="always")
+def spring_row(sc, b, q):
+    """Row ``q`` of ``sg`` in the buffer ``b`` as a contiguous 1-D view (a loop over it can vectorise; a row
+    of the 2-D block :func:`views` gives has a stride the compiler does not know)."""
+    return b[SG0 + q, :sc.size]
+
+
+@kernel(inline="always")
+def contact_row(b, q):
+    """Row ``q`` of ``cf`` in the buffer ``b`` as a contiguous 1-D view (:func:`spring_row`)."""
+    return b[CF0 + q, :int(b[0, NC])]
 
 
 @kernel(inline="always")
@@ -132,37 +150,41 @@ def observe(law, sc, buf, g, F, x):
     tm, sg, cf, rec = views(sc, buf)
     off = 0
     for s in range(sc.size):
-        sg[s, 2], sg[s, 3] = g[s], F[s]
+        sg[2, s], sg[3, s] = g[s], F[s]
         if not _on(law, g[s], F[s]):
             off += 1
-    for k in range(cf.shape[0]):
-        cf[k, XC] = x[k]
+    for k in range(cf.shape[1]):
+        cf[XC, k] = x[k]
     tm[TOUCH], tm[OFF] = 0.0, off
 
 
 @kernel(inline="always")
-def _accept(tm, sg, cf):
-    """The last evaluation becomes the accepted state."""
-    for s in range(sg.shape[0]):
-        sg[s, 0], sg[s, 1] = sg[s, 2], sg[s, 3]
-    for k in range(cf.shape[0]):
-        cf[k, XM] = cf[k, XC]
-    tm[OFF_MEM] = tm[OFF]
+def _accept(sc, b):
+    """The last evaluation becomes the accepted state: three contiguous rows copied."""
+    g0, F0, g1, F1 = spring_row(sc, b, 0), spring_row(sc, b, 1), spring_row(sc, b, 2), spring_row(sc, b, 3)
+    for s in range(sc.size):
+        g0[s] = g1[s]
+    for s in range(sc.size):
+        F0[s] = F1[s]
+    xm, xc = contact_row(b, XM), contact_row(b, XC)
+    for k in range(xm.size):
+        xm[k] = xc[k]
+    b[0, OFF_MEM] = b[0, OFF]
 
 
 @kernel
 def init(law, sc, buf, t):
     """Take the last evaluation as the start at time t (no event is logged: a contact may start airborne)."""
     tm, sg, cf, rec = views(sc, buf)
-    for k in range(cf.shape[0]):
-        cf[k, SCR] = 0.0
+    for k in range(cf.shape[1]):
+        cf[SCR, k] = 0.0
     for s in range(sc.size):
-        if _on(law, sg[s, 2], sg[s, 3]):
-            cf[sc[s], SCR] = 1.0
-    for k in range(cf.shape[0]):
-        cf[k, AIR] = 1.0 if (cf[k, HAS] > 0.0 and cf[k, SCR] == 0.0) else 0.0
-        cf[k, TOFF], cf[k, XOFF] = t, cf[k, XC]
-    _accept(tm, sg, cf)
+        if _on(law, sg[2, s], sg[3, s]):
+            cf[SCR, sc[s]] = 1.0
+    for k in range(cf.shape[1]):
+        cf[AIR, k] = 1.0 if (cf[HAS, k] > 0.0 and cf[SCR, k] == 0.0) else 0.0
+        cf[TOFF, k], cf[XOFF, k] = t, cf[XC, k]
+    _accept(sc, buf)
     tm[T_MEM] = t
 
 
@@ -176,50 +198,50 @@ def commit(law, sc, buf, t):
     t0 = tm[T_MEM]
     tm[T_MEM] = t
     if tm[OFF] == 0.0 and tm[OFF_MEM] == 0.0:
-        _accept(tm, sg, cf)
+        _accept(sc, buf)
         return False
-    for k in range(cf.shape[0]):
-        cf[k, SCR], cf[k, SCR + 1], cf[k, SCR + 2] = 0.0, 0.0, 1.0  # on now, separation (max), landing (min)
+    for k in range(cf.shape[1]):
+        cf[SCR, k], cf[SCR + 1, k], cf[SCR + 2, k] = 0.0, 0.0, 1.0  # on now, separation (max), landing (min)
     for s in range(sc.size):
         k = sc[s]
-        g0, F0, g1, F1 = sg[s, 0], sg[s, 1], sg[s, 2], sg[s, 3]
+        g0, F0, g1, F1 = sg[0, s], sg[1, s], sg[2, s], sg[3, s]
         on0, on1 = _on(law, g0, F0), _on(law, g1, F1)
         if on1:
-            cf[k, SCR] = 1.0
+            cf[SCR, k] = 1.0
         if on0 and not on1:  # the earlier crossing of g or F downwards
             th = 1.0
             if law != LINEAR and g1 <= 0.0 < g0:
                 th = min(th, g0 / (g0 - g1))
             if F1 <= 0.0 < F0:
                 th = min(th, F0 / (F0 - F1))
-            cf[k, SCR + 1] = max(cf[k, SCR + 1], th)
+            cf[SCR + 1, k] = max(cf[SCR + 1, k], th)
         elif on1 and not on0:  # the later crossing upwards
             th = 0.0
             if law != LINEAR and g0 <= 0.0:
                 th = max(th, g0 / (g0 - g1))
             if F0 <= 0.0:
                 th = max(th, F0 / (F0 - F1))
-            cf[k, SCR + 2] = min(cf[k, SCR + 2], th)
-    for k in range(cf.shape[0]):
-        if cf[k, HAS] > 0.0:
-            air = 1.0 - cf[k, SCR]
-            if air != cf[k, AIR]:
-                th = cf[k, SCR + 1] if air > 0.0 else cf[k, SCR + 2]
-                te, xe = t0 + th * (t - t0), cf[k, XM] + th * (cf[k, XC] - cf[k, XM])
+            cf[SCR + 2, k] = min(cf[SCR + 2, k], th)
+    for k in range(cf.shape[1]):
+        if cf[HAS, k] > 0.0:
+            air = 1.0 - cf[SCR, k]
+            if air != cf[AIR, k]:
+                th = cf[SCR + 1, k] if air > 0.0 else cf[SCR + 2, k]
+                te, xe = t0 + th * (t - t0), cf[XM, k] + th * (cf[XC, k] - cf[XM, k])
                 if air > 0.0:
-                    cf[k, NSEP] += 1.0
-                    cf[k, TOFF], cf[k, XOFF] = te, xe
+                    cf[NSEP, k] += 1.0
+                    cf[TOFF, k], cf[XOFF, k] = te, xe
                 else:
-                    dur = te - cf[k, TOFF]
-                    cf[k, TAIR] += dur
-                    cf[k, TMAX] = max(cf[k, TMAX], dur)
+                    dur = te - cf[TOFF, k]
+                    cf[TAIR, k] += dur
+                    cf[TMAX, k] = max(cf[TMAX, k], dur)
                     i = int(tm[NREC])
-                    if i < rec.shape[0]:
-                        rec[i, 0], rec[i, 1], rec[i, 2] = k, cf[k, TOFF], te
-                        rec[i, 3], rec[i, 4] = cf[k, XOFF], xe
+                    if i < rec.shape[1]:
+                        rec[0, i], rec[1, i], rec[2, i] = k, cf[TOFF, k], te
+                        rec[3, i], rec[4, i] = cf[XOFF, k], xe
                         tm[NREC] = i + 1
-                cf[k, AIR] = air
-    _accept(tm, sg, cf)
+                cf[AIR, k] = air
+    _accept(sc, buf)
     return tm[TOUCH] > 0.0
 
 
@@ -231,17 +253,17 @@ def flight_log(cs: ContactState, names, t: float) -> dict:
     out = {}
     tm, sg, cf, rec = python(views)(cs.sc, cs.buf)  # from Python: nothing to compile
     nrec = int(tm[NREC])
-    rec = rec[:nrec]
+    rec = rec[:, :nrec].T  # a flight a row
     for k, name in enumerate(names):
-        if not cf[k, HAS]:
+        if not cf[HAS, k]:
             continue
         flights = [[float(r[1]), float(r[2]), float(r[3]), float(r[4])] for r in rec if int(r[0]) == k]
-        total, longest = float(cf[k, TAIR]), float(cf[k, TMAX])
-        if cf[k, AIR]:
-            open_ = t - float(cf[k, TOFF])
+        total, longest = float(cf[TAIR, k]), float(cf[TMAX, k])
+        if cf[AIR, k]:
+            open_ = t - float(cf[TOFF, k])
             total, longest = total + open_, max(longest, open_)
             if nrec < FLIGHTS:
-                flights.append([float(cf[k, TOFF]), None, float(cf[k, XOFF]), None])
-        out[name] = {"separations": int(cf[k, NSEP]), "airborne_time": total, "longest_flight": longest,
+                flights.append([float(cf[TOFF, k]), None, float(cf[XOFF, k]), None])
+        out[name] = {"separations": int(cf[NSEP, k]), "airborne_time": total, "longest_flight": longest,
                      "flights": flights}
     return out

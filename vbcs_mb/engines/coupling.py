@@ -39,7 +39,8 @@ import numpy as np
 from .jit import impl, kernel
 
 from ..bridge import geometry
-from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, make_state, touchdown, views
+from .contact import (DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, contact_row, make_state,
+                      spring_row, touchdown)
 
 
 class RoughnessTable:
@@ -112,11 +113,12 @@ class Coupling(NamedTuple):
       weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
-      ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step scratch,
-      each contact's element;
+      ``P``: the contacts' static loads (N); ``ci`` (3, contacts) = (cxdof, el, held), el: per-step
+      scratch, each contact's element; held: the element whose mode polynomials ``NP`` holds for it;
     - ``Bi``, ``Bv``: the spring rows B as (index, value) pairs, ``sc``: each contact spring's contact,
       ``sf`` (2, springs) = (k, c);
-    - ``NP`` (contacts, 4 + modes) scratch: each contact's shape functions N, then its mode weights psi;
+    - ``NP`` (:func:`scratch_rows`, contacts) scratch, a row per quantity: each contact's xi, its shape functions
+      N, its mode weights psi, its element's modal (x, v) and mode polynomials (``_XI`` ... above :func:`contact_forces`);
     - ``nb``: the number of bridge unknowns; ``law``, ``cbuf``: the contact law and its state's buffer
       (:class:`~.contact.ContactState` on the springs ``sc``; the springs' static compressions in it);
       ``ix``, ``im``: the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
@@ -178,18 +180,30 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 7))
     c = np.ascontiguousarray
     E = c(np.column_stack([elem_dofs, elo, ew]), np.int64)
-    ci = np.zeros((2, nc), np.int64)
-    ci[0] = cxdof
+    ci = np.zeros((3 + W, nc), np.int64)
+    ci[0], ci[2:] = cxdof, -1  # -1: no element's polynomials held yet (NP's zeros: off the bridge)
     return Coupling(int(nb), c(np.vstack([np.asarray(cx, float), np.asarray(P, float)])), ci, c(mot, float),
                     c(np.concatenate([np.asarray(geo, float), np.asarray(tab, float)])), E,
                     bool(modal), PE, bool(np.any(rr != 0) or np.any(rrx != 0)), c(np.vstack([rr, rrx]), float),
                     c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
-                    np.zeros((nc, 4 + W)),
+                    np.zeros((scratch_rows(W), nc)),
                     *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
 
 
 def _flat(cs):
     return cs.law, cs.buf
+
+
+# rows of the per-step scratch NP (rows, contacts), each contact's values in its column (a structure of arrays:
+# the passes over the contacts read and write contiguous rows, and those without a gather vectorise)
+_XI, _XS, _N = 0, 1, 2  # local xi; the carriage's longitudinal offset; the shape functions N0..N3 (FE bridge)
+_PSI = _N + 4  # then per mode m < W: the weight psi_m (row _PSI + m), the gathered x and v of the contact's
+# element's mode m (_PSI + W + m, _PSI + 2 W + m) and its mode polynomial's 7 coefficients (_PSI + 3 W + 7 m + q)
+
+
+def scratch_rows(W: int) -> int:
+    """The rows of :class:`Coupling`'s ``NP`` for ``W`` modes per element."""
+    return _PSI + 10 * W
 
 
 @kernel(error_model="numpy")
@@ -199,22 +213,34 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     ``c``: the :class:`Coupling` constants; ``x``, ``v``: the unknowns [bridge (c.nb
     generalised DOFs), vehicle] at time t; ``fext``: extra forces at the contacts (N, pressing
     down). Writes ``w``, ``wd``, ``R`` (per contact) and the force vector ``out``.
+
+    The passes over the contacts are independent loops over contiguous rows; those without a gather
+    (the element lookup, the mode weights by Horner) vectorise across contacts (4 a time with AVX2).
+    The gathers are their own scalar loops: the carriages' offsets, the contacts' modal (x, v), and
+    each contact's mode polynomials, copied only when it enters another element (every ~11 steps in
+    Case 2). An off-bridge contact (element -1) and a mode an element lacks hold zeros there, so the
+    mode weights' loop adds exact zeros for them, branch-free.
     """
     nb = c.nb
     st, V = travel(c.mot, t)
     pitch, L, ne, spans, h, x0, dx = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4], c.geo[5], c.geo[6]
     E, PE, modal, NP = c.E, c.PE, c.modal, c.NP
-    cx, P, cxdof, el = c.cc[0], c.cc[1], c.ci[0], c.ci[1]
+    cx, P, cxdof, el, held = c.cc[0], c.cc[1], c.ci[0], c.ci[1], c.ci[2]
     sk, scc = c.sf[0], c.sf[1]
     nc = cx.size
+    W = PE.shape[1]
     ip, ih = 1.0 / pitch, 1.0 / h
     law = c.law
-    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    b = c.cbuf
+    tm = b[0]
+    S0r, dF = spring_row(c.sc, b, 4), spring_row(c.sc, b, 5)
+    xcr, dR = contact_row(b, XC), contact_row(b, DR)
+    XI, XS = NP[_XI], NP[_XS]
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
-        for s in range(sg.shape[0]):
-            sg[s, 5] = 0.0
+        for s in range(c.sc.size):
+            dF[s] = 0.0
         for k in range(nc):
-            cf[k, DR] = 0.0
+            dR[k] = 0.0
     touched, off, was_off, t_mem = 0, 0, tm[OFF_MEM] > 0.0, tm[T_MEM]
     for i in range(out.size):
         out[i] = 0.0
@@ -224,84 +250,120 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             out[c.ix[i]] -= c.im[i] * A
     for k in range(nc):
         xc = cx[k] + st + (x[cxdof[k]] if cxdof[k] >= 0 else 0.0)
-        cf[k, XC] = xc
+        xcr[k] = xc
         r0, r1 = table_at(xc, x0, dx, c.rr[0], c.rr[1]) if c.rough else (0.0, 0.0)
         on, ef, xi = _element_at(xc, ip, pitch, L, ne, spans, ih)
         e = int(ef) if on else -1
         el[k] = e
         R[k] = P[k] + fext[k]
-        NP[k, 0] = xi
+        XI[k] = xi
         w[k], wd[k] = r0, V * r1
-    for k in range(0 if modal else nc):  # a second pass: the lookups above are independent, and so are these
+    for k in range(0 if modal else nc):  # an FE bridge's shape functions and kinematics
         e = el[k]
         if e < 0:
             continue
         wk, wdk = w[k], wd[k]
-        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(NP[k, 0], h)
-        NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
+        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(XI[k], h)
+        NP[_N, k], NP[_N + 1, k], NP[_N + 2, k], NP[_N + 3, k] = N0, N1, N2, N3
         Nx = (X0, X1, X2, X3)
         for i in range(4):
             d = E[e, i]
             if d >= 0:
-                wk += NP[k, i] * x[d]
-                wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
+                wk += NP[_N + i, k] * x[d]
+                wdk += NP[_N + i, k] * v[d] + V * Nx[i] * x[d]
         w[k], wd[k] = wk, wdk
     for k in range(nc if modal else 0):
         e = el[k]
         if e < 0:
             continue
-        xi, lo, wk, wdk = NP[k, 0], E[e, 4], w[k], wd[k]
+        xi, lo, wk, wdk = XI[k], E[e, 4], w[k], wd[k]
         for m in range(E[e, 5]):  # the contact's mode weights psi_m = N Phi_e[:, m], by Horner
             p = ((PE[e, m, 3] * xi + PE[e, m, 2]) * xi + PE[e, m, 1]) * xi + PE[e, m, 0]
             px = (PE[e, m, 6] * xi + PE[e, m, 5]) * xi + PE[e, m, 4]
-            NP[k, 4 + m] = p
+            NP[_PSI + m, k] = p
             wk += p * x[lo + m]
             wdk += p * v[lo + m] + V * px * x[lo + m]
         w[k], wd[k] = wk, wdk
     Bi, Bv = c.Bi, c.Bv
+    g0r, F0r = spring_row(c.sc, b, 0), spring_row(c.sc, b, 1)
+    g1r, F1r = spring_row(c.sc, b, 2), spring_row(c.sc, b, 3)
     for s in range(c.sc.size):  # values in locals: the compiler cannot tell the arrays apart, so each store reloads
         k = c.sc[s]
         yq, yqd = 0.0, 0.0
         for i in range(Bi.shape[1]):
-            j, b = nb + Bi[s, i], Bv[s, i]
-            yq += b * x[j]
-            yqd += b * v[j]
+            j, bv = nb + Bi[s, i], Bv[s, i]
+            yq += bv * x[j]
+            yqd += bv * v[j]
         wk, wdk, ks, cs = w[k], wd[k], sk[s], scc[s]
         ek = ks * (yq - wk)
         e = ek + cs * (yqd - wdk)
         Rk = R[k] - e
         g = ks * wk + cs * wdk
-        S0 = sg[s, 4]
+        S0 = S0r[s]
         F = S0 - e  # the spring's compression force, linear
         gk = S0 - ek if ks > 0.0 else 1.0  # its geometric part: k times the penetration
-        sg[s, 2], sg[s, 3] = gk, F
+        g1r[s], F1r[s] = gk, F
         if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
             off += 1
             if law != LINEAR:
                 Rk -= F
                 g -= F
-        elif law != LINEAR and was_off and t > t_mem and not (sg[s, 0] > 0.0 and sg[s, 1] > 0.0):
-            Fu = touchdown(sg[s, 0], sg[s, 1], gk, F)  # it landed within the step: its step force
-            sg[s, 5] = F - Fu
-            cf[k, DR] += Fu - F
+        elif law != LINEAR and was_off and t > t_mem and not (g0r[s] > 0.0 and F0r[s] > 0.0):
+            Fu = touchdown(g0r[s], F0r[s], gk, F)  # it landed within the step: its step force
+            dF[s] = F - Fu
+            dR[k] += Fu - F
             g += Fu - F
             touched += 1
         R[k] = Rk
         for i in range(Bi.shape[1]):
             out[nb + Bi[s, i]] += Bv[s, i] * g
-    for k in range(nc):
+    for k in range(0 if modal else nc):
         e = el[k]
         if e < 0:
             continue
-        if not modal:
-            for i in range(4):
-                d = E[e, i]
-                if d >= 0:
-                    out[d] -= (R[k] + cf[k, DR]) * NP[k, i] if touched else R[k] * NP[k, i]
+        for i in range(4):
+            d = E[e, i]
+            if d >= 0:
+                out[d] -= (R[k] + dR[k]) * NP[_N + i, k] if touched else R[k] * NP[_N + i, k]
+    lo0, ew0, a0, a1, a2, a3 = -1, 0, 0.0, 0.0, 0.0, 0.0  # a span's first 4 modes summed in locals
+    for k in range(nc if modal else 0):  # onto the modes: contacts on one span follow each other
+        e = el[k]
+        if e < 0:
             continue
-        lo = E[e, 4]
-        for m in range(E[e, 5]):
-            out[lo + m] -= (R[k] + cf[k, DR]) * NP[k, 4 + m] if touched else R[k] * NP[k, 4 + m]
+        lo, ew = E[e, 4], E[e, 5]
+        if lo != lo0 or ew != ew0:
+            if ew0 > 0:
+                out[lo0] = a0
+            if ew0 > 1:
+                out[lo0 + 1] = a1
+            if ew0 > 2:
+                out[lo0 + 2] = a2
+            if ew0 > 3:
+                out[lo0 + 3] = a3
+            lo0, ew0 = lo, ew
+            a0 = out[lo] if ew > 0 else 0.0
+            a1 = out[lo + 1] if ew > 1 else 0.0
+            a2 = out[lo + 2] if ew > 2 else 0.0
+            a3 = out[lo + 3] if ew > 3 else 0.0
+        f = R[k] + dR[k] if touched else R[k]
+        if ew > 0:
+            a0 -= f * NP[_PSI, k]
+        if ew > 1:
+            a1 -= f * NP[_PSI + 1, k]
+        if ew > 2:
+            a2 -= f * NP[_PSI + 2, k]
+        if ew > 3:
+            a3 -= f * NP[_PSI + 3, k]
+        for m in range(4, ew):
+            out[lo + m] -= f * NP[_PSI + m, k]
+    if ew0 > 0:
+        out[lo0] = a0
+    if ew0 > 1:
+        out[lo0 + 1] = a1
+    if ew0 > 2:
+        out[lo0 + 2] = a2
+    if ew0 > 3:
+        out[lo0 + 3] = a3
     tm[TOUCH], tm[OFF] = touched, off
 
 
@@ -310,11 +372,11 @@ def touchdown_correction(c, out):
     """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
     touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""
     nb, Bi, Bv = c.nb, c.Bi, c.Bv
-    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    dF = spring_row(c.sc, c.cbuf, 5)
     for i in range(out.size):
         out[i] = 0.0
     for s in range(c.sc.size):
-        d = sg[s, 5]
+        d = dF[s]
         if d == 0.0:
             continue
         k = c.sc[s]
@@ -327,11 +389,11 @@ def touchdown_correction(c, out):
             for i in range(4):
                 j = c.E[e, i]
                 if j >= 0:
-                    out[j] -= d * c.NP[k, i]
+                    out[j] -= d * c.NP[_N + i, k]
         else:
             lo = c.E[e, 4]
             for m in range(c.E[e, 5]):
-                out[lo + m] -= d * c.NP[k, 4 + m]
+                out[lo + m] -= d * c.NP[_PSI + m, k]
 
 
 @kernel(inline="always")
