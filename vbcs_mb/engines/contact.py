@@ -62,8 +62,7 @@ class ContactState(NamedTuple):
     - ``tm`` = (accepted time, touchdowns in the last evaluation, springs off the rail in it, recorded
       flights, springs off at the accepted time, the number of contacts, -, -);
     - ``sg[0:2, s]``, ``sg[2:4, s]``: (g, F) of spring s at the accepted time and at the last evaluation;
-      ``sg[4:6, s]``: its static compression S0 (N) and, after an evaluation with a touchdown, its point
-      force minus its step force;
+      ``sg[4, s]``: after an evaluation with a touchdown, its point force minus its step force;
     - ``cf[:, k]`` per contact: the track position at the accepted time and at the last evaluation,
       ``has`` (1: it can leave the rail), ``air`` (1: airborne at the accepted time), ``nsep``,
       ``toff``, ``xoff`` (the last separation), ``tair`` (total airborne time of the finished
@@ -78,7 +77,7 @@ class ContactState(NamedTuple):
 
 XM, XC, HAS, AIR, NSEP, TOFF, XOFF, TAIR, TMAX, DR, SCR = range(11)  # rows of cf
 T_MEM, TOUCH, OFF, NREC, OFF_MEM, NC = range(6)  # entries of tm
-_TM, _SG, _CF, _REC = 8, 6, SCR + 3, 5  # rows: tm's entries (one row), sg, cf, rec
+_TM, _SG, _CF, _REC = 8, 5, SCR + 3, 5  # rows: tm's entries (one row), sg, cf, rec
 SG0 = 1  # the buffer's first row of sg; then cf's, then rec's
 CF0 = SG0 + _SG
 REC0 = CF0 + _CF
@@ -91,17 +90,14 @@ def law_code(name: str) -> int:
     return LAWS[name]
 
 
-def make_state(law: str, spring_contact, loads, static=None) -> ContactState:
-    """A fresh :class:`ContactState` for springs on ``spring_contact`` (with static compressions ``static``,
-    N) and contacts with dead ``loads`` (N)."""
+def make_state(law: str, spring_contact, loads) -> ContactState:
+    """A fresh :class:`ContactState` for springs on ``spring_contact`` and contacts with dead ``loads`` (N)."""
     sc = np.ascontiguousarray(spring_contact, dtype=np.int64)
     nc, ns = len(loads), len(sc)
     cs = ContactState(law_code(law), sc, np.zeros((_ROWS, max(_TM, ns, nc, FLIGHTS))))
     cs.buf[0, NC] = nc
     tm, sg, cf, rec = python(views)(sc, cs.buf)  # from Python: nothing to compile
     cf[HAS] = (np.bincount(sc, minlength=nc) > 0) & (np.asarray(loads, dtype=float) == 0.0)
-    if static is not None:
-        sg[4] = static
     return cs
 
 

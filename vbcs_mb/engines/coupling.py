@@ -115,12 +115,14 @@ class Coupling(NamedTuple):
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
       ``P``: the contacts' static loads (N); ``ci`` (3, contacts) = (cxdof, el, held), el: per-step
       scratch, each contact's element; held: the element whose mode polynomials ``NP`` holds for it;
-    - ``Bi``, ``Bv``: the spring rows B as (index, value) pairs, ``sc``: each contact spring's contact,
-      ``sf`` (2, springs) = (k, c);
+    - ``sj`` (springs, 1 + b) = [the spring's contact, the unknowns of its row B (nb + index)] and ``sp``
+      (springs, 3 + b) = [k (N/m), c (N s/m), its static compression S0 (N), B's values]: a spring's constants
+      in one row each (the spring pass reads one row, not ten arrays: fewer live pointers, no spills);
+      ``sc``: each contact spring's contact (``sj[:, 0]``, contiguous for the contact law);
     - ``NP`` (:func:`scratch_rows`, contacts) scratch, a row per quantity: each contact's xi, its shape functions
       N, its mode weights psi, its element's modal (x, v) and mode polynomials (``_XI`` ... above :func:`contact_forces`);
     - ``nb``: the number of bridge unknowns; ``law``, ``cbuf``: the contact law and its state's buffer
-      (:class:`~.contact.ContactState` on the springs ``sc``; the springs' static compressions in it);
+      (:class:`~.contact.ContactState` on the springs ``sc``);
       ``ix``, ``im``: the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
     """
 
@@ -134,10 +136,9 @@ class Coupling(NamedTuple):
     PE: np.ndarray
     rough: bool
     rr: np.ndarray
-    Bi: np.ndarray
-    Bv: np.ndarray
+    sj: np.ndarray
+    sp: np.ndarray
     sc: np.ndarray
-    sf: np.ndarray
     NP: np.ndarray
     law: int
     cbuf: np.ndarray
@@ -185,9 +186,10 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
     return Coupling(int(nb), c(np.vstack([np.asarray(cx, float), np.asarray(P, float)])), ci, c(mot, float),
                     c(np.concatenate([np.asarray(geo, float), np.asarray(tab, float)])), E,
                     bool(modal), PE, bool(np.any(rr != 0) or np.any(rrx != 0)), c(np.vstack([rr, rrx]), float),
-                    c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
+                    c(np.column_stack([sc, nb + np.asarray(Bi)]), np.int64),
+                    c(np.column_stack([sk, scc, np.zeros(len(sc)) if S0 is None else S0, Bv]), float), c(sc, np.int64),
                     np.zeros((scratch_rows(W), nc)),
-                    *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
+                    *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads)), c(ix, np.int64), c(im, float))
 
 
 def _flat(cs):
@@ -226,14 +228,13 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     pitch, L, ne, spans, h, x0, dx = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4], c.geo[5], c.geo[6]
     E, PE, modal, NP = c.E, c.PE, c.modal, c.NP
     cx, P, cxdof, el, held = c.cc[0], c.cc[1], c.ci[0], c.ci[1], c.ci[2]
-    sk, scc = c.sf[0], c.sf[1]
     nc = cx.size
     W = PE.shape[1]
     ip, ih = 1.0 / pitch, 1.0 / h
     law = c.law
     b = c.cbuf
     tm = b[0]
-    S0r, dF = spring_row(c.sc, b, 4), spring_row(c.sc, b, 5)
+    dF = spring_row(c.sc, b, 4)
     xcr, dR = contact_row(b, XC), contact_row(b, DR)
     XI, XS = NP[_XI], NP[_XS]
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
@@ -272,34 +273,41 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
                 wk += NP[_N + i, k] * x[d]
                 wdk += NP[_N + i, k] * v[d] + V * Nx[i] * x[d]
         w[k], wd[k] = wk, wdk
+    Vh = V * ih
     for k in range(nc if modal else 0):
         e = el[k]
         if e < 0:
             continue
         xi, lo, wk, wdk = XI[k], E[e, 4], w[k], wd[k]
-        for m in range(E[e, 5]):  # the contact's mode weights psi_m = N Phi_e[:, m], by Horner
-            p = ((PE[e, m, 3] * xi + PE[e, m, 2]) * xi + PE[e, m, 1]) * xi + PE[e, m, 0]
-            px = (PE[e, m, 6] * xi + PE[e, m, 5]) * xi + PE[e, m, 4]
+        for m in range(E[e, 5]):  # psi_m = N Phi_e[:, m] and its derivative in xi, dpsi/dxi = h psi', by one Horner
+            c3 = PE[e, m, 3]
+            p = c3 * xi + PE[e, m, 2]
+            dp = c3 * xi + p
+            p = p * xi + PE[e, m, 1]
+            dp = dp * xi + p
+            p = p * xi + PE[e, m, 0]
             NP[_PSI + m, k] = p
-            wk += p * x[lo + m]
-            wdk += p * v[lo + m] + V * px * x[lo + m]
+            q = x[lo + m]
+            wk += p * q
+            wdk += p * v[lo + m] + Vh * dp * q
         w[k], wd[k] = wk, wdk
-    Bi, Bv = c.Bi, c.Bv
+    sj, sp = c.sj, c.sp
+    nB = sj.shape[1] - 1
     g0r, F0r = spring_row(c.sc, b, 0), spring_row(c.sc, b, 1)
     g1r, F1r = spring_row(c.sc, b, 2), spring_row(c.sc, b, 3)
     for s in range(c.sc.size):  # values in locals: the compiler cannot tell the arrays apart, so each store reloads
-        k = c.sc[s]
+        k = sj[s, 0]
         yq, yqd = 0.0, 0.0
-        for i in range(Bi.shape[1]):
-            j, bv = nb + Bi[s, i], Bv[s, i]
+        for i in range(nB):
+            j, bv = sj[s, 1 + i], sp[s, 3 + i]
             yq += bv * x[j]
             yqd += bv * v[j]
-        wk, wdk, ks, cs = w[k], wd[k], sk[s], scc[s]
+        wk, wdk, ks, cs = w[k], wd[k], sp[s, 0], sp[s, 1]
         ek = ks * (yq - wk)
         e = ek + cs * (yqd - wdk)
         Rk = R[k] - e
         g = ks * wk + cs * wdk
-        S0 = S0r[s]
+        S0 = sp[s, 2]
         F = S0 - e  # the spring's compression force, linear
         gk = S0 - ek if ks > 0.0 else 1.0  # its geometric part: k times the penetration
         g1r[s], F1r[s] = gk, F
@@ -315,8 +323,8 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             g += Fu - F
             touched += 1
         R[k] = Rk
-        for i in range(Bi.shape[1]):
-            out[nb + Bi[s, i]] += Bv[s, i] * g
+        for i in range(nB):
+            out[sj[s, 1 + i]] += sp[s, 3 + i] * g
     for k in range(0 if modal else nc):
         e = el[k]
         if e < 0:
@@ -371,8 +379,8 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
 def touchdown_correction(c, out):
     """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
     touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""
-    nb, Bi, Bv = c.nb, c.Bi, c.Bv
-    dF = spring_row(c.sc, c.cbuf, 5)
+    sj, sp = c.sj, c.sp
+    dF = spring_row(c.sc, c.cbuf, 4)
     for i in range(out.size):
         out[i] = 0.0
     for s in range(c.sc.size):
@@ -380,8 +388,8 @@ def touchdown_correction(c, out):
         if d == 0.0:
             continue
         k = c.sc[s]
-        for i in range(Bi.shape[1]):
-            out[nb + Bi[s, i]] += Bv[s, i] * d
+        for i in range(sj.shape[1] - 1):
+            out[sj[s, 1 + i]] += sp[s, 3 + i] * d
         e = c.ci[1, k]
         if e < 0:
             continue
