@@ -254,7 +254,7 @@ def _without(B: Band, rows, one: bool) -> Band:
 
 # unsigned constants: an index mixing uint64 with a plain int is signed, and numba wraps a signed index
 # around (a compare and a select each)
-_U1, _U2, _U3, _U4, _U5 = (np.uint64(k) for k in (1, 2, 3, 4, 5))
+_U0, _U1, _U2, _U3, _U4, _U5 = (np.uint64(k) for k in (0, 1, 2, 3, 4, 5))
 
 
 @kernel(inline="always")

@@ -109,8 +109,9 @@ class Coupling(NamedTuple):
       table is skipped: r = r' = 0 exactly as the table would give);
     - ``E`` (n_elem, 6) per element: its four DOFs (-1 for a removed one), ``elo``, ``ew``: with modes
       (``modal``), element e's four DOFs are ``Phi_e @ x[elo:elo + ew]`` (its span's modes:
-      ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 7): mode m's
-      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`);
+      ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 4): mode m's
+      weight at local xi on element e, N(xi) Phi_e[:, m], as a cubic's coefficients (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`;
+      its slope comes from the same four by Horner's derivative);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
       ``P``: the contacts' static loads (N); ``ci`` (3, contacts) = (cxdof, el, held), el: per-step
@@ -176,9 +177,9 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                 d = elem_dofs[e, i]
                 if d >= 0:
                     PE[e, : ew[e], i] = Phi[d, elo[e]: elo[e] + ew[e]]
-        PE = geometry.mode_polynomials(PE, float(geo[4]))
+        PE = np.ascontiguousarray(geometry.mode_polynomials(PE, float(geo[4]))[..., :4])  # the slope: by Horner's derivative
     else:
-        elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 7))
+        elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 4))
     c = np.ascontiguousarray
     E = c(np.column_stack([elem_dofs, elo, ew]), np.int64)
     ci = np.zeros((3 + W, nc), np.int64)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from .jit import kernel
 
-from .banded import _U1, _U2, _matvec, _solve, _sparse_residual, _sparse_solve
+from .banded import _U0, _U1, _U2, _U3, _matvec, _solve, _sparse_residual, _sparse_solve
 from .contact import commit
 from .coupling import contact_forces, touchdown_correction, travel
 
@@ -63,15 +63,15 @@ def fill_row(row, mid, u, v, a, body_dofs, car_x0, car_dof, s, w, R):
             dv += m * v[i]
             da += m * a[i]
         row[3 * j], row[3 * j + 1], row[3 * j + 2] = d, dv, da
-    i = 3 * ns
-    for k in range(body_dofs.size):
+    i = _U3 * ns  # unsigned row indices: no wrap-around test per store (``banded._U1``)
+    for k in range(_U0 + body_dofs.size):
         row[i + k] = u[body_dofs[k]]
-    i += body_dofs.size
-    for k in range(car_x0.size):
+    i += _U0 + body_dofs.size
+    for k in range(_U0 + car_x0.size):
         row[i + k] = car_x0[k] + s + (u[car_dof[k]] if car_dof[k] >= 0 else 0.0)
-    i += car_x0.size
-    for c in range(w.size):
-        row[i + 2 * c], row[i + 2 * c + 1] = w[c], R[c]
+    i += _U0 + car_x0.size
+    for c in range(_U0 + w.size):
+        row[i + _U2 * c], row[i + _U2 * c + _U1] = w[c], R[c]
 
 
 @kernel(inline="always")
