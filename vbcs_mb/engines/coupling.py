@@ -114,14 +114,14 @@ class Coupling(NamedTuple):
       its slope comes from the same four by Horner's derivative);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
-      ``P``: the contacts' static loads (N); ``ci`` (3, contacts) = (cxdof, el, held), el: per-step
-      scratch, each contact's element; held: the element whose mode polynomials ``NP`` holds for it;
+      ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step
+      scratch, each contact's element;
     - ``sj`` (springs, 1 + b) = [the spring's contact, the unknowns of its row B (nb + index)] and ``sp``
       (springs, 3 + b) = [k (N/m), c (N s/m), its static compression S0 (N), B's values]: a spring's constants
       in one row each (the spring pass reads one row, not ten arrays: fewer live pointers, no spills);
       ``sc``: each contact spring's contact (``sj[:, 0]``, contiguous for the contact law);
-    - ``NP`` (:func:`scratch_rows`, contacts) scratch, a row per quantity: each contact's xi, its shape functions
-      N, its mode weights psi, its element's modal (x, v) and mode polynomials (``_XI`` ... above :func:`contact_forces`);
+    - ``NP`` (contacts, :func:`scratch_columns`) scratch: each contact's xi, its shape functions N, then its mode
+      weights psi (a contact's values side by side: the passes go contact by contact);
     - ``nb``: the number of bridge unknowns; ``law``, ``cbuf``: the contact law and its state's buffer
       (:class:`~.contact.ContactState` on the springs ``sc``);
       ``ix``, ``im``: the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
@@ -182,14 +182,14 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 4))
     c = np.ascontiguousarray
     E = c(np.column_stack([elem_dofs, elo, ew]), np.int64)
-    ci = np.zeros((3 + W, nc), np.int64)
-    ci[0], ci[2:] = cxdof, -1  # -1: no element's polynomials held yet (NP's zeros: off the bridge)
+    ci = np.zeros((2, nc), np.int64)
+    ci[0] = cxdof
     return Coupling(int(nb), c(np.vstack([np.asarray(cx, float), np.asarray(P, float)])), ci, c(mot, float),
                     c(np.concatenate([np.asarray(geo, float), np.asarray(tab, float)])), E,
                     bool(modal), PE, bool(np.any(rr != 0) or np.any(rrx != 0)), c(np.vstack([rr, rrx]), float),
                     c(np.column_stack([sc, nb + np.asarray(Bi)]), np.int64),
                     c(np.column_stack([sk, scc, np.zeros(len(sc)) if S0 is None else S0, Bv]), float), c(sc, np.int64),
-                    np.zeros((scratch_rows(W), nc)),
+                    np.zeros((nc, scratch_columns(W))),
                     *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads)), c(ix, np.int64), c(im, float))
 
 
@@ -197,16 +197,15 @@ def _flat(cs):
     return cs.law, cs.buf
 
 
-# rows of the per-step scratch NP (rows, contacts), each contact's values in its column (a structure of arrays:
-# the passes over the contacts read and write contiguous rows, and those without a gather vectorise)
-_XI, _XS, _N = 0, 1, 2  # local xi; the carriage's longitudinal offset; the shape functions N0..N3 (FE bridge)
-_PSI = _N + 4  # then per mode m < W: the weight psi_m (row _PSI + m), the gathered x and v of the contact's
-# element's mode m (_PSI + W + m, _PSI + 2 W + m) and its mode polynomial's 7 coefficients (_PSI + 3 W + 7 m + q)
+# the columns of the per-step scratch NP (contacts, columns): each contact's local xi, its shape functions N0..N3
+# (an FE bridge), its mode weights psi_m (a modal bridge, W of them), one contact's values side by side
+_XI, _N = 0, 1
+_PSI = _N + 4
 
 
-def scratch_rows(W: int) -> int:
-    """The rows of :class:`Coupling`'s ``NP`` for ``W`` modes per element."""
-    return _PSI + 10 * W
+def scratch_columns(W: int) -> int:
+    """The columns of :class:`Coupling`'s ``NP`` for ``W`` modes per element."""
+    return _PSI + W
 
 
 @kernel(error_model="numpy")
@@ -217,27 +216,23 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     generalised DOFs), vehicle] at time t; ``fext``: extra forces at the contacts (N, pressing
     down). Writes ``w``, ``wd``, ``R`` (per contact) and the force vector ``out``.
 
-    The passes over the contacts are independent loops over contiguous rows; those without a gather
-    (the element lookup, the mode weights by Horner) vectorise across contacts (4 a time with AVX2).
-    The gathers are their own scalar loops: the carriages' offsets, the contacts' modal (x, v), and
-    each contact's mode polynomials, copied only when it enters another element (every ~11 steps in
-    Case 2). An off-bridge contact (element -1) and a mode an element lacks hold zeros there, so the
-    mode weights' loop adds exact zeros for them, branch-free.
+    Its passes go contact by contact (the lookup, the mode weights, the springs, the forces back onto the
+    bridge), each one's values side by side (``NP``'s columns, a spring's constants in one row of ``sp``):
+    scalar code, which on this project's 2-core AMD EPYC (Zen 1: 128-bit vector units, slow gathers) beat
+    the same passes as vectorised loops over structure-of-arrays rows (docs/performance.md).
     """
     nb = c.nb
     st, V = travel(c.mot, t)
     pitch, L, ne, spans, h, x0, dx = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4], c.geo[5], c.geo[6]
     E, PE, modal, NP = c.E, c.PE, c.modal, c.NP
-    cx, P, cxdof, el, held = c.cc[0], c.cc[1], c.ci[0], c.ci[1], c.ci[2]
+    cx, P, cxdof, el = c.cc[0], c.cc[1], c.ci[0], c.ci[1]
     nc = cx.size
-    W = PE.shape[1]
     ip, ih = 1.0 / pitch, 1.0 / h
     law = c.law
     b = c.cbuf
     tm = b[0]
     dF = spring_row(c.sc, b, 4)
     xcr, dR = contact_row(b, XC), contact_row(b, DR)
-    XI, XS = NP[_XI], NP[_XS]
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
         for s in range(c.sc.size):
             dF[s] = 0.0
@@ -258,28 +253,28 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         e = int(ef) if on else -1
         el[k] = e
         R[k] = P[k] + fext[k]
-        XI[k] = xi
+        NP[k, _XI] = xi
         w[k], wd[k] = r0, V * r1
     for k in range(0 if modal else nc):  # an FE bridge's shape functions and kinematics
         e = el[k]
         if e < 0:
             continue
         wk, wdk = w[k], wd[k]
-        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(XI[k], h)
-        NP[_N, k], NP[_N + 1, k], NP[_N + 2, k], NP[_N + 3, k] = N0, N1, N2, N3
+        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(NP[k, _XI], h)
+        NP[k, _N], NP[k, _N + 1], NP[k, _N + 2], NP[k, _N + 3] = N0, N1, N2, N3
         Nx = (X0, X1, X2, X3)
         for i in range(4):
             d = E[e, i]
             if d >= 0:
-                wk += NP[_N + i, k] * x[d]
-                wdk += NP[_N + i, k] * v[d] + V * Nx[i] * x[d]
+                wk += NP[k, _N + i] * x[d]
+                wdk += NP[k, _N + i] * v[d] + V * Nx[i] * x[d]
         w[k], wd[k] = wk, wdk
     Vh = V * ih
     for k in range(nc if modal else 0):
         e = el[k]
         if e < 0:
             continue
-        xi, lo, wk, wdk = XI[k], E[e, 4], w[k], wd[k]
+        xi, lo, wk, wdk = NP[k, _XI], E[e, 4], w[k], wd[k]
         for m in range(E[e, 5]):  # psi_m = N Phi_e[:, m] and its derivative in xi, dpsi/dxi = h psi', by one Horner
             c3 = PE[e, m, 3]
             p = c3 * xi + PE[e, m, 2]
@@ -287,7 +282,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             p = p * xi + PE[e, m, 1]
             dp = dp * xi + p
             p = p * xi + PE[e, m, 0]
-            NP[_PSI + m, k] = p
+            NP[k, _PSI + m] = p
             q = x[lo + m]
             wk += p * q
             wdk += p * v[lo + m] + Vh * dp * q
@@ -333,7 +328,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         for i in range(4):
             d = E[e, i]
             if d >= 0:
-                out[d] -= (R[k] + dR[k]) * NP[_N + i, k] if touched else R[k] * NP[_N + i, k]
+                out[d] -= (R[k] + dR[k]) * NP[k, _N + i] if touched else R[k] * NP[k, _N + i]
     lo0, ew0, a0, a1, a2, a3 = -1, 0, 0.0, 0.0, 0.0, 0.0  # a span's first 4 modes summed in locals
     for k in range(nc if modal else 0):  # onto the modes: contacts on one span follow each other
         e = el[k]
@@ -356,15 +351,15 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             a3 = out[lo + 3] if ew > 3 else 0.0
         f = R[k] + dR[k] if touched else R[k]
         if ew > 0:
-            a0 -= f * NP[_PSI, k]
+            a0 -= f * NP[k, _PSI]
         if ew > 1:
-            a1 -= f * NP[_PSI + 1, k]
+            a1 -= f * NP[k, _PSI + 1]
         if ew > 2:
-            a2 -= f * NP[_PSI + 2, k]
+            a2 -= f * NP[k, _PSI + 2]
         if ew > 3:
-            a3 -= f * NP[_PSI + 3, k]
+            a3 -= f * NP[k, _PSI + 3]
         for m in range(4, ew):
-            out[lo + m] -= f * NP[_PSI + m, k]
+            out[lo + m] -= f * NP[k, _PSI + m]
     if ew0 > 0:
         out[lo0] = a0
     if ew0 > 1:
@@ -398,11 +393,11 @@ def touchdown_correction(c, out):
             for i in range(4):
                 j = c.E[e, i]
                 if j >= 0:
-                    out[j] -= d * c.NP[_N + i, k]
+                    out[j] -= d * c.NP[k, _N + i]
         else:
             lo = c.E[e, 4]
             for m in range(c.E[e, 5]):
-                out[lo + m] -= d * c.NP[_PSI + m, k]
+                out[lo + m] -= d * c.NP[k, _PSI + m]
 
 
 @kernel(inline="always")
