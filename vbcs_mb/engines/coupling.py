@@ -274,8 +274,8 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
         e = el[k]
         if e < 0:
             continue
-        xi, lo, wk, wdk = NP[k, _XI], E[e, 4], w[k], wd[k]
-        for m in range(E[e, 5]):  # psi_m = N Phi_e[:, m] and its derivative in xi, dpsi/dxi = h psi', by one Horner
+        xi, lo, wk, wdk = NP[k, _XI], np.uint64(E[e, 4]), w[k], wd[k]  # unsigned: no wrap-around test
+        for m in range(np.uint64(E[e, 5])):  # psi_m = N Phi_e[:, m] and its derivative in xi, dpsi/dxi = h psi', by one Horner
             c3 = PE[e, m, 3]
             p = c3 * xi + PE[e, m, 2]
             dp = c3 * xi + p
