@@ -3,7 +3,7 @@
 The central-difference kernel forms r = f - C v - K u over the nonzeros in compressed rows and
 a = A^-1 r by the explicit inverse of the small diagonal blocks (``banded.sparse_step``), and the
 contact kernel evaluates a contact's mode weights as per-element polynomials
-(``geometry.mode_polynomials``). Neither is the old arithmetic's order, so the results differ in
+(``geometry.mode_polynomials``), their slopes by the cubic's own derivative (``geometry.cubic_and_slope``). Neither is the old arithmetic's order, so the results differ in
 the last bits: here each part is checked against its independent dense form, and whole runs
 (Case 1, Case 2 and property draws of a train) against the un-optimised path the engine keeps,
 ``integrators.CentralDifference`` (banded products, the Cholesky solve) with the engine's force
@@ -20,7 +20,7 @@ from vbcs_mb.bridge.spec import BridgeSpec
 from vbcs_mb.engines import banded as bd
 from vbcs_mb.engines import jit, make_engine
 from vbcs_mb.bridge.geometry import element_at
-from vbcs_mb.bridge.geometry import mode_polynomials
+from vbcs_mb.bridge.geometry import cubic_and_slope, mode_polynomials
 from vbcs_mb.engines.coupling import _element_at
 from vbcs_mb.roughness import make_profile
 from vbcs_mb.scenario.loader import load
@@ -87,6 +87,9 @@ def test_mode_polynomials_are_the_hermite_weights(xi, h, pe):
     scale = np.abs(pe) @ np.array([1.0, h, 1.0, h]) + 1e-300
     assert abs(p - N[0] @ pe) <= 1e-14 * scale
     assert abs(px - Nx[0] @ pe) <= 1e-13 * scale / h
+    p2, dp = cubic_and_slope(*c[:4], xi)  # the contact kernel's form: the slope from the cubic's own coefficients
+    assert abs(p2 - N[0] @ pe) <= 1e-14 * scale
+    assert abs(dp / h - Nx[0] @ pe) <= 1e-13 * scale / h
 
 
 @settings(max_examples=60, deadline=None)

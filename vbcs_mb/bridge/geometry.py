@@ -50,6 +50,18 @@ def element_at_by(x, ip, pitch, L, ne, spans, ih):
     return on, j * ne + k, xi
 
 
+def element_at_one(x, ip, pitch, L, ne, spans, ih):
+    """:func:`element_at_by` for one position (the compiled contact kernel's lookup), with the built-in min and max
+    in place of numpy's, which test each value for NaN (a compare and a branch per contact): on the spans the same
+    element and xi; a NaN position is off the spans either way (``on`` False, e and xi unused)."""
+    j = np.floor(x * ip)
+    s = x - j * pitch
+    on = (j >= 0) & (j < spans) & (s <= L)
+    k = min(max(np.floor(s * ih), 0.0), ne - 1.0)
+    xi = min(max(s * ih - k, 0.0), 1.0)
+    return on, j * ne + k, xi
+
+
 def hermite_terms(xi, h):
     """The shape functions N1..N4 and their x-derivatives N1'..N4' at local xi (8 values)."""
     x2 = xi * xi
@@ -73,6 +85,20 @@ def mode_polynomials(Pe, h):
     c2 = -3.0 * P0 - 2.0 * c1 + 3.0 * P2 - h * P3
     c3 = 2.0 * P0 + c1 - 2.0 * P2 + h * P3
     return np.ascontiguousarray(np.stack([P0, c1, c2, c3, P1, 2.0 * c2 / h, 3.0 * c3 / h], -1))
+
+
+def cubic_and_slope(c0, c1, c2, c3, xi):
+    """(p, dp/dxi) of p = c0 + c1 xi + c2 xi^2 + c3 xi^3 by one Horner pass (the contact kernel's mode weight
+    psi and, divided by h, its slope psi' from :func:`mode_polynomials`' first four coefficients).
+
+    >>> cubic_and_slope(1.0, 0.0, -3.0, 2.0, 0.5)  # N1 at the middle of an element
+    (0.5, -1.5)
+    """
+    p = c3 * xi + c2
+    dp = c3 * xi + p
+    p = p * xi + c1
+    dp = dp * xi + p
+    return p * xi + c0, dp
 
 
 def hermite(xi, h):

@@ -95,7 +95,8 @@ def table_at(x, x0, dx, r, rx):
 
 element_at = kernel(inline="always")(geometry.element_at)
 hermite_terms = kernel(inline="always")(geometry.hermite_terms)
-_element_at = kernel(inline="always")(geometry.element_at_by)  # by reciprocals: 0.3 us of a Case 2 step
+_cubic_and_slope = kernel(inline="always")(geometry.cubic_and_slope)
+_element_at = kernel(inline="always")(geometry.element_at_one)  # by reciprocals, no NaN tests: ~0.35 us of a Case 2 step
 
 
 class Coupling(NamedTuple):
@@ -276,12 +277,7 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             continue
         xi, lo, wk, wdk = NP[k, _XI], np.uint64(E[e, 4]), w[k], wd[k]  # unsigned: no wrap-around test
         for m in range(np.uint64(E[e, 5])):  # psi_m = N Phi_e[:, m] and its derivative in xi, dpsi/dxi = h psi', by one Horner
-            c3 = PE[e, m, 3]
-            p = c3 * xi + PE[e, m, 2]
-            dp = c3 * xi + p
-            p = p * xi + PE[e, m, 1]
-            dp = dp * xi + p
-            p = p * xi + PE[e, m, 0]
+            p, dp = _cubic_and_slope(PE[e, m, 0], PE[e, m, 1], PE[e, m, 2], PE[e, m, 3], xi)
             NP[k, _PSI + m] = p
             q = x[lo + m]
             wk += p * q
