@@ -1,5 +1,5 @@
-"""One source for the bridge's geometry and its beam element: both engines, the analysis,
-the recordings and the compiled coupling kernel use these.
+"""One source for the bridge's geometry and its beam element, and the track's roughness table: both
+engines, the analysis, the recordings and the compiled coupling kernel use these.
 
 Track: spans numbered from 0 in the direction of travel, span j starting at ``j * pitch``
 (``pitch`` = span length, plus the gap between separate spans); each span cut into ``ne``
@@ -106,6 +106,55 @@ def hermite(xi, h):
     xi = np.asarray(xi, dtype=float)
     t = hermite_terms(xi, np.broadcast_to(np.asarray(h, dtype=float), xi.shape))
     return np.stack(t[:4], -1), np.stack(t[4:], -1)
+
+
+class RoughnessTable:
+    """r(x), r'(x) of a profile on [x_min, x_max] at spacing dx, cubic Hermite in between.
+
+    ``travel`` (m, the contact's travel in one step, V dt): the table holds the profile
+    box-averaged over it (:func:`vbcs_mb.travel.averaged`), so a step never samples a slope
+    that varies within its own travel. The spacing is dx or the profile's own resolution
+    (half its point spacing for a table of points), whichever is finer. With dx = 0.02 m
+    and the shortest wavelength 1/2.83 m, the interpolation error is about
+    (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
+    """
+
+    def __init__(self, profile, x_min, x_max, dx=0.02, travel=0.0):
+        from ..travel import averaged, resolution
+
+        dx = min(dx, resolution(profile))
+        profile = averaged(profile, travel)
+        n = int(np.ceil((x_max - x_min) / dx)) + 2
+        self.x0, self.dx = float(x_min), float(dx)
+        x = self.x0 + dx * np.arange(n)
+        self.r = np.ascontiguousarray(profile(x), dtype=float)  # contiguous: one compiled specialisation
+        self.rx = np.ascontiguousarray(profile.slope(x), dtype=float)
+
+    def evaluate(self, x):
+        """(r, r') at positions x (numpy; the compiled loop uses :func:`table_at`)."""
+        s = (np.asarray(x, dtype=float) - self.x0) / self.dx
+        k = np.clip(np.floor(s).astype(np.int64), 0, self.r.size - 2)
+        t = np.clip(s - k, 0.0, 1.0)
+        t2, t3 = t * t, t * t * t
+        r0, r1, d0, d1 = self.r[k], self.r[k + 1], self.rx[k] * self.dx, self.rx[k + 1] * self.dx
+        r = (1 - 3 * t2 + 2 * t3) * r0 + (t - 2 * t2 + t3) * d0 + (3 * t2 - 2 * t3) * r1 + (t3 - t2) * d1
+        rx = ((-6 * t + 6 * t2) * (r0 - r1) + (1 - 4 * t + 3 * t2) * d0 + (3 * t2 - 2 * t) * d1) / self.dx
+        return r, rx
+
+
+def table_at(x, x0, dx, r, rx):
+    """(r, r') at position x by cubic Hermite interpolation of the roughness table."""
+    n = r.size
+    s = (x - x0) / dx
+    k = min(max(int(np.floor(s)), 0), n - 2)
+    t = min(max(s - k, 0.0), 1.0)
+    t2, t3 = t * t, t * t * t
+    h00, h10 = 1 - 3 * t2 + 2 * t3, t - 2 * t2 + t3
+    h01, h11 = 3 * t2 - 2 * t3, t3 - t2
+    d00, d10 = (-6 * t + 6 * t2) / dx, 1 - 4 * t + 3 * t2
+    d01, d11 = (6 * t - 6 * t2) / dx, 3 * t2 - 2 * t
+    return (h00 * r[k] + h10 * dx * rx[k] + h01 * r[k + 1] + h11 * dx * rx[k + 1],
+            d00 * r[k] + d10 * rx[k] + d01 * r[k + 1] + d11 * rx[k + 1])
 
 
 def k_e(EI: float, h: float) -> np.ndarray:

@@ -39,60 +39,11 @@ import numpy as np
 from .jit import impl, kernel
 
 from ..bridge import geometry
+from ..bridge.geometry import RoughnessTable  # noqa: F401  (the engines' import of it)
 from .contact import (DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, contact_row, make_state,
                       spring_row, touchdown)
 
-
-class RoughnessTable:
-    """r(x), r'(x) of a profile on [x_min, x_max] at spacing dx, cubic Hermite in between.
-
-    ``travel`` (m, the contact's travel in one step, V dt): the table holds the profile
-    box-averaged over it (:func:`vbcs_mb.travel.averaged`), so a step never samples a slope
-    that varies within its own travel. The spacing is dx or the profile's own resolution
-    (half its point spacing for a table of points), whichever is finer. With dx = 0.02 m
-    and the shortest wavelength 1/2.83 m, the interpolation error is about
-    (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
-    """
-
-    def __init__(self, profile, x_min, x_max, dx=0.02, travel=0.0):
-        from ..travel import averaged, resolution
-
-        dx = min(dx, resolution(profile))
-        profile = averaged(profile, travel)
-        n = int(np.ceil((x_max - x_min) / dx)) + 2
-        self.x0, self.dx = float(x_min), float(dx)
-        x = self.x0 + dx * np.arange(n)
-        self.r = np.ascontiguousarray(profile(x), dtype=float)  # contiguous: one compiled specialisation
-        self.rx = np.ascontiguousarray(profile.slope(x), dtype=float)
-
-    def evaluate(self, x):
-        """(r, r') at positions x (numpy; the compiled loop uses :func:`table_at`)."""
-        s = (np.asarray(x, dtype=float) - self.x0) / self.dx
-        k = np.clip(np.floor(s).astype(np.int64), 0, self.r.size - 2)
-        t = np.clip(s - k, 0.0, 1.0)
-        t2, t3 = t * t, t * t * t
-        r0, r1, d0, d1 = self.r[k], self.r[k + 1], self.rx[k] * self.dx, self.rx[k + 1] * self.dx
-        r = (1 - 3 * t2 + 2 * t3) * r0 + (t - 2 * t2 + t3) * d0 + (3 * t2 - 2 * t3) * r1 + (t3 - t2) * d1
-        rx = ((-6 * t + 6 * t2) * (r0 - r1) + (1 - 4 * t + 3 * t2) * d0 + (3 * t2 - 2 * t) * d1) / self.dx
-        return r, rx
-
-
-@kernel(inline="always")
-def table_at(x, x0, dx, r, rx):
-    """(r, r') at position x by cubic Hermite interpolation of the roughness table."""
-    n = r.size
-    s = (x - x0) / dx
-    k = min(max(int(np.floor(s)), 0), n - 2)
-    t = min(max(s - k, 0.0), 1.0)
-    t2, t3 = t * t, t * t * t
-    h00, h10 = 1 - 3 * t2 + 2 * t3, t - 2 * t2 + t3
-    h01, h11 = 3 * t2 - 2 * t3, t3 - t2
-    d00, d10 = (-6 * t + 6 * t2) / dx, 1 - 4 * t + 3 * t2
-    d01, d11 = (6 * t - 6 * t2) / dx, 3 * t2 - 2 * t
-    return (h00 * r[k] + h10 * dx * rx[k] + h01 * r[k + 1] + h11 * dx * rx[k + 1],
-            d00 * r[k] + d10 * rx[k] + d01 * r[k + 1] + d11 * rx[k + 1])
-
-
+table_at = kernel(inline="always")(geometry.table_at)  # the roughness table, compiled
 element_at = kernel(inline="always")(geometry.element_at)
 hermite_terms = kernel(inline="always")(geometry.hermite_terms)
 _cubic_and_slope = kernel(inline="always")(geometry.cubic_and_slope)
@@ -209,6 +160,26 @@ def scratch_columns(W: int) -> int:
     return _PSI + W
 
 
+@kernel(inline="always")
+def _load4(out, lo, ew):
+    """out[lo:lo + min(ew, 4)], zeros past it (a span's first modes into locals)."""
+    return (out[lo] if ew > 0 else 0.0, out[lo + 1] if ew > 1 else 0.0, out[lo + 2] if ew > 2 else 0.0,
+            out[lo + 3] if ew > 3 else 0.0)
+
+
+@kernel(inline="always")
+def _store4(out, lo, ew, a0, a1, a2, a3):
+    """The inverse of :func:`_load4` (nothing for ew = 0: no span yet)."""
+    if ew > 0:
+        out[lo] = a0
+    if ew > 1:
+        out[lo + 1] = a1
+    if ew > 2:
+        out[lo + 2] = a2
+    if ew > 3:
+        out[lo + 3] = a3
+
+
 @kernel(error_model="numpy")
 def contact_forces(c, t, x, v, fext, w, wd, R, out):
     """Contact positions, kinematics and forces for all contacts (see module docstring).
@@ -222,7 +193,6 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     scalar code, which on this project's 2-core AMD EPYC (Zen 1: 128-bit vector units, slow gathers) beat
     the same passes as vectorised loops over structure-of-arrays rows (docs/performance.md).
     """
-    nb = c.nb
     st, V = travel(c.mot, t)
     pitch, L, ne, spans, h, x0, dx = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4], c.geo[5], c.geo[6]
     E, PE, modal, NP = c.E, c.PE, c.modal, c.NP
@@ -332,38 +302,17 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             continue
         lo, ew = E[e, 4], E[e, 5]
         if lo != lo0 or ew != ew0:
-            if ew0 > 0:
-                out[lo0] = a0
-            if ew0 > 1:
-                out[lo0 + 1] = a1
-            if ew0 > 2:
-                out[lo0 + 2] = a2
-            if ew0 > 3:
-                out[lo0 + 3] = a3
+            _store4(out, lo0, ew0, a0, a1, a2, a3)
             lo0, ew0 = lo, ew
-            a0 = out[lo] if ew > 0 else 0.0
-            a1 = out[lo + 1] if ew > 1 else 0.0
-            a2 = out[lo + 2] if ew > 2 else 0.0
-            a3 = out[lo + 3] if ew > 3 else 0.0
+            a0, a1, a2, a3 = _load4(out, lo, ew)
         f = R[k] + dR[k] if touched else R[k]
-        if ew > 0:
-            a0 -= f * NP[k, _PSI]
-        if ew > 1:
-            a1 -= f * NP[k, _PSI + 1]
-        if ew > 2:
-            a2 -= f * NP[k, _PSI + 2]
-        if ew > 3:
-            a3 -= f * NP[k, _PSI + 3]
+        a0 -= f * NP[k, _PSI] if ew > 0 else 0.0
+        a1 -= f * NP[k, _PSI + 1] if ew > 1 else 0.0
+        a2 -= f * NP[k, _PSI + 2] if ew > 2 else 0.0
+        a3 -= f * NP[k, _PSI + 3] if ew > 3 else 0.0
         for m in range(4, ew):
             out[lo + m] -= f * NP[k, _PSI + m]
-    if ew0 > 0:
-        out[lo0] = a0
-    if ew0 > 1:
-        out[lo0 + 1] = a1
-    if ew0 > 2:
-        out[lo0 + 2] = a2
-    if ew0 > 3:
-        out[lo0 + 3] = a3
+    _store4(out, lo0, ew0, a0, a1, a2, a3)
     tm[TOUCH], tm[OFF] = touched, off
 
 
