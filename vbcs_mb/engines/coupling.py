@@ -39,62 +39,15 @@ import numpy as np
 from .jit import impl, kernel
 
 from ..bridge import geometry
-from .contact import DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, make_state, touchdown, views
+from ..bridge.geometry import RoughnessTable  # noqa: F401  (the engines' import of it)
+from .contact import (DR, LINEAR, OFF, OFF_MEM, T_MEM, TOUCH, XC, ContactState, commit, contact_row, make_state,
+                      spring_row, touchdown)
 
-
-class RoughnessTable:
-    """r(x), r'(x) of a profile on [x_min, x_max] at spacing dx, cubic Hermite in between.
-
-    ``travel`` (m, the contact's travel in one step, V dt): the table holds the profile
-    box-averaged over it (:func:`vbcs_mb.travel.averaged`), so a step never samples a slope
-    that varies within its own travel. The spacing is dx or the profile's own resolution
-    (half its point spacing for a table of points), whichever is finer. With dx = 0.02 m
-    and the shortest wavelength 1/2.83 m, the interpolation error is about
-    (2 pi dx / lambda)^4 / 384 = 4e-5 of the amplitude.
-    """
-
-    def __init__(self, profile, x_min, x_max, dx=0.02, travel=0.0):
-        from ..travel import averaged, resolution
-
-        dx = min(dx, resolution(profile))
-        profile = averaged(profile, travel)
-        n = int(np.ceil((x_max - x_min) / dx)) + 2
-        self.x0, self.dx = float(x_min), float(dx)
-        x = self.x0 + dx * np.arange(n)
-        self.r = np.ascontiguousarray(profile(x), dtype=float)  # contiguous: one compiled specialisation
-        self.rx = np.ascontiguousarray(profile.slope(x), dtype=float)
-
-    def evaluate(self, x):
-        """(r, r') at positions x (numpy; the compiled loop uses :func:`table_at`)."""
-        s = (np.asarray(x, dtype=float) - self.x0) / self.dx
-        k = np.clip(np.floor(s).astype(np.int64), 0, self.r.size - 2)
-        t = np.clip(s - k, 0.0, 1.0)
-        t2, t3 = t * t, t * t * t
-        r0, r1, d0, d1 = self.r[k], self.r[k + 1], self.rx[k] * self.dx, self.rx[k + 1] * self.dx
-        r = (1 - 3 * t2 + 2 * t3) * r0 + (t - 2 * t2 + t3) * d0 + (3 * t2 - 2 * t3) * r1 + (t3 - t2) * d1
-        rx = ((-6 * t + 6 * t2) * (r0 - r1) + (1 - 4 * t + 3 * t2) * d0 + (3 * t2 - 2 * t) * d1) / self.dx
-        return r, rx
-
-
-@kernel(inline="always")
-def table_at(x, x0, dx, r, rx):
-    """(r, r') at position x by cubic Hermite interpolation of the roughness table."""
-    n = r.size
-    s = (x - x0) / dx
-    k = min(max(int(np.floor(s)), 0), n - 2)
-    t = min(max(s - k, 0.0), 1.0)
-    t2, t3 = t * t, t * t * t
-    h00, h10 = 1 - 3 * t2 + 2 * t3, t - 2 * t2 + t3
-    h01, h11 = 3 * t2 - 2 * t3, t3 - t2
-    d00, d10 = (-6 * t + 6 * t2) / dx, 1 - 4 * t + 3 * t2
-    d01, d11 = (6 * t - 6 * t2) / dx, 3 * t2 - 2 * t
-    return (h00 * r[k] + h10 * dx * rx[k] + h01 * r[k + 1] + h11 * dx * rx[k + 1],
-            d00 * r[k] + d10 * rx[k] + d01 * r[k + 1] + d11 * rx[k + 1])
-
-
+table_at = kernel(inline="always")(geometry.table_at)  # the roughness table, compiled
 element_at = kernel(inline="always")(geometry.element_at)
 hermite_terms = kernel(inline="always")(geometry.hermite_terms)
-_element_at = kernel(inline="always")(geometry.element_at_by)  # by reciprocals: 0.3 us of a Case 2 step
+_cubic_and_slope = kernel(inline="always")(geometry.cubic_and_slope)
+_element_at = kernel(inline="always")(geometry.element_at_one)  # by reciprocals, no NaN tests: ~0.35 us of a Case 2 step
 
 
 class Coupling(NamedTuple):
@@ -108,17 +61,21 @@ class Coupling(NamedTuple):
       table is skipped: r = r' = 0 exactly as the table would give);
     - ``E`` (n_elem, 6) per element: its four DOFs (-1 for a removed one), ``elo``, ``ew``: with modes
       (``modal``), element e's four DOFs are ``Phi_e @ x[elo:elo + ew]`` (its span's modes:
-      ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 7): mode m's
-      weight at local xi on element e, N(xi) Phi_e[:, m], and its slope, as polynomials (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`);
+      ``Phi_e[i, m] = Phi[E[e, i], elo + m]``, 0 for a removed DOF); ``PE[e, m]`` (n_elem, modes, 4): mode m's
+      weight at local xi on element e, N(xi) Phi_e[:, m], as a cubic's coefficients (:func:`~vbcs_mb.bridge.geometry.mode_polynomials`;
+      its slope comes from the same four by Horner's derivative);
     - ``cc`` (2, contacts) = (cx, P): contacts at ``cx + s(t)`` plus their carriage's longitudinal DOF
       ``ci[0]`` (-1: none), s(t) and v(t) by :func:`travel` of the motion table ``mot`` (4, segments);
-      ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step scratch,
-      each contact's element;
-    - ``Bi``, ``Bv``: the spring rows B as (index, value) pairs, ``sc``: each contact spring's contact,
-      ``sf`` (2, springs) = (k, c);
-    - ``NP`` (contacts, 4 + modes) scratch: each contact's shape functions N, then its mode weights psi;
+      ``P``: the contacts' static loads (N); ``ci`` (2, contacts) = (cxdof, el), el: per-step
+      scratch, each contact's element;
+    - ``sj`` (springs, 1 + b) = [the spring's contact, the unknowns of its row B (nb + index)] and ``sp``
+      (springs, 3 + b) = [k (N/m), c (N s/m), its static compression S0 (N), B's values]: a spring's constants
+      in one row each (the spring pass reads one row, not ten arrays: fewer live pointers, no spills);
+      ``sc``: each contact spring's contact (``sj[:, 0]``, contiguous for the contact law);
+    - ``NP`` (contacts, :func:`scratch_columns`) scratch: each contact's xi, its shape functions N, then its mode
+      weights psi (a contact's values side by side: the passes go contact by contact);
     - ``nb``: the number of bridge unknowns; ``law``, ``cbuf``: the contact law and its state's buffer
-      (:class:`~.contact.ContactState` on the springs ``sc``; the springs' static compressions in it);
+      (:class:`~.contact.ContactState` on the springs ``sc``);
       ``ix``, ``im``: the trailing carriages' longitudinal unknowns and masses (kg), loaded by ``-m a(t)``.
     """
 
@@ -132,10 +89,9 @@ class Coupling(NamedTuple):
     PE: np.ndarray
     rough: bool
     rr: np.ndarray
-    Bi: np.ndarray
-    Bv: np.ndarray
+    sj: np.ndarray
+    sp: np.ndarray
     sc: np.ndarray
-    sf: np.ndarray
     NP: np.ndarray
     law: int
     cbuf: np.ndarray
@@ -173,9 +129,9 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                 d = elem_dofs[e, i]
                 if d >= 0:
                     PE[e, : ew[e], i] = Phi[d, elo[e]: elo[e] + ew[e]]
-        PE = geometry.mode_polynomials(PE, float(geo[4]))
+        PE = np.ascontiguousarray(geometry.mode_polynomials(PE, float(geo[4]))[..., :4])  # the slope: by Horner's derivative
     else:
-        elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 7))
+        elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 4))
     c = np.ascontiguousarray
     E = c(np.column_stack([elem_dofs, elo, ew]), np.int64)
     ci = np.zeros((2, nc), np.int64)
@@ -183,13 +139,45 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
     return Coupling(int(nb), c(np.vstack([np.asarray(cx, float), np.asarray(P, float)])), ci, c(mot, float),
                     c(np.concatenate([np.asarray(geo, float), np.asarray(tab, float)])), E,
                     bool(modal), PE, bool(np.any(rr != 0) or np.any(rrx != 0)), c(np.vstack([rr, rrx]), float),
-                    c(Bi, np.int64), c(Bv, float), c(sc, np.int64), c(np.vstack([sk, scc]), float),
-                    np.zeros((nc, 4 + W)),
-                    *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads, S0)), c(ix, np.int64), c(im, float))
+                    c(np.column_stack([sc, nb + np.asarray(Bi)]), np.int64),
+                    c(np.column_stack([sk, scc, np.zeros(len(sc)) if S0 is None else S0, Bv]), float), c(sc, np.int64),
+                    np.zeros((nc, scratch_columns(W))),
+                    *_flat(make_state(law, c(sc, np.int64), np.zeros(nc) if loads is None else loads)), c(ix, np.int64), c(im, float))
 
 
 def _flat(cs):
     return cs.law, cs.buf
+
+
+# the columns of the per-step scratch NP (contacts, columns): each contact's local xi, its shape functions N0..N3
+# (an FE bridge), its mode weights psi_m (a modal bridge, W of them), one contact's values side by side
+_XI, _N = 0, 1
+_PSI = _N + 4
+
+
+def scratch_columns(W: int) -> int:
+    """The columns of :class:`Coupling`'s ``NP`` for ``W`` modes per element."""
+    return _PSI + W
+
+
+@kernel(inline="always")
+def _load4(out, lo, ew):
+    """out[lo:lo + min(ew, 4)], zeros past it (a span's first modes into locals)."""
+    return (out[lo] if ew > 0 else 0.0, out[lo + 1] if ew > 1 else 0.0, out[lo + 2] if ew > 2 else 0.0,
+            out[lo + 3] if ew > 3 else 0.0)
+
+
+@kernel(inline="always")
+def _store4(out, lo, ew, a0, a1, a2, a3):
+    """The inverse of :func:`_load4` (nothing for ew = 0: no span yet)."""
+    if ew > 0:
+        out[lo] = a0
+    if ew > 1:
+        out[lo + 1] = a1
+    if ew > 2:
+        out[lo + 2] = a2
+    if ew > 3:
+        out[lo + 3] = a3
 
 
 @kernel(error_model="numpy")
@@ -199,22 +187,28 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
     ``c``: the :class:`Coupling` constants; ``x``, ``v``: the unknowns [bridge (c.nb
     generalised DOFs), vehicle] at time t; ``fext``: extra forces at the contacts (N, pressing
     down). Writes ``w``, ``wd``, ``R`` (per contact) and the force vector ``out``.
+
+    Its passes go contact by contact (the lookup, the mode weights, the springs, the forces back onto the
+    bridge), each one's values side by side (``NP``'s columns, a spring's constants in one row of ``sp``):
+    scalar code, which on this project's 2-core AMD EPYC (Zen 1: 128-bit vector units, slow gathers) beat
+    the same passes as vectorised loops over structure-of-arrays rows (docs/performance.md).
     """
-    nb = c.nb
     st, V = travel(c.mot, t)
     pitch, L, ne, spans, h, x0, dx = c.geo[0], c.geo[1], int(c.geo[2]), int(c.geo[3]), c.geo[4], c.geo[5], c.geo[6]
     E, PE, modal, NP = c.E, c.PE, c.modal, c.NP
     cx, P, cxdof, el = c.cc[0], c.cc[1], c.ci[0], c.ci[1]
-    sk, scc = c.sf[0], c.sf[1]
     nc = cx.size
     ip, ih = 1.0 / pitch, 1.0 / h
     law = c.law
-    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    b = c.cbuf
+    tm = b[0]
+    dF = spring_row(c.sc, b, 4)
+    xcr, dR = contact_row(b, XC), contact_row(b, DR)
     if tm[TOUCH] > 0.0:  # the last evaluation's step forces are stale
-        for s in range(sg.shape[0]):
-            sg[s, 5] = 0.0
+        for s in range(c.sc.size):
+            dF[s] = 0.0
         for k in range(nc):
-            cf[k, DR] = 0.0
+            dR[k] = 0.0
     touched, off, was_off, t_mem = 0, 0, tm[OFF_MEM] > 0.0, tm[T_MEM]
     for i in range(out.size):
         out[i] = 0.0
@@ -224,84 +218,101 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
             out[c.ix[i]] -= c.im[i] * A
     for k in range(nc):
         xc = cx[k] + st + (x[cxdof[k]] if cxdof[k] >= 0 else 0.0)
-        cf[k, XC] = xc
+        xcr[k] = xc
         r0, r1 = table_at(xc, x0, dx, c.rr[0], c.rr[1]) if c.rough else (0.0, 0.0)
         on, ef, xi = _element_at(xc, ip, pitch, L, ne, spans, ih)
         e = int(ef) if on else -1
         el[k] = e
         R[k] = P[k] + fext[k]
-        NP[k, 0] = xi
+        NP[k, _XI] = xi
         w[k], wd[k] = r0, V * r1
-    for k in range(0 if modal else nc):  # a second pass: the lookups above are independent, and so are these
+    for k in range(0 if modal else nc):  # an FE bridge's shape functions and kinematics
         e = el[k]
         if e < 0:
             continue
         wk, wdk = w[k], wd[k]
-        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(NP[k, 0], h)
-        NP[k, 0], NP[k, 1], NP[k, 2], NP[k, 3] = N0, N1, N2, N3
+        N0, N1, N2, N3, X0, X1, X2, X3 = hermite_terms(NP[k, _XI], h)
+        NP[k, _N], NP[k, _N + 1], NP[k, _N + 2], NP[k, _N + 3] = N0, N1, N2, N3
         Nx = (X0, X1, X2, X3)
         for i in range(4):
             d = E[e, i]
             if d >= 0:
-                wk += NP[k, i] * x[d]
-                wdk += NP[k, i] * v[d] + V * Nx[i] * x[d]
+                wk += NP[k, _N + i] * x[d]
+                wdk += NP[k, _N + i] * v[d] + V * Nx[i] * x[d]
         w[k], wd[k] = wk, wdk
+    Vh = V * ih
     for k in range(nc if modal else 0):
         e = el[k]
         if e < 0:
             continue
-        xi, lo, wk, wdk = NP[k, 0], E[e, 4], w[k], wd[k]
-        for m in range(E[e, 5]):  # the contact's mode weights psi_m = N Phi_e[:, m], by Horner
-            p = ((PE[e, m, 3] * xi + PE[e, m, 2]) * xi + PE[e, m, 1]) * xi + PE[e, m, 0]
-            px = (PE[e, m, 6] * xi + PE[e, m, 5]) * xi + PE[e, m, 4]
-            NP[k, 4 + m] = p
-            wk += p * x[lo + m]
-            wdk += p * v[lo + m] + V * px * x[lo + m]
+        xi, lo, wk, wdk = NP[k, _XI], np.uint64(E[e, 4]), w[k], wd[k]  # unsigned: no wrap-around test
+        for m in range(np.uint64(E[e, 5])):  # psi_m = N Phi_e[:, m] and its derivative in xi, dpsi/dxi = h psi', by one Horner
+            p, dp = _cubic_and_slope(PE[e, m, 0], PE[e, m, 1], PE[e, m, 2], PE[e, m, 3], xi)
+            NP[k, _PSI + m] = p
+            q = x[lo + m]
+            wk += p * q
+            wdk += p * v[lo + m] + Vh * dp * q
         w[k], wd[k] = wk, wdk
-    Bi, Bv = c.Bi, c.Bv
+    sj, sp = c.sj, c.sp
+    nB = sj.shape[1] - 1
+    g0r, F0r = spring_row(c.sc, b, 0), spring_row(c.sc, b, 1)
+    g1r, F1r = spring_row(c.sc, b, 2), spring_row(c.sc, b, 3)
     for s in range(c.sc.size):  # values in locals: the compiler cannot tell the arrays apart, so each store reloads
-        k = c.sc[s]
+        k = sj[s, 0]
         yq, yqd = 0.0, 0.0
-        for i in range(Bi.shape[1]):
-            j, b = nb + Bi[s, i], Bv[s, i]
-            yq += b * x[j]
-            yqd += b * v[j]
-        wk, wdk, ks, cs = w[k], wd[k], sk[s], scc[s]
+        for i in range(nB):
+            j, bv = sj[s, 1 + i], sp[s, 3 + i]
+            yq += bv * x[j]
+            yqd += bv * v[j]
+        wk, wdk, ks, cs = w[k], wd[k], sp[s, 0], sp[s, 1]
         ek = ks * (yq - wk)
         e = ek + cs * (yqd - wdk)
         Rk = R[k] - e
         g = ks * wk + cs * wdk
-        S0 = sg[s, 4]
+        S0 = sp[s, 2]
         F = S0 - e  # the spring's compression force, linear
         gk = S0 - ek if ks > 0.0 else 1.0  # its geometric part: k times the penetration
-        sg[s, 2], sg[s, 3] = gk, F
+        g1r[s], F1r[s] = gk, F
         if not (F > 0.0 and (law == LINEAR or gk > 0.0)):  # the spring would pull: under the law it lets go
             off += 1
             if law != LINEAR:
                 Rk -= F
                 g -= F
-        elif law != LINEAR and was_off and t > t_mem and not (sg[s, 0] > 0.0 and sg[s, 1] > 0.0):
-            Fu = touchdown(sg[s, 0], sg[s, 1], gk, F)  # it landed within the step: its step force
-            sg[s, 5] = F - Fu
-            cf[k, DR] += Fu - F
+        elif law != LINEAR and was_off and t > t_mem and not (g0r[s] > 0.0 and F0r[s] > 0.0):
+            Fu = touchdown(g0r[s], F0r[s], gk, F)  # it landed within the step: its step force
+            dF[s] = F - Fu
+            dR[k] += Fu - F
             g += Fu - F
             touched += 1
         R[k] = Rk
-        for i in range(Bi.shape[1]):
-            out[nb + Bi[s, i]] += Bv[s, i] * g
-    for k in range(nc):
+        for i in range(nB):
+            out[sj[s, 1 + i]] += sp[s, 3 + i] * g
+    for k in range(0 if modal else nc):
         e = el[k]
         if e < 0:
             continue
-        if not modal:
-            for i in range(4):
-                d = E[e, i]
-                if d >= 0:
-                    out[d] -= (R[k] + cf[k, DR]) * NP[k, i] if touched else R[k] * NP[k, i]
+        for i in range(4):
+            d = E[e, i]
+            if d >= 0:
+                out[d] -= (R[k] + dR[k]) * NP[k, _N + i] if touched else R[k] * NP[k, _N + i]
+    lo0, ew0, a0, a1, a2, a3 = -1, 0, 0.0, 0.0, 0.0, 0.0  # a span's first 4 modes summed in locals
+    for k in range(nc if modal else 0):  # onto the modes: contacts on one span follow each other
+        e = el[k]
+        if e < 0:
             continue
-        lo = E[e, 4]
-        for m in range(E[e, 5]):
-            out[lo + m] -= (R[k] + cf[k, DR]) * NP[k, 4 + m] if touched else R[k] * NP[k, 4 + m]
+        lo, ew = E[e, 4], E[e, 5]
+        if lo != lo0 or ew != ew0:
+            _store4(out, lo0, ew0, a0, a1, a2, a3)
+            lo0, ew0 = lo, ew
+            a0, a1, a2, a3 = _load4(out, lo, ew)
+        f = R[k] + dR[k] if touched else R[k]
+        a0 -= f * NP[k, _PSI] if ew > 0 else 0.0
+        a1 -= f * NP[k, _PSI + 1] if ew > 1 else 0.0
+        a2 -= f * NP[k, _PSI + 2] if ew > 2 else 0.0
+        a3 -= f * NP[k, _PSI + 3] if ew > 3 else 0.0
+        for m in range(4, ew):
+            out[lo + m] -= f * NP[k, _PSI + m]
+    _store4(out, lo0, ew0, a0, a1, a2, a3)
     tm[TOUCH], tm[OFF] = touched, off
 
 
@@ -309,17 +320,17 @@ def contact_forces(c, t, x, v, fext, w, wd, R, out):
 def touchdown_correction(c, out):
     """out = f(point) - f(step) of the last :func:`contact_forces` call: what the forces of a step with a
     touchdown (:mod:`.contact`) lack of the point forces at its end, for the next step's start."""
-    nb, Bi, Bv = c.nb, c.Bi, c.Bv
-    tm, sg, cf, rec = views(c.sc, c.cbuf)
+    sj, sp = c.sj, c.sp
+    dF = spring_row(c.sc, c.cbuf, 4)
     for i in range(out.size):
         out[i] = 0.0
     for s in range(c.sc.size):
-        d = sg[s, 5]
+        d = dF[s]
         if d == 0.0:
             continue
         k = c.sc[s]
-        for i in range(Bi.shape[1]):
-            out[nb + Bi[s, i]] += Bv[s, i] * d
+        for i in range(sj.shape[1] - 1):
+            out[sj[s, 1 + i]] += sp[s, 3 + i] * d
         e = c.ci[1, k]
         if e < 0:
             continue
@@ -327,11 +338,11 @@ def touchdown_correction(c, out):
             for i in range(4):
                 j = c.E[e, i]
                 if j >= 0:
-                    out[j] -= d * c.NP[k, i]
+                    out[j] -= d * c.NP[k, _N + i]
         else:
             lo = c.E[e, 4]
             for m in range(c.E[e, 5]):
-                out[lo + m] -= d * c.NP[k, 4 + m]
+                out[lo + m] -= d * c.NP[k, _PSI + m]
 
 
 @kernel(inline="always")
