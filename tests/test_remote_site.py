@@ -414,15 +414,17 @@ def test_off_real_time_the_link_is_lost_after_link_timeout_bounded(lab):
     with relayed(lab) as relay:
         s = UdpSite(relay.url, ACTS, DT, key=KEY, realtime=False, link_timeout=1.0)
         run(s, commands(5))
+        early = s.stats()["resent"]  # a loaded machine's late replies (0.5 ms step timeout) re-send in these steps too
         relay.disconnect()
         t0 = time.monotonic()
         with pytest.raises(LabLinkError) as e:
             run(s, commands(6)[5:], connect=False, k0=6)
         waited = time.monotonic() - t0
-        stats = s.stats()
+        resent = s.stats()["resent"] - early
         s.close()
-    # 1 s, + 2 s for a loaded machine; re-sends after 0.5, 1, 2, ... 256 ms, then every 250 ms: 11 in 1 s (fewer if
-    # the machine stalls), never more than MAX_RESENDS
-    assert 1.0 <= waited < 3.0 and 1 <= stats["resent"] <= min(16, MAX_RESENDS)
+    # 1 s, + 2 s for a loaded machine; re-sends of the lost step's TRIAL after 0.5, 1, 2, ... 256 ms, then every
+    # 250 ms: 11 in 1 s (fewer if the machine stalls), never more than MAX_RESENDS; the message counts the same
+    assert 1.0 <= waited < 3.0 and 1 <= resent <= min(16, MAX_RESENDS)
+    assert f"({resent} re-sends of its TRIAL)" in str(e.value)
     assert re.fullmatch(re.escape(f"{relay.url}: no measurement from the lab for step k=6 in 1 s (") + r"\d+" +
                         re.escape(" re-sends of its TRIAL): link lost (hybrid.link_timeout = 1 s)"), str(e.value))
