@@ -302,7 +302,7 @@ def notice(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
 
-COMPILE_ESTIMATE = "30-50 s"  # the first run's compile on a 2-core machine (docs/performance.md: 33-37 s of CPU for a Case 1 engine's loop, the warm-up 53 s at load ~3)
+COMPILE_ESTIMATE = "40-60 s"  # the first run's compile on a 2-core machine (docs/performance.md: the warm-up 57 s of CPU at load ~1, 2026-12-24)
 
 
 @functools.lru_cache(maxsize=None)
