@@ -83,11 +83,10 @@ def test_mode_polynomials_are_the_hermite_weights(xi, h, pe):
     c = mode_polynomials(np.array(pe), h)
     N, Nx = hermite(np.array([xi]), h)
     p = ((c[3] * xi + c[2]) * xi + c[1]) * xi + c[0]
-    px = (c[6] * xi + c[5]) * xi + c[4]
     scale = np.abs(pe) @ np.array([1.0, h, 1.0, h]) + 1e-300
+    assert c.shape == (4,)
     assert abs(p - N[0] @ pe) <= 1e-14 * scale
-    assert abs(px - Nx[0] @ pe) <= 1e-13 * scale / h
-    p2, dp = cubic_and_slope(*c[:4], xi)  # the contact kernel's form: the slope from the cubic's own coefficients
+    p2, dp = cubic_and_slope(*c, xi)  # the contact kernel's form: the slope from the cubic's own coefficients
     assert abs(p2 - N[0] @ pe) <= 1e-14 * scale
     assert abs(dp / h - Nx[0] @ pe) <= 1e-13 * scale / h
 

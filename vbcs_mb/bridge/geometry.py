@@ -38,22 +38,12 @@ def element_at(x, pitch, L, ne, spans, h):
     return on, j * ne + k, xi
 
 
-def element_at_by(x, ip, pitch, L, ne, spans, ih):
-    """:func:`element_at` by the reciprocals ``ip`` = 1/pitch and ``ih`` = 1/h: the same element and xi up to
-    rounding (at an element's end xi = 1 of one element or 0 of the next: the same weights), without two
-    chained divisions (the compiled contact kernel's lookup)."""
-    j = np.floor(x * ip)
-    s = x - j * pitch
-    on = (j >= 0) & (j < spans) & (s <= L)
-    k = np.minimum(np.maximum(np.floor(s * ih), 0.0), ne - 1)
-    xi = np.minimum(np.maximum(s * ih - k, 0.0), 1.0)
-    return on, j * ne + k, xi
-
-
 def element_at_one(x, ip, pitch, L, ne, spans, ih):
-    """:func:`element_at_by` for one position (the compiled contact kernel's lookup), with the built-in min and max
-    in place of numpy's, which test each value for NaN (a compare and a branch per contact): on the spans the same
-    element and xi; a NaN position is off the spans either way (``on`` False, e and xi unused)."""
+    """:func:`element_at` for one position by the reciprocals ``ip`` = 1/pitch and ``ih`` = 1/h (the compiled
+    contact kernel's lookup): the same element and xi up to rounding (at an element's end xi = 1 of one element
+    or 0 of the next: the same weights), without two chained divisions, and with the built-in min and max in
+    place of numpy's, which test each value for NaN (a compare and a branch per contact); a NaN position is off
+    the spans either way (``on`` False, e and xi unused)."""
     j = np.floor(x * ip)
     s = x - j * pitch
     on = (j >= 0) & (j < spans) & (s <= L)
@@ -71,25 +61,24 @@ def hermite_terms(xi, h):
 
 
 def mode_polynomials(Pe, h):
-    """The mode weights of elements (..., 4) of DOF values [w_i, w'_i, w_j, w'_j] as polynomials in the local
-    xi: psi = N(xi) Pe = c0 + c1 xi + c2 xi^2 + c3 xi^3 and its slope along the track psi' = d0 + d1 xi +
-    d2 xi^2 (1/m), as (..., 7) = [c0, c1, c2, c3, d0, d1, d2] (the Hermite N of
-    :func:`hermite_terms` multiplied out once, evaluated by Horner's rule:
-    the same values up to rounding, tests/test_blocks.py).
+    """The mode weights of elements (..., 4) of DOF values [w_i, w'_i, w_j, w'_j] as cubics in the local xi:
+    psi = N(xi) Pe = c0 + c1 xi + c2 xi^2 + c3 xi^3, as (..., 4) = [c0, c1, c2, c3] (the Hermite N of
+    :func:`hermite_terms` multiplied out once; :func:`cubic_and_slope` evaluates psi and its slope, psi' =
+    (dpsi/dxi) / h, by Horner's rule: the same values up to rounding, tests/test_blocks.py).
 
     >>> mode_polynomials(np.array([1.0, 0.0, 0.0, 0.0]), 2.0).tolist()  # N1 = 1 - 3 xi^2 + 2 xi^3
-    [1.0, 0.0, -3.0, 2.0, 0.0, -3.0, 3.0]
+    [1.0, 0.0, -3.0, 2.0]
     """
     P0, P1, P2, P3 = np.moveaxis(np.asarray(Pe, dtype=float), -1, 0)
     c1 = h * P1
     c2 = -3.0 * P0 - 2.0 * c1 + 3.0 * P2 - h * P3
     c3 = 2.0 * P0 + c1 - 2.0 * P2 + h * P3
-    return np.ascontiguousarray(np.stack([P0, c1, c2, c3, P1, 2.0 * c2 / h, 3.0 * c3 / h], -1))
+    return np.ascontiguousarray(np.stack([P0, c1, c2, c3], -1))
 
 
 def cubic_and_slope(c0, c1, c2, c3, xi):
     """(p, dp/dxi) of p = c0 + c1 xi + c2 xi^2 + c3 xi^3 by one Horner pass (the contact kernel's mode weight
-    psi and, divided by h, its slope psi' from :func:`mode_polynomials`' first four coefficients).
+    psi and, divided by h, its slope psi' from :func:`mode_polynomials`' coefficients).
 
     >>> cubic_and_slope(1.0, 0.0, -3.0, 2.0, 0.5)  # N1 at the middle of an element
     (0.5, -1.5)

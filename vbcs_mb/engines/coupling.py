@@ -129,7 +129,7 @@ def make_coupling(nb, cx, cxdof, mot, geo, elem_dofs, Phi, mlo, mhi, modal, tab,
                 d = elem_dofs[e, i]
                 if d >= 0:
                     PE[e, : ew[e], i] = Phi[d, elo[e]: elo[e] + ew[e]]
-        PE = np.ascontiguousarray(geometry.mode_polynomials(PE, float(geo[4]))[..., :4])  # the slope: by Horner's derivative
+        PE = geometry.mode_polynomials(PE, float(geo[4]))  # the slope: by Horner's derivative of the same four
     else:
         elo, ew, W, PE = np.zeros(ne_all, np.int64), np.zeros(ne_all, np.int64), 1, np.zeros((0, 1, 4))
     c = np.ascontiguousarray
